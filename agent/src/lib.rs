@@ -1,0 +1,1 @@
+//! # odip-agent: the ODIP agent

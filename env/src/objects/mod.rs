@@ -1,0 +1,4 @@
+//! Object categories and their procedural models.
+mod mesh;
+
+pub use mesh::{Mesh, Vertex};

@@ -1,0 +1,4 @@
+//! Cameras and the headless renderer.
+mod camera;
+
+pub use camera::{Camera, Intrinsics};
