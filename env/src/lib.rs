@@ -15,6 +15,7 @@
 
 pub mod error;
 pub mod objects;
+pub mod physics;
 pub mod render;
 
 pub use error::{EnvError, Result};
