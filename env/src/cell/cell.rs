@@ -1,0 +1,381 @@
+//! [`Cell`]: the GOR environment with `reset` and `step`.
+
+use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::cloud::{back_project, sample_fixed, CloudFrame};
+use super::config::CellConfig;
+use super::layout::{self, ReachEnvelope, Table, B_TABLE, N_TABLE};
+use super::labels::{free_spot, one_shot_box};
+use super::outcome::{GorRecord, Observation, ResetInfo, RewardTerms, StepInfo, StepOutcome};
+use super::scene::{Scene, table_centre};
+use super::truth::GroundTruth;
+use super::action::{top_down_rotation, GorAction};
+use crate::error::{EnvError, Result};
+use crate::image::{DepthImage, RgbImage};
+use crate::objects::Category;
+use crate::render::{Camera, Frame, Intrinsics};
+
+/// Options of [`Cell::reset`].
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ResetOptions {
+    /// Category of the N-table pile; `None` draws one of `config.categories` from the seed.
+    pub category: Option<Category>,
+    /// Exact pile size; `None` draws one from the configured range.
+    pub pile_size: Option<usize>,
+}
+
+struct Episode {
+    category: Category,
+    steps: u32,
+    terminated: bool,
+    n_frame: Frame,
+    b_frame: Frame,
+}
+
+/// The simulated robot cell.
+///
+/// ```no_run
+/// use odip_env::{Cell, CellConfig, ResetOptions};
+/// let mut cell = Cell::new(CellConfig::default())?;
+/// let (obs, _) = cell.reset(7, &ResetOptions::default())?;
+/// # Ok::<(), odip_env::EnvError>(())
+/// ```
+pub struct Cell {
+    config: CellConfig,
+    envelope: ReachEnvelope,
+    scene: Scene,
+    rng: ChaCha8Rng,
+    episode: Option<Episode>,
+}
+
+impl Cell {
+    /// Validates `config` and opens the renderer (about 0.1 s; reuse the cell).
+    pub fn new(config: CellConfig) -> Result<Cell> {
+        config.validate()?;
+        let scene = Scene::new(config.physics.clone(), config.gripper.clone(), config.image_size, config.focal_256)?;
+        Ok(Cell { config, envelope: ReachEnvelope::default(), scene, rng: ChaCha8Rng::seed_from_u64(0), episode: None })
+    }
+
+    pub fn config(&self) -> &CellConfig {
+        &self.config
+    }
+
+    /// The reach envelope actions are checked against.
+    pub fn envelope(&self) -> &ReachEnvelope {
+        &self.envelope
+    }
+
+    /// The scene, for inspection (poses, cameras). Reading object poses from
+    /// it is privileged: policies must not.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Starts an episode: a new N-table pile dropped and settled, a new
+    /// B-table scatter, new randomisation, all from `seed`.
+    pub fn reset(&mut self, seed: u64, options: &ResetOptions) -> Result<(Observation, ResetInfo)> {
+        if let Some(c) = options.category {
+            if !c.is_novel() && !self.config.categories.contains(&c) {
+                return Err(EnvError::invalid("options.category", c.name(), "must be a novel category or one of config.categories"));
+            }
+        }
+        if let Some(n) = options.pile_size {
+            if n == 0 || n > 30 {
+                return Err(EnvError::invalid("options.pile_size", n, "must be within 1..=30"));
+            }
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let category = options.category.unwrap_or_else(|| self.config.categories[rng.random_range(0..self.config.categories.len())]);
+        let (lo, hi) = self.config.pile_size.unwrap_or_else(|| category.dense_pile_range());
+        let n = options.pile_size.unwrap_or_else(|| rng.random_range(lo..=hi));
+        let mut pile = vec![category; n];
+        for &other in &Category::NOVEL {
+            if other != category && self.config.distractors > 0 {
+                let k = rng.random_range(0..=self.config.distractors);
+                pile.extend(std::iter::repeat_n(other, k));
+            }
+        }
+        let (blo, bhi) = self.config.base_objects;
+        let nb = rng.random_range(blo..=bhi);
+        let base: Vec<Category> = (0..nb).map(|_| Category::BASE[rng.random_range(0..Category::BASE.len())]).collect();
+
+        let cfg = &self.config;
+        self.scene.clear(cfg.image_size, cfg.focal_256, &cfg.randomization, &mut rng);
+        let (settle_time, settled) = self.scene.drop_pile(&pile, Table::N, layout::PILE_REGION, 0.02, &mut rng);
+        self.scene.scatter(&base, Table::B, layout::B_REGION_HALF, 0.02, &mut rng);
+        let (fell_off, fell_through) = self.scene.remove_fallen();
+        let n_frame = self.scene.render_table(Table::N)?;
+        let b_frame = self.scene.render_table(Table::B)?;
+        self.rng = rng;
+        self.episode = Some(Episode { category, steps: 0, terminated: false, n_frame, b_frame });
+        let info = ResetInfo {
+            seed,
+            category: Some(category),
+            pile_size: self.scene.on_table(Table::N).len(),
+            base_objects: self.scene.on_table(Table::B).len(),
+            settle_time_s: settle_time,
+            settled,
+            fell_off,
+            fell_through,
+        };
+        Ok((self.observe(), info))
+    }
+
+    /// Runs one Grasp–Observe–Release. An invalid action, or a call outside
+    /// an episode, returns an error and changes nothing.
+    pub fn step(&mut self, action: &GorAction) -> Result<StepOutcome> {
+        let Some(ep) = self.episode.as_ref() else {
+            return Err(EnvError::State("step called before reset".into()));
+        };
+        if ep.terminated {
+            return Err(EnvError::State("the episode has terminated (N-table empty); call reset".into()));
+        }
+        let rot = action.validate(&self.envelope, self.config.gripper.max_opening)?;
+        let t0 = self.scene.world.time;
+        let udo = self.episode.as_ref().map(|e| e.n_frame.clone()).expect("episode checked above");
+        let mut info = StepInfo::default();
+
+        let held = self.grasp(action, rot, &mut info);
+        let mut record = None;
+        if let Some(index) = held {
+            info.grasp_success = true;
+            info.reward_terms.grasp = 1.0;
+            info.grasped_category = Some(self.scene.objects[index].category);
+            let tcp = self.scene.gripper.tcp(&self.scene.world);
+            let obj = self.scene.world.pose(self.scene.objects[index].body).unwrap_or(tcp);
+            let rel = tcp.inverse() * obj;
+            let opening = self.scene.gripper.opening(&self.scene.world);
+            let supports = self.observe_views(index, rel, opening)?;
+            record = self.release(action, rot, index, rel, opening, &udo, supports, &mut info)?;
+        } else {
+            let max = self.config.gripper.max_opening;
+            self.scene.gripper.command_opening(&mut self.scene.world, max);
+            for _ in 0..(0.1 / self.config.physics.dt) as usize {
+                self.scene.world.step();
+            }
+        }
+        self.scene.park_gripper();
+        let n_handles: Vec<_> = self.scene.on_table(Table::N).iter().map(|&i| self.scene.objects[i].body).collect();
+        self.scene.world.settle(&n_handles, 0.01, 0.05, 1.0);
+        let (off, through) = self.scene.remove_fallen();
+        info.fell_off += off;
+        info.fell_through += through;
+        let n_frame = self.scene.render_table(Table::N)?;
+        let ep = self.episode.as_mut().expect("episode checked above");
+        ep.n_frame = n_frame;
+        ep.steps += 1;
+        info.step = ep.steps;
+        info.objects_left = self.scene.on_table(Table::N).len();
+        ep.terminated = info.objects_left == 0;
+        let terminated = ep.terminated;
+        let truncated = self.config.max_steps.is_some_and(|m| ep.steps >= m) && !terminated;
+        info.sim_time_s = (self.scene.world.time - t0) as f32;
+        let t = info.reward_terms;
+        Ok(StepOutcome { observation: self.observe(), reward: t.grasp * t.release * t.label, terminated, truncated, record, info })
+    }
+
+    /// Privileged ground truth of the current image of `table` — for
+    /// evaluation and dataset annotation only, never for a policy.
+    pub fn privileged_ground_truth(&self, table: Table) -> Result<GroundTruth> {
+        let ep = self.episode.as_ref().ok_or_else(|| EnvError::State("no episode: call reset first".into()))?;
+        let frame = match table {
+            Table::N => &ep.n_frame,
+            Table::B => &ep.b_frame,
+        };
+        Ok(GroundTruth::from_frame(&self.scene, table, frame, &self.scene.cameras[table as usize]))
+    }
+
+    /// The category of the current episode's pile (the robot's task).
+    pub fn category(&self) -> Option<Category> {
+        self.episode.as_ref().map(|e| e.category)
+    }
+
+    /// A composed view for humans: N-table | B-table side by side.
+    pub fn render_composite(&self) -> Option<RgbImage> {
+        let ep = self.episode.as_ref()?;
+        let (a, b) = (frame_rgb(&ep.n_frame), frame_rgb(&ep.b_frame));
+        let mut out = RgbImage::filled(a.width + b.width + 4, a.height.max(b.height), [255; 3]);
+        out.blit(&a, 0, 0);
+        out.blit(&b, a.width + 4, 0);
+        Some(out)
+    }
+
+    fn observe(&mut self) -> Observation {
+        let ep = self.episode.as_ref().expect("observe is called inside an episode");
+        let udo_depth = frame_depth(&ep.n_frame);
+        let cam = self.scene.cameras[0];
+        let half = self.envelope.xy_half;
+        let pts: Vec<Point3<f32>> = back_project(&udo_depth, &cam, CloudFrame::World)
+            .into_iter()
+            .filter(|p| (p.x - N_TABLE.x).abs() <= half && (p.y - N_TABLE.y).abs() <= half && p.z > N_TABLE.z - 0.01)
+            .collect();
+        let cloud = sample_fixed(&pts, self.config.cloud_points, &mut self.rng).into_iter().map(|p| p.coords.into()).collect();
+        Observation {
+            udo_rgb: frame_rgb(&ep.n_frame),
+            udo_depth,
+            cloud,
+            moa_rgb: frame_rgb(&ep.b_frame),
+            moa_depth: frame_depth(&ep.b_frame),
+            n_camera: cam,
+            b_camera: self.scene.cameras[1],
+        }
+    }
+
+    /// Approach, close, lift, hold. Returns the index of the object held after the lift.
+    fn grasp(&mut self, action: &GorAction, rot: UnitQuaternion<f32>, info: &mut StepInfo) -> Option<usize> {
+        let dt = self.config.physics.dt;
+        let scene = &mut self.scene;
+        let grasp = Isometry3::from_parts(Translation3::from(action.point().coords), rot);
+        let approach = rot * Vector3::z();
+        let pre = Translation3::from(-approach * 0.10) * grasp;
+        let g = &scene.gripper;
+        g.teleport(&mut scene.world, pre, action.width);
+        let lerp = |a: &Isometry3<f32>, b: &Isometry3<f32>, t: f32| a.lerp_slerp(b, t);
+        let lifted = Translation3::new(0.0, 0.0, 0.15) * grasp;
+        let phases: [(f32, Isometry3<f32>, Isometry3<f32>, Option<f32>); 4] =
+            [(0.35, pre, grasp, None), (0.3, grasp, grasp, Some(0.0)), (0.45, grasp, lifted, None), (0.15, lifted, lifted, None)];
+        for (duration, from, to, close) in phases {
+            if let Some(w) = close {
+                g.command_opening(&mut scene.world, w);
+            }
+            let n = (duration / dt).ceil() as usize;
+            for k in 1..=n {
+                let t = k as f32 / n as f32;
+                let s = t * t * (3.0 - 2.0 * t);
+                g.drive_to(&mut scene.world, lerp(&from, &to, s));
+                scene.world.step();
+            }
+        }
+        info.finger_gap = g.opening(&scene.world);
+        let body = g.held_body(&scene.world)?;
+        let index = scene.objects.iter().position(|o| o.body == body && o.table == Table::N)?;
+        let z = scene.world.pose(body)?.translation.z;
+        (z > N_TABLE.z + 0.08).then_some(index)
+    }
+
+    /// Renders the `k` support views of held object `index` at wrist rotations
+    /// spread over 45°–225°, each cropped to the hand region.
+    fn observe_views(&mut self, index: usize, rel: Isometry3<f32>, opening: f32) -> Result<Vec<RgbImage>> {
+        let k = self.config.support_views;
+        let size = 256;
+        let intr = Intrinsics::centered(size, size, layout::OBSERVE_FOCAL_256, 0.02, 2.0);
+        let cam = Camera::look_at(intr, layout::OBSERVE_CAMERA, layout::OBSERVE_TCP, Vector3::z());
+        let mut out = Vec::with_capacity(k);
+        for i in 0..k {
+            let deg = if k == 1 { 45.0 } else { 45.0 + 180.0 * i as f32 / (k - 1) as f32 };
+            let tcp = Isometry3::from_parts(Translation3::from(layout::OBSERVE_TCP.coords), top_down_rotation(deg.to_radians()));
+            let hand = tcp * Point3::new(0.0, 0.0, layout::HAND_REGION_OFFSET);
+            let crop = hand_crop(&cam, hand, layout::HAND_REGION_RADIUS)?;
+            let frame = self.scene.render_hand(&crop, tcp, opening, Some((index, tcp * rel)))?;
+            out.push(frame_rgb(&frame).resized(self.config.support_size, self.config.support_size));
+        }
+        Ok(out)
+    }
+
+    /// Carries the held object to the B-table, releases it, lets it settle,
+    /// takes the MOA image and derives the one-shot box.
+    #[allow(clippy::too_many_arguments)]
+    fn release(&mut self, action: &GorAction, rot: UnitQuaternion<f32>, index: usize, rel: Isometry3<f32>, opening: f32, udo: &Frame, supports: Vec<RgbImage>, info: &mut StepInfo) -> Result<Option<GorRecord>> {
+        let dt = self.config.physics.dt;
+        let ep = self.episode.as_ref().expect("release runs inside an episode");
+        let before = frame_depth(&ep.b_frame);
+        let category = ep.category;
+        let b_cam = self.scene.cameras[1];
+        let spot = match action.release_point() {
+            Some(p) => p,
+            None => free_spot(&before, &b_cam, Point2::new(B_TABLE.x, B_TABLE.y), self.envelope.release_half, B_TABLE.z, &mut self.rng),
+        };
+        // lowest point of the held object and of the fingertips with the TCP at (spot, 0)
+        let probe = Isometry3::from_parts(Translation3::new(spot.x, spot.y, 0.0), rot);
+        let hull = self.scene.hull_points_world(index);
+        let obj_now = self.scene.world.pose(self.scene.objects[index].body).unwrap_or_else(Isometry3::identity);
+        let to_local = obj_now.inverse();
+        let min_obj = hull.iter().map(|p| (probe * rel * (to_local * p)).z).fold(f32::MAX, f32::min);
+        let gp = &self.config.gripper;
+        let min_tip = (probe * Point3::new(0.0, 0.0, gp.tip_beyond_tcp)).z;
+        let lift = (B_TABLE.z + 0.012 - min_obj).max(B_TABLE.z + 0.008 - min_tip);
+        let tcp = Translation3::new(0.0, 0.0, lift) * probe;
+        let scene = &mut self.scene;
+        scene.gripper.teleport(&mut scene.world, tcp, opening);
+        scene.gripper.command_opening(&mut scene.world, 0.0);
+        let body = scene.objects[index].body;
+        if let Some(b) = scene.world.bodies.get_mut(body) {
+            b.set_position(tcp * rel, true);
+            b.set_linvel(Vector3::zeros(), true);
+            b.set_angvel(Vector3::zeros(), true);
+        }
+        scene.objects[index].table = Table::B;
+        let max = gp.max_opening;
+        scene.gripper.command_opening(&mut scene.world, max);
+        let up = Translation3::new(0.0, 0.0, 0.12) * tcp;
+        for (duration, from, to) in [(0.15, tcp, tcp), (0.15, tcp, up)] {
+            let n = (duration / dt).ceil() as usize;
+            for k in 1..=n {
+                scene.gripper.drive_to(&mut scene.world, from.lerp_slerp(&to, k as f32 / n as f32));
+                scene.world.step();
+            }
+        }
+        scene.park_gripper();
+        let b_handles: Vec<_> = scene.on_table(Table::B).iter().map(|&i| scene.objects[i].body).collect();
+        scene.world.settle(&b_handles, 0.01, 0.2, 1.5);
+        let released_id = scene.objects[index].instance_id;
+        let on_table = scene.world.pose(body).is_some_and(|p| {
+            let c = table_centre(Table::B);
+            (p.translation.x - c.x).abs() < layout::TABLE_HALF.x && (p.translation.y - c.y).abs() < layout::TABLE_HALF.y && p.translation.z > c.z
+        });
+        info.reward_terms.release = on_table as u8 as f32;
+        let moa = scene.render_table(Table::B)?;
+        let moa_depth = frame_depth(&moa);
+        let release_point = Point3::new(spot.x, spot.y, B_TABLE.z);
+        let label = one_shot_box(&before, &moa_depth, &b_cam, release_point);
+        let truth = GroundTruth::from_frame(scene, Table::B, &moa, &b_cam);
+        if let (Some(b), Some(t)) = (label, truth.instance(released_id).and_then(|t| t.tight_box)) {
+            info.one_shot_iou = Some(b.iou(&t));
+        }
+        let next_b = if self.config.clear_released {
+            if let Some(i) = scene.objects.iter().position(|o| o.instance_id == released_id) {
+                scene.remove(i);
+            }
+            scene.render_table(Table::B)?
+        } else {
+            moa.clone()
+        };
+        self.episode.as_mut().expect("release runs inside an episode").b_frame = next_b;
+        let Some(one_shot_box) = label.filter(|_| on_table) else {
+            return Ok(None);
+        };
+        info.reward_terms.label = 1.0;
+        Ok(Some(GorRecord {
+            category,
+            udo_rgb: frame_rgb(udo),
+            udo_depth: frame_depth(udo),
+            supports,
+            moa_rgb: frame_rgb(&moa),
+            moa_depth,
+            one_shot_box,
+            release_point: release_point.coords.into(),
+        }))
+    }
+}
+
+/// A camera whose image is the square crop of `cam`'s image around the
+/// projection of the sphere (`centre`, `radius`): what the robot knows of where
+/// its hand is, with no mask involved.
+fn hand_crop(cam: &Camera, centre: Point3<f32>, radius: f32) -> Result<Camera> {
+    let (uv, z) = cam.project(&centre).ok_or_else(|| EnvError::Render("hand is behind the observe camera".into()))?;
+    let k = cam.intrinsics;
+    let side = (2.0 * radius * k.fx / z).ceil().max(8.0);
+    let (x0, y0) = ((uv.x - side / 2.0).floor(), (uv.y - side / 2.0).floor());
+    let intrinsics = Intrinsics { width: side as u32, height: side as u32, cx: k.cx - x0, cy: k.cy - y0, ..k };
+    Ok(Camera { intrinsics, world_from_camera: cam.world_from_camera })
+}
+
+pub(crate) fn frame_rgb(f: &Frame) -> RgbImage {
+    RgbImage { width: f.width, height: f.height, data: f.rgb.clone() }
+}
+
+pub(crate) fn frame_depth(f: &Frame) -> DepthImage {
+    DepthImage { width: f.width, height: f.height, data: f.depth.clone() }
+}

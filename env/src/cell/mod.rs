@@ -1,0 +1,23 @@
+//! The GOR cell: configuration, actions, the scene, and `reset`/`step`.
+mod action;
+#[allow(clippy::module_inception)]
+mod cell;
+mod cloud;
+mod config;
+mod labels;
+pub mod layout;
+mod outcome;
+mod props;
+mod scene;
+mod truth;
+
+pub use action::{top_down_rotation, GorAction};
+pub use cell::{Cell, ResetOptions};
+pub use cloud::{back_project, sample_fixed, CloudFrame};
+pub use config::{CellConfig, Randomization};
+pub use labels::{free_spot, one_shot_box};
+pub use layout::{ReachEnvelope, Table};
+pub use outcome::{GorRecord, Observation, ResetInfo, RewardTerms, StepInfo, StepOutcome};
+pub use scene::{Scene, SceneObject, FIXTURE_ID};
+pub use truth::{GroundTruth, InstanceTruth, HEAVY_OCCLUSION};
+pub use props::cuboid_mesh;
