@@ -1,4 +1,30 @@
 //! Object categories and their procedural models.
+//!
+//! Twelve categories ([`Category`]): the four *novel* ones the agent learns by
+//! Grasp–Observe–Release — cube, can, box, bottle — shaped and proportioned
+//! after their YCB models (a painted wooden toy block, the tomato soup can, the
+//! gelatin / pudding boxes, the mustard bottle), scaled so that each fits the
+//! 8.5 cm gripper across at least one axis and 16–22 of one category make one
+//! dense pile on a ~20 × 20 cm area; and eight *base* categories (sphere, torus,
+//! cone, pyramid, capsule, mug, bowl, hex prism) for pretraining, each with a
+//! palette of its own. See `novel.rs` and `base.rs` for every dimension.
+//!
+//! [`build_model`] gives a category's [`ObjectModel`]: palette variants of one
+//! closed, CCW-outward mesh (≤ 1,500 triangles, metres, origin at the AABB
+//! centre), convex collision parts and a density. [`sample_style`] draws one
+//! instance's scale, variant and tint; [`load_obj`] reads a user's OBJ file.
+mod base;
+mod category;
 mod mesh;
+mod model;
+mod novel;
+mod obj;
+mod shapes;
+mod style;
 
+pub use category::Category;
 pub use mesh::{Mesh, Vertex};
+pub use model::{build_model, ObjectModel};
+pub use obj::load_obj;
+pub use shapes::{CHECKER, PLAIN, SPECKLE, WOOD};
+pub use style::{sample_style, InstanceStyle};

@@ -1,0 +1,165 @@
+//! The twelve object categories of the cell.
+//!
+//! Four *novel* categories (cube, can, box, bottle — the paper's order) are the
+//! objects the agent must learn by Grasp–Observe–Release; the eight *base*
+//! categories are the ones a detector is pretrained on.
+
+use crate::error::{EnvError, Result};
+
+/// An object category. Serialised as its snake-case [`Category::name`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Category {
+    Cube,
+    Can,
+    Box,
+    Bottle,
+    Sphere,
+    Torus,
+    Cone,
+    Pyramid,
+    Capsule,
+    Mug,
+    Bowl,
+    HexPrism,
+}
+
+impl Category {
+    /// The novel categories, in the paper's order.
+    pub const NOVEL: [Category; 4] = [Category::Cube, Category::Can, Category::Box, Category::Bottle];
+
+    /// The base (pretraining) categories.
+    pub const BASE: [Category; 8] = [
+        Category::Sphere,
+        Category::Torus,
+        Category::Cone,
+        Category::Pyramid,
+        Category::Capsule,
+        Category::Mug,
+        Category::Bowl,
+        Category::HexPrism,
+    ];
+
+    /// All categories: [`Category::NOVEL`] then [`Category::BASE`].
+    pub const ALL: [Category; 12] = [
+        Category::Cube,
+        Category::Can,
+        Category::Box,
+        Category::Bottle,
+        Category::Sphere,
+        Category::Torus,
+        Category::Cone,
+        Category::Pyramid,
+        Category::Capsule,
+        Category::Mug,
+        Category::Bowl,
+        Category::HexPrism,
+    ];
+
+    /// The snake-case name (`"cube"`, `"hex_prism"`), as in configs and datasets.
+    pub fn name(self) -> &'static str {
+        match self {
+            Category::Cube => "cube",
+            Category::Can => "can",
+            Category::Box => "box",
+            Category::Bottle => "bottle",
+            Category::Sphere => "sphere",
+            Category::Torus => "torus",
+            Category::Cone => "cone",
+            Category::Pyramid => "pyramid",
+            Category::Capsule => "capsule",
+            Category::Mug => "mug",
+            Category::Bowl => "bowl",
+            Category::HexPrism => "hex_prism",
+        }
+    }
+
+    /// Parses a [`Category::name`] (surrounding whitespace and case are ignored).
+    /// An unknown name gives [`EnvError::UnknownCategory`] listing the known names.
+    pub fn from_name(name: &str) -> Result<Category> {
+        let wanted = name.trim().to_ascii_lowercase();
+        Category::ALL.into_iter().find(|c| c.name() == wanted).ok_or_else(|| EnvError::UnknownCategory {
+            name: name.to_string(),
+            known: Category::ALL.map(Category::name).join(", "),
+        })
+    }
+
+    /// Whether this is one of the four novel categories.
+    pub fn is_novel(self) -> bool {
+        Category::NOVEL.contains(&self)
+    }
+
+    /// The COCO category id: the 1-based position in [`Category::ALL`] (stable).
+    pub fn coco_id(self) -> u32 {
+        Category::ALL.iter().position(|&c| c == self).map(|i| i as u32 + 1).unwrap_or(0)
+    }
+
+    /// How many objects of this category a dense N-table pile holds, inclusive
+    /// `(min, max)`. Small novel objects make bigger piles.
+    pub fn dense_pile_range(self) -> (usize, usize) {
+        match self {
+            Category::Cube => (20, 22),
+            Category::Can => (18, 20),
+            Category::Box | Category::Bottle => (16, 18),
+            _ => (12, 16),
+        }
+    }
+}
+
+impl std::fmt::Display for Category {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for c in Category::ALL {
+            assert_eq!(Category::from_name(c.name()).unwrap(), c);
+            assert_eq!(c.to_string(), c.name());
+            let json = serde_json::to_string(&c).unwrap();
+            assert_eq!(json, format!("\"{}\"", c.name()));
+            assert_eq!(serde_json::from_str::<Category>(&json).unwrap(), c);
+        }
+        assert_eq!(Category::from_name(" Hex_Prism ").unwrap(), Category::HexPrism);
+    }
+
+    #[test]
+    fn unknown_name_lists_known() {
+        let err = Category::from_name("teapot").unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(err, EnvError::UnknownCategory { .. }));
+        assert!(msg.contains("teapot"), "{msg}");
+        for c in Category::ALL {
+            assert!(msg.contains(c.name()), "{msg}");
+        }
+    }
+
+    #[test]
+    fn coco_ids_unique_and_lists_consistent() {
+        let mut ids: Vec<u32> = Category::ALL.iter().map(|c| c.coco_id()).collect();
+        ids.sort();
+        assert_eq!(ids, (1..=12).collect::<Vec<_>>());
+        assert_eq!(Category::Cube.coco_id(), 1);
+        assert_eq!(Category::HexPrism.coco_id(), 12);
+        assert_eq!(&Category::ALL[..4], &Category::NOVEL[..]);
+        assert_eq!(&Category::ALL[4..], &Category::BASE[..]);
+        assert!(Category::NOVEL.iter().all(|c| c.is_novel()));
+        assert!(Category::BASE.iter().all(|c| !c.is_novel()));
+    }
+
+    #[test]
+    fn pile_ranges() {
+        assert_eq!(Category::Cube.dense_pile_range(), (20, 22));
+        assert_eq!(Category::Can.dense_pile_range(), (18, 20));
+        assert_eq!(Category::Box.dense_pile_range(), (16, 18));
+        assert_eq!(Category::Bottle.dense_pile_range(), (16, 18));
+        for c in Category::BASE {
+            assert_eq!(c.dense_pile_range(), (12, 16));
+        }
+    }
+}
