@@ -251,4 +251,24 @@ pub(crate) mod tests {
             assert!(err < 0.003, "{c}: parts AABB {lo}..{hi} vs mesh {mlo}..{mhi}");
         }
     }
+
+    #[test]
+    fn collision_hulls_match_mesh_volume() {
+        for c in Category::ALL {
+            let m = build_model(c);
+            let hull_volume: f32 = m
+                .collision_parts
+                .iter()
+                .map(|p| {
+                    let h = parry3d::shape::ConvexPolyhedron::from_convex_hull(p).expect("part has a convex hull");
+                    parry3d::shape::Shape::mass_properties(&h, 1.0).mass()
+                })
+                .sum();
+            let mesh_volume = signed_volume(&m.variants[0]);
+            let ratio = hull_volume / mesh_volume;
+            // Hulls of wall sectors fill their chords (bowl, mug); never much less.
+            let max = if matches!(c, Category::Bowl | Category::Mug) { 1.8 } else { 1.1 };
+            assert!(ratio > 0.95 && ratio < max, "{c}: hulls {hull_volume} m3 vs mesh {mesh_volume} m3");
+        }
+    }
 }
