@@ -237,7 +237,7 @@ pub(crate) mod tests {
                 assert!(part.len() >= 4, "{c} part {i}");
                 let p0 = part[0];
                 let far = part.iter().max_by(|a, b| (*a - p0).norm().total_cmp(&(*b - p0).norm())).unwrap();
-                let (u, _) = (far - p0, 0);
+                let u = far - p0;
                 let n = part.iter().map(|q| u.cross(&(q - p0))).max_by(|a, b| a.norm().total_cmp(&b.norm())).unwrap();
                 let depth = part.iter().map(|q| n.normalize().dot(&(q - p0)).abs()).fold(0.0f32, f32::max);
                 assert!(depth > 1e-3, "{c} part {i} is flat");

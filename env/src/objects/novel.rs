@@ -3,7 +3,7 @@
 //!
 //! - cube: a YCB painted wooden toy block, 2.9 cm side, chamfered edges;
 //!   red, green, blue and yellow variants with wood grain.
-//! - can: the YCB tomato soup can's proportions (r 3.4, h 10.2) scaled to r 2.4,
+//! - can: the YCB tomato soup can (6.6 cm across, 10.1 cm tall) scaled to r 2.4,
 //!   h 6.6; two-tone label, grey metallic rims, a recessed lid.
 //! - box: the YCB gelatin / pudding box, 3 × 6 × 8 cm, with a label stripe on
 //!   the front and differently coloured end flaps so orientation is visible.

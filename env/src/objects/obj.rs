@@ -51,7 +51,10 @@ fn resolve(word: &str, count: usize, what: &str, lineno: usize) -> std::result::
     Ok(idx as usize)
 }
 
-fn parse_obj(text: &str, scale: f32) -> std::result::Result<(Mesh, Vec<Vec<Point3<f32>>>), String> {
+/// A parsed mesh and its collision parts.
+type Parsed = (Mesh, Vec<Vec<Point3<f32>>>);
+
+fn parse_obj(text: &str, scale: f32) -> std::result::Result<Parsed, String> {
     let mut positions: Vec<Vector3<f32>> = Vec::new();
     let mut normals: Vec<Vector3<f32>> = Vec::new();
     let mut mesh = Mesh::default();
