@@ -6,7 +6,7 @@ use crate::error::{EnvError, Result};
 
 /// One rendered image with its per-pixel depth and instance ids, all row-major
 /// with `width * height` pixels, row 0 at the top of the image.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Frame {
     pub width: u32,
     pub height: u32,

@@ -29,6 +29,7 @@
 mod camera;
 mod frame;
 mod renderer;
+mod setup;
 #[cfg(test)]
 mod tests;
 

@@ -1,5 +1,5 @@
-// The one render pipeline of odip-env: RGB (lit, sRGB target), linear camera
-// depth (bits of an f32 in an R32Uint target) and instance ids, in one pass.
+// The one render pipeline of odip-env: RGB (lit, sRGB target), and the camera
+// z (bits of an f32) with the instance id in one Rg32Uint target, in one pass.
 //
 // Conventions: world positions in metres; `clip_from_world` maps OpenCV camera
 // coordinates (x right, y down, z forward) to wgpu clip space with reverse z
@@ -34,14 +34,14 @@ struct VertexIn {
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
-    @location(0) world_pos: vec3<f32>,
+    // Few varyings: triangle setup in a software rasteriser scales with them.
+    @location(0) to_eye: vec3<f32>,
     @location(1) world_normal: vec3<f32>,
     @location(2) local_pos: vec3<f32>,
-    @location(3) local_normal: vec3<f32>,
-    @location(4) albedo: vec3<f32>,
-    @location(5) cam_z: f32,
-    @location(6) @interpolate(flat) pattern: u32,
-    @location(7) @interpolate(flat) id: u32,
+    @location(3) albedo: vec3<f32>,
+    // pattern | (dominant local normal axis << 8), from the provoking vertex.
+    @location(4) @interpolate(flat) pattern: u32,
+    @location(5) @interpolate(flat) id: u32,
 };
 
 @vertex
@@ -51,21 +51,21 @@ fn vs_main(v: VertexIn) -> VertexOut {
     let world = model * vec4<f32>(v.position, 1.0);
     var o: VertexOut;
     o.clip = g.clip_from_world * world;
-    o.world_pos = world.xyz;
+    o.to_eye = g.eye.xyz - world.xyz;
     o.world_normal = normal_m * v.normal;
     o.local_pos = v.position;
-    o.local_normal = v.normal;
     o.albedo = v.color * v.tint;
-    o.cam_z = o.clip.w;
-    o.pattern = v.pattern;
+    let a = abs(v.normal);
+    let axis = select(select(2u, 1u, a.y >= a.z), 0u, a.x >= a.y && a.x >= a.z);
+    o.pattern = v.pattern | (axis << 8u);
     o.id = v.id;
     return o;
 }
 
 struct FragmentOut {
     @location(0) color: vec4<f32>,
-    @location(1) depth: u32,
-    @location(2) id: u32,
+    // (bits of the camera-frame z, instance id)
+    @location(1) depth_id: vec2<u32>,
 };
 
 // PCG-style integer hash of a lattice cell, in [0, 1).
@@ -93,16 +93,16 @@ fn value_noise(p: vec3<f32>) -> f32 {
 }
 
 // Brightness factor of the procedural pattern at a local position.
-fn pattern_factor(pattern: u32, p: vec3<f32>, n: vec3<f32>) -> f32 {
-    switch pattern {
+fn pattern_factor(code: u32, p: vec3<f32>) -> f32 {
+    switch code & 255u {
         case 1u: {
             // Checker of 2 cm squares on the plane across the dominant normal axis
             // (a face that lies on a cell boundary would otherwise flicker).
-            let a = abs(n);
+            let axis = code >> 8u;
             var q: vec2<f32>;
-            if a.x >= a.y && a.x >= a.z {
+            if axis == 0u {
                 q = p.yz;
-            } else if a.y >= a.z {
+            } else if axis == 1u {
                 q = p.xz;
             } else {
                 q = p.xy;
@@ -127,10 +127,10 @@ fn pattern_factor(pattern: u32, p: vec3<f32>, n: vec3<f32>) -> f32 {
 
 @fragment
 fn fs_main(i: VertexOut) -> FragmentOut {
-    let albedo = i.albedo * pattern_factor(i.pattern, i.local_pos, i.local_normal);
+    let albedo = i.albedo * pattern_factor(i.pattern, i.local_pos);
     let n = normalize(i.world_normal);
     let l = g.light_dir.xyz;
-    let v = normalize(g.eye.xyz - i.world_pos);
+    let v = normalize(i.to_eye);
     let diffuse = max(dot(n, l), 0.0);
     let h = normalize(l + v);
     let spec = select(0.0, 0.12 * pow(max(dot(n, h), 0.0), 48.0), diffuse > 0.0);
@@ -138,7 +138,7 @@ fn fs_main(i: VertexOut) -> FragmentOut {
     var o: FragmentOut;
     // The colour target is Rgba8UnormSrgb: the hardware encodes linear -> sRGB.
     o.color = vec4<f32>(clamp(lit, vec3<f32>(0.0), vec3<f32>(1.0)), 1.0);
-    o.depth = bitcast<u32>(i.cam_z);
-    o.id = i.id;
+    // clip.w is the camera z; the fragment position carries 1 / w.
+    o.depth_id = vec2<u32>(bitcast<u32>(1.0 / i.clip.w), i.id);
     return o;
 }

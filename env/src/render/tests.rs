@@ -243,3 +243,19 @@ fn scene_saves_as_png() {
         assert_eq!(f.ids[f.index(160, 0)], 0);
     });
 }
+
+#[test]
+fn render_into_reuses_frames_and_mirrored_scale_is_drawn() {
+    let cam = test_camera();
+    with_renderer(|r, m| {
+        let s = Vector3::new(0.1, -0.2, 0.15); // mirrors: front faces swap winding
+        let scene = [inst(m[0], cube_pose(), s, 3)];
+        let fresh = r.render(&cam, &Lighting::default(), &scene).unwrap();
+        let plain = r.render(&cam, &Lighting::default(), &[inst(m[0], cube_pose(), s.abs(), 3)]).unwrap();
+        // A box mirrored about a symmetry plane covers the same pixels at the same depth.
+        assert_eq!(fresh.ids, plain.ids);
+        let mut reused = r.render(&Camera { intrinsics: cam.intrinsics.resized(32, 24), ..cam }, &Lighting::default(), &[]).unwrap();
+        r.render_into(&cam, &Lighting::default(), &scene, &mut reused).unwrap();
+        assert_eq!(reused, fresh);
+    });
+}
