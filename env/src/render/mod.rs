@@ -10,7 +10,7 @@
 //! [`Frame`] with RGB, depth and instance ids from a single render pass.
 //!
 //! Conventions:
-//! - Cameras follow OpenCV (see [`camera`](Camera)): x right, y down, z forward;
+//! - Cameras follow OpenCV (see [`Camera`]): x right, y down, z forward;
 //!   a world point projecting by [`Camera::project`] to continuous pixel
 //!   `(u, v)` lands in pixel `(floor(u), floor(v))`, i.e. pixel centres are at
 //!   `+0.5`. Row 0 of every image is the top row.

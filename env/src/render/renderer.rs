@@ -296,17 +296,22 @@ impl Renderer {
             let _ = tx.send(r);
         });
         let polled = device.poll(wgpu::PollType::wait_indefinitely());
-        scope.pop("rendering a frame")?;
-        polled.map_err(|e| render_err("waiting for the frame", e))?;
-        rx.recv()
-            .map_err(|e| render_err("readback callback", e))?
-            .map_err(|e| render_err("mapping the readback buffer", e))?;
-        {
-            let data = t.readback.get_mapped_range(..).map_err(|e| render_err("reading the readback buffer", e))?;
-            unpack(&data, w, h, t.row_bytes, frame);
+        let read = scope
+            .pop("rendering a frame")
+            .and_then(|()| polled.map(drop).map_err(|e| render_err("waiting for the frame", e)))
+            .and_then(|()| rx.recv().map_err(|e| render_err("readback callback", e)))
+            .and_then(|mapped| mapped.map_err(|e| render_err("mapping the readback buffer", e)))
+            .and_then(|()| {
+                let data = t.readback.get_mapped_range(..).map_err(|e| render_err("reading the readback buffer", e))?;
+                unpack(&data, w, h, t.row_bytes, frame);
+                Ok(())
+            });
+        match read {
+            Ok(()) => t.readback.unmap(),
+            // The targets may be left mapped or invalid: rebuild them next frame.
+            Err(_) => drop(self.targets.remove(&(w, h))),
         }
-        t.readback.unmap();
-        Ok(())
+        read
     }
 }
 
