@@ -1,1 +1,30 @@
-fn main() {}
+//! `odip`: the command-line front of the ODIP cell.
+use clap::{Parser, Subcommand};
+
+mod cli;
+
+#[derive(Parser)]
+#[command(name = "odip", version, about = "ODIP: a robot cell that teaches a detector new objects by Grasp-Observe-Release")]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one episode with the top-down policy and write a contact sheet PNG.
+    Demo(cli::demo::DemoArgs),
+    /// Generate a COCO dataset (annotations.json + images/).
+    Dataset(cli::dataset::DatasetArgs),
+    /// Measure physics, rendering and GOR throughput.
+    Bench(cli::bench::BenchArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    match args.command {
+        Command::Demo(a) => cli::demo::run(a),
+        Command::Dataset(a) => cli::dataset::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+    }
+}

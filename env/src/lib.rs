@@ -13,9 +13,13 @@
 //! - [`cell`]: [`Cell`] with `reset`/`step` over [`GorAction`]s.
 //! - [`dataset`]: COCO dataset generators for evaluation and pretraining.
 
+pub mod cell;
 pub mod error;
+pub mod image;
 pub mod objects;
 pub mod physics;
 pub mod render;
 
+pub use cell::{Cell, CellConfig, GorAction, GorRecord, Observation, ResetOptions, StepOutcome, Table};
 pub use error::{EnvError, Result};
+pub use objects::Category;

@@ -8,7 +8,7 @@ use super::cloud::{back_project, sample_fixed, CloudFrame};
 use super::config::CellConfig;
 use super::layout::{self, ReachEnvelope, Table, B_TABLE, N_TABLE};
 use super::labels::{free_spot, one_shot_box};
-use super::outcome::{GorRecord, Observation, ResetInfo, RewardTerms, StepInfo, StepOutcome};
+use super::outcome::{GorRecord, Observation, ResetInfo, StepInfo, StepOutcome};
 use super::scene::{Scene, table_centre};
 use super::truth::GroundTruth;
 use super::action::{top_down_rotation, GorAction};
@@ -32,6 +32,8 @@ struct Episode {
     terminated: bool,
     n_frame: Frame,
     b_frame: Frame,
+    /// Ground truth of the last MOA image (evaluation only).
+    moa_truth: Option<GroundTruth>,
 }
 
 /// The simulated robot cell.
@@ -109,7 +111,7 @@ impl Cell {
         let n_frame = self.scene.render_table(Table::N)?;
         let b_frame = self.scene.render_table(Table::B)?;
         self.rng = rng;
-        self.episode = Some(Episode { category, steps: 0, terminated: false, n_frame, b_frame });
+        self.episode = Some(Episode { category, steps: 0, terminated: false, n_frame, b_frame, moa_truth: None });
         let info = ResetInfo {
             seed,
             category: Some(category),
@@ -185,6 +187,13 @@ impl Cell {
             Table::B => &ep.b_frame,
         };
         Ok(GroundTruth::from_frame(&self.scene, table, frame, &self.scene.cameras[table as usize]))
+    }
+
+    /// Privileged ground truth of the MOA image of the last completed release
+    /// (the released object included, even when `clear_released` has since
+    /// removed it) — for evaluation only.
+    pub fn privileged_moa_truth(&self) -> Option<&GroundTruth> {
+        self.episode.as_ref()?.moa_truth.as_ref()
     }
 
     /// The category of the current episode's pile (the robot's task).
@@ -299,7 +308,6 @@ impl Cell {
         let tcp = Translation3::new(0.0, 0.0, lift) * probe;
         let scene = &mut self.scene;
         scene.gripper.teleport(&mut scene.world, tcp, opening);
-        scene.gripper.command_opening(&mut scene.world, 0.0);
         let body = scene.objects[index].body;
         if let Some(b) = scene.world.bodies.get_mut(body) {
             b.set_position(tcp * rel, true);
@@ -342,7 +350,9 @@ impl Cell {
         } else {
             moa.clone()
         };
-        self.episode.as_mut().expect("release runs inside an episode").b_frame = next_b;
+        let ep = self.episode.as_mut().expect("release runs inside an episode");
+        ep.b_frame = next_b;
+        ep.moa_truth = Some(truth);
         let Some(one_shot_box) = label.filter(|_| on_table) else {
             return Ok(None);
         };

@@ -20,10 +20,15 @@ pub const N_TABLE: Point3<f32> = Point3::new(0.0, 0.0, 0.0);
 pub const B_TABLE: Point3<f32> = Point3::new(0.7, 0.0, 0.0);
 /// Half extents of each table slab (its top is at z = 0).
 pub const TABLE_HALF: Vector3<f32> = Vector3::new(0.3, 0.3, 0.05);
+/// Inner half side of the tray on the N-table (its walls keep a pile in view and in reach).
+pub const TRAY_HALF: f32 = 0.17;
+/// Tray wall height and half thickness.
+pub const TRAY_WALL_HEIGHT: f32 = 0.035;
+pub const TRAY_WALL_HALF_THICKNESS: f32 = 0.006;
 /// Height of the table cameras above the table top (looking straight down).
 pub const CAMERA_HEIGHT: f32 = 0.45;
 /// Side of the square region piles are dropped over, centred on the N-table.
-pub const PILE_REGION: f32 = 0.16;
+pub const PILE_REGION: f32 = 0.18;
 /// Half side of the square region of the B-table that objects are scattered and released over.
 pub const B_REGION_HALF: f32 = 0.13;
 /// Where the TCP is held for the observe views.
@@ -34,8 +39,8 @@ pub const OBSERVE_CAMERA: Point3<f32> = Point3::new(0.35, -0.25, 0.39);
 pub const OBSERVE_FOCAL_256: f32 = 229.45;
 /// Radius of the hand region the support crops are cut to, around the point
 /// `HAND_REGION_OFFSET` beyond the TCP along the approach axis.
-pub const HAND_REGION_RADIUS: f32 = 0.07;
-pub const HAND_REGION_OFFSET: f32 = 0.01;
+pub const HAND_REGION_RADIUS: f32 = 0.075;
+pub const HAND_REGION_OFFSET: f32 = 0.025;
 /// Where the gripper waits when it is not grasping (out of every camera's view).
 pub const HOME_TCP: Point3<f32> = Point3::new(0.35, 0.6, 0.6);
 
@@ -57,6 +62,6 @@ pub struct ReachEnvelope {
 
 impl Default for ReachEnvelope {
     fn default() -> Self {
-        ReachEnvelope { xy_half: 0.2, z_min: 0.0, z_max: 0.3, max_tilt_deg: 80.0, release_half: B_REGION_HALF }
+        ReachEnvelope { xy_half: TRAY_HALF, z_min: 0.0, z_max: 0.3, max_tilt_deg: 80.0, release_half: B_REGION_HALF }
     }
 }

@@ -9,6 +9,7 @@ pub mod layout;
 mod outcome;
 mod props;
 mod scene;
+pub mod spaces;
 mod truth;
 
 pub use action::{top_down_rotation, GorAction};

@@ -55,6 +55,8 @@ pub struct Scene {
     models: Vec<ObjectModel>,
     meshes: Vec<Vec<MeshId>>,
     table_meshes: Vec<MeshId>,
+    /// Tray walls along x and along y.
+    tray_meshes: [MeshId; 2],
     palm_mesh: MeshId,
     finger_mesh: MeshId,
     backdrop_mesh: MeshId,
@@ -80,6 +82,8 @@ impl Scene {
         let table_meshes = (0..4u32)
             .map(|p| renderer.add_mesh(&cuboid_mesh(TABLE_HALF.into(), [1.0; 3], p)))
             .collect::<Result<Vec<_>>>()?;
+        let [(_, hx), _, (_, hy), _] = tray_walls();
+        let tray_meshes = [renderer.add_mesh(&cuboid_mesh(hx.into(), [1.0; 3], 0))?, renderer.add_mesh(&cuboid_mesh(hy.into(), [1.0; 3], 0))?];
         let ph = gripper.palm_half;
         let palm_mesh = renderer.add_mesh(&cuboid_mesh(ph, [0.12, 0.12, 0.13], 0))?;
         let finger_mesh = renderer.add_mesh(&cuboid_mesh(gripper.finger_half().into(), [0.35, 0.36, 0.38], 0))?;
@@ -98,6 +102,7 @@ impl Scene {
             models,
             meshes,
             table_meshes,
+            tray_meshes,
             palm_mesh,
             finger_mesh,
             backdrop_mesh,
@@ -118,6 +123,9 @@ impl Scene {
         self.world = PhysicsWorld::new(self.physics.clone());
         for c in [N_TABLE, B_TABLE] {
             self.world.add_fixed_box(Point3::new(c.x, c.y, c.z - TABLE_HALF.z), TABLE_HALF);
+        }
+        for (pose, half) in tray_walls() {
+            self.world.add_fixed_box(Point3::from(pose.translation.vector), half);
         }
         self.gripper = Gripper::spawn(&mut self.world, self.gripper_params.clone(), home_pose());
         self.objects.clear();
@@ -161,17 +169,17 @@ impl Scene {
         self.model(o.category).half_extents.component_mul(&o.style.scale).norm()
     }
 
-    /// Drops `categories` over a square of side `region` centred on `table` from
-    /// a jittered lattice (lowest layer `z0` above the top, layers one object
-    /// diameter apart, random orientations) and lets the pile settle.
-    /// Returns the simulated settling time and whether every object came to rest.
+    /// Drops `categories` over a square of side `region` centred on `table`:
+    /// objects start on a jittered lattice (one bounding-sphere diameter
+    /// apart, lowest layer `z0` above the top, random orientations), fall and
+    /// settle. Returns the simulated settling time and whether all came to rest.
     pub fn drop_pile(&mut self, categories: &[Category], table: Table, region: f32, z0: f32, rng: &mut ChaCha8Rng) -> (f32, bool) {
         let centre = table_centre(table);
         let spacing = categories
             .iter()
-            .map(|&c| self.model(c).half_extents.norm() * 2.0 * 1.15)
+            .map(|&c| self.model(c).half_extents.norm() * 2.0 * 1.12)
             .fold(0.03f32, f32::max);
-        let per_side = ((region / spacing).floor() as usize).max(1);
+        let per_side = ((region / spacing).round() as usize).max(2);
         let per_layer = per_side * per_side;
         let mut handles = Vec::new();
         for (k, &c) in categories.iter().enumerate() {
@@ -179,10 +187,10 @@ impl Scene {
             let cell = k % per_layer;
             let (i, j) = (cell % per_side, cell / per_side);
             let off = (per_side as f32 - 1.0) / 2.0;
-            let jitter = spacing * 0.12;
+            let jitter = spacing * 0.05;
             let x = centre.x + (i as f32 - off) * spacing + rng.random_range(-jitter..jitter);
             let y = centre.y + (j as f32 - off) * spacing + rng.random_range(-jitter..jitter);
-            let z = z0 + layer as f32 * spacing + spacing / 2.0;
+            let z = centre.z + z0 + layer as f32 * spacing + spacing / 2.0;
             let rot = random_rotation(rng);
             if let Some(i) = self.spawn(c, Isometry3::from_parts(Translation3::new(x, y, z), rot), table, rng) {
                 handles.push(self.objects[i].body);
@@ -264,6 +272,12 @@ impl Scene {
             instance_id: TABLE_IDS[t],
             tint: look.color,
         }];
+        if table == Table::N {
+            for (k, (pose, _)) in tray_walls().into_iter().enumerate() {
+                let tint = look.color.map(|c| c * 0.7);
+                v.push(DrawInstance { mesh: self.tray_meshes[k / 2], pose, scale: Vector3::new(1.0, 1.0, 1.0), instance_id: TABLE_IDS[0], tint });
+            }
+        }
         for o in self.objects.iter().filter(|o| o.table == table) {
             if let Some(pose) = self.world.pose(o.body) {
                 v.push(self.object_instance(o, pose));
@@ -329,6 +343,20 @@ pub fn table_centre(table: Table) -> Point3<f32> {
         Table::N => N_TABLE,
         Table::B => B_TABLE,
     }
+}
+
+/// Poses and half extents of the four tray walls on the N-table (two along x, two along y).
+fn tray_walls() -> [(Isometry3<f32>, Vector3<f32>); 4] {
+    let (h, t, hz) = (layout::TRAY_HALF, layout::TRAY_WALL_HALF_THICKNESS, layout::TRAY_WALL_HEIGHT / 2.0);
+    let c = N_TABLE;
+    let along_x = Vector3::new(h + 2.0 * t, t, hz);
+    let along_y = Vector3::new(t, h + 2.0 * t, hz);
+    [
+        (Isometry3::translation(c.x, c.y - h - t, c.z + hz), along_x),
+        (Isometry3::translation(c.x, c.y + h + t, c.z + hz), along_x),
+        (Isometry3::translation(c.x - h - t, c.y, c.z + hz), along_y),
+        (Isometry3::translation(c.x + h + t, c.y, c.z + hz), along_y),
+    ]
 }
 
 fn home_pose() -> Isometry3<f32> {

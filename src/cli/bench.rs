@@ -1,0 +1,3 @@
+#[derive(clap::Args)]
+pub struct BenchArgs {}
+pub fn run(_a: BenchArgs) -> anyhow::Result<()> { anyhow::bail!("not yet") }

@@ -1,0 +1,4 @@
+pub mod bench;
+pub mod dataset;
+pub mod demo;
+pub mod sheet;
