@@ -178,6 +178,40 @@ impl Cell {
         Ok(StepOutcome { observation: self.observe(), reward: t.grasp * t.release * t.label, terminated, truncated, record, info })
     }
 
+    /// A top-down GOR action at `(x, y)` with the closing axis at `yaw`, its
+    /// height chosen from the robot's own N-table depth image: 1.5 cm below
+    /// the highest surface within 1.5 cm of `(x, y)`, at least 1.4 cm above
+    /// the table. For action modes that leave z to the cell.
+    pub fn top_down_action(&self, x: f32, y: f32, yaw: f32, width: f32) -> Result<GorAction> {
+        for (f, v) in [("action.x", x), ("action.y", y), ("action.yaw", yaw), ("action.width", width)] {
+            crate::error::ensure_finite(f, v)?;
+        }
+        let ep = self.episode.as_ref().ok_or_else(|| EnvError::State("no episode: call reset first".into()))?;
+        let cam = &self.scene.cameras[0];
+        let f = &ep.n_frame;
+        let mut top = N_TABLE.z;
+        if let Some((uv, _)) = cam.project(&Point3::new(x, y, N_TABLE.z)) {
+            let r = (0.015 * cam.intrinsics.fx / layout::CAMERA_HEIGHT).ceil() as i64;
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (u, v) = (uv.x as i64 + dx, uv.y as i64 + dy);
+                    if u < 0 || v < 0 || u >= f.width as i64 || v >= f.height as i64 {
+                        continue;
+                    }
+                    let z = f.depth[(v as u32 * f.width + u as u32) as usize];
+                    if z > 0.0 {
+                        let p = cam.unproject_world(u as f32, v as f32, z);
+                        if (p.x - x).hypot(p.y - y) <= 0.015 {
+                            top = top.max(p.z);
+                        }
+                    }
+                }
+            }
+        }
+        let z = (top - 0.015).max(N_TABLE.z + 0.014).min(N_TABLE.z + self.envelope.z_max);
+        Ok(GorAction::top_down(x, y, z, yaw, width))
+    }
+
     /// Privileged ground truth of the current image of `table` — for
     /// evaluation and dataset annotation only, never for a policy.
     pub fn privileged_ground_truth(&self, table: Table) -> Result<GroundTruth> {
