@@ -14,6 +14,7 @@
 //! - [`dataset`]: COCO dataset generators for evaluation and pretraining.
 
 pub mod cell;
+pub mod dataset;
 pub mod error;
 pub mod image;
 pub mod objects;

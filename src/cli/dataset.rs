@@ -1,3 +1,48 @@
+//! `odip dataset`: COCO datasets from the cell.
+
+use std::path::PathBuf;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use odip_env::dataset::{generate, DatasetKind};
+
 #[derive(clap::Args)]
-pub struct DatasetArgs {}
-pub fn run(_a: DatasetArgs) -> anyhow::Result<()> { anyhow::bail!("not yet") }
+pub struct DatasetArgs {
+    /// ycb2d | dense-ycb2d | finetune | base
+    pub kind: String,
+    /// Number of images.
+    #[arg(long, default_value_t = 100)]
+    pub n: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (gets annotations.json and images/).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Image side, pixels.
+    #[arg(long, default_value_t = 256)]
+    pub image_size: u32,
+    /// Worker threads (each its own scene); the files do not depend on it.
+    #[arg(long, default_value_t = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))]
+    pub threads: usize,
+}
+
+pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
+    let kind = DatasetKind::from_name(&a.kind)?;
+    let bar = ProgressBar::new(a.n as u64);
+    bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {per_sec} ETA {eta}")?.progress_chars("=> "));
+    bar.set_message(kind.name());
+    let t = std::time::Instant::now();
+    let ds = generate(kind, a.n, a.seed, a.image_size, a.threads, &a.out, &|done| bar.set_position(done as u64))?;
+    bar.finish();
+    let secs = t.elapsed().as_secs_f64();
+    println!(
+        "{}: {} images, {} annotations ({} marked heavily occluded) in {:.1} s ({:.1} images/s) -> {}",
+        kind.name(),
+        ds.images.len(),
+        ds.annotations.len(),
+        ds.annotations.iter().filter(|a| a.iscrowd == 1).count(),
+        secs,
+        ds.images.len() as f64 / secs,
+        a.out.join("annotations.json").display()
+    );
+    Ok(())
+}
