@@ -23,7 +23,7 @@ pub const TABLE_HALF: Vector3<f32> = Vector3::new(0.3, 0.3, 0.05);
 /// Inner half side of the tray on the N-table (its walls keep a pile in view and in reach).
 pub const TRAY_HALF: f32 = 0.17;
 /// Tray wall height and half thickness.
-pub const TRAY_WALL_HEIGHT: f32 = 0.035;
+pub const TRAY_WALL_HEIGHT: f32 = 0.06;
 pub const TRAY_WALL_HALF_THICKNESS: f32 = 0.006;
 /// Height of the table cameras above the table top (looking straight down).
 pub const CAMERA_HEIGHT: f32 = 0.45;

@@ -292,9 +292,14 @@ impl Scene {
 
     /// Renders `table` from its overhead camera: RGB, metric depth and instance ids.
     pub fn render_table(&mut self, table: Table) -> Result<Frame> {
-        let inst = self.table_instances(table);
         let cam = self.cameras[table as usize];
-        self.renderer.render(&cam, &self.lighting, &inst)
+        self.render_table_from(table, &cam)
+    }
+
+    /// Renders `table` and its objects from any `camera` (one pass: RGB, depth, ids).
+    pub fn render_table_from(&mut self, table: Table, camera: &Camera) -> Result<Frame> {
+        let inst = self.table_instances(table);
+        self.renderer.render(camera, &self.lighting, &inst)
     }
 
     /// Renders the gripper at `tcp` with finger gap `opening`, holding object

@@ -20,7 +20,7 @@ pub struct PhysicsParameters {
     /// Friction coefficient of objects, tables and fingers. `0.9` by default.
     pub friction: f32,
     /// Angular damping of objects, standing in for rolling and spinning
-    /// friction (rapier has none): without it cylinders roll forever. `2.0` by default.
+    /// friction (rapier has none): without it cylinders roll forever. `4.0` by default.
     pub angular_damping: f32,
     /// Linear damping of objects. `0.1` by default.
     pub linear_damping: f32,
@@ -35,7 +35,7 @@ pub struct PhysicsParameters {
 
 impl Default for PhysicsParameters {
     fn default() -> Self {
-        PhysicsParameters { dt: 1.0 / 240.0, solver_iterations: 4, friction: 0.9, angular_damping: 2.0, linear_damping: 0.1, contact_frequency: 300.0, allowed_penetration: 0.0002 }
+        PhysicsParameters { dt: 1.0 / 240.0, solver_iterations: 4, friction: 0.9, angular_damping: 4.0, linear_damping: 0.1, contact_frequency: 300.0, allowed_penetration: 0.0002 }
     }
 }
 
@@ -66,6 +66,9 @@ pub struct PhysicsWorld {
     pub time: f64,
     /// Steps taken since creation.
     pub steps: u64,
+    /// Bodies below this height have fallen off a table: [`PhysicsWorld::settle`]
+    /// no longer waits for them. `-0.1` by default.
+    pub floor_z: f32,
 }
 
 impl PhysicsWorld {
@@ -91,6 +94,7 @@ impl PhysicsWorld {
             ccd: CCDSolver::new(),
             time: 0.0,
             steps: 0,
+            floor_z: -0.1,
         }
     }
 
@@ -173,13 +177,14 @@ impl PhysicsWorld {
         self.bodies.get(handle).map(|b| *b.position())
     }
 
-    /// Largest linear speed (m/s) and angular speed (rad/s) among the dynamic `handles`.
+    /// Largest linear speed (m/s) and angular speed (rad/s) among the dynamic
+    /// `handles` that are awake and above `floor_z`.
     pub fn max_speeds(&self, handles: impl IntoIterator<Item = RigidBodyHandle>) -> (f32, f32) {
         let mut lin: f32 = 0.0;
         let mut ang: f32 = 0.0;
         for h in handles {
             if let Some(b) = self.bodies.get(h) {
-                if b.is_sleeping() {
+                if b.is_sleeping() || b.translation().z < self.floor_z {
                     continue;
                 }
                 lin = lin.max(b.linvel().norm());

@@ -87,6 +87,7 @@ impl Renderer {
         if let Ok(list) = std::env::var("WGPU_BACKEND") {
             desc.backends = wgpu::Backends::from_comma_list(&list);
         }
+        quiet_xdg_runtime_dir();
         let instance = wgpu::Instance::new(desc);
         let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
             ..Default::default()
@@ -335,5 +336,24 @@ impl ErrorScope {
             Some(e) => Err(render_err(what, e)),
             None => Ok(()),
         }
+    }
+}
+
+/// Mesa's Vulkan loader prints "XDG_RUNTIME_DIR is invalid" on every device
+/// open when the variable is unset (headless CI, containers). Point it at a
+/// private 0700 directory then; an existing value is left alone.
+fn quiet_xdg_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("odip-xdg-{}", std::process::id()));
+    if std::fs::create_dir_all(&dir).is_ok() {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+        }
+        // Set once, before any driver is loaded; later renderers find it set.
+        std::env::set_var("XDG_RUNTIME_DIR", &dir);
     }
 }

@@ -1,0 +1,60 @@
+//! Generated datasets follow the COCO detection schema, and are
+//! deterministic from the seed whatever the thread count.
+
+use odip_env::dataset::{generate, DatasetKind};
+use serde_json::Value;
+
+#[test]
+fn datasets_follow_the_coco_schema() {
+    for kind in [DatasetKind::Ycb2d, DatasetKind::DenseYcb2d, DatasetKind::Finetune, DatasetKind::Base] {
+        let dir = std::env::temp_dir().join(format!("odip-coco-{}-{}", kind.name(), std::process::id()));
+        generate(kind, 3, 9, 96, 1, &dir, &|_| {}).unwrap();
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("annotations.json")).unwrap()).unwrap();
+        for key in ["info", "images", "annotations", "categories"] {
+            assert!(v.get(key).is_some(), "{}: missing {key}", kind.name());
+        }
+        let cats: Vec<u64> = v["categories"].as_array().unwrap().iter().map(|c| c["id"].as_u64().unwrap()).collect();
+        assert_eq!(cats, (1..=12).collect::<Vec<u64>>());
+        let mut image_ids = std::collections::HashSet::new();
+        for im in v["images"].as_array().unwrap() {
+            let id = im["id"].as_u64().unwrap();
+            assert!(image_ids.insert(id));
+            let path = dir.join(im["file_name"].as_str().unwrap());
+            let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&path).unwrap()));
+            let info = dec.read_info().unwrap().info().clone();
+            assert_eq!((info.width, info.height), (im["width"].as_u64().unwrap() as u32, im["height"].as_u64().unwrap() as u32));
+        }
+        let anns = v["annotations"].as_array().unwrap();
+        assert!(!anns.is_empty(), "{}: no annotations", kind.name());
+        let mut ann_ids = std::collections::HashSet::new();
+        for a in anns {
+            assert!(ann_ids.insert(a["id"].as_u64().unwrap()));
+            assert!(image_ids.contains(&a["image_id"].as_u64().unwrap()));
+            let c = a["category_id"].as_u64().unwrap();
+            match kind {
+                DatasetKind::Base => assert!(c >= 5, "base scenes hold base categories only"),
+                _ => assert!(c <= 4, "novel scenes hold novel categories only"),
+            }
+            let b: Vec<f64> = a["bbox"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            assert!(b.len() == 4 && b[2] > 0.0 && b[3] > 0.0 && b[0] >= 0.0 && b[1] >= 0.0 && b[0] + b[2] <= 96.0 && b[1] + b[3] <= 96.0, "bbox {b:?}");
+            assert!(a["area"].as_f64().unwrap() > 0.0);
+            assert!(matches!(a["iscrowd"].as_u64(), Some(0 | 1)));
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn dataset_files_do_not_depend_on_thread_count() {
+    let a = std::env::temp_dir().join(format!("odip-det-a-{}", std::process::id()));
+    let b = std::env::temp_dir().join(format!("odip-det-b-{}", std::process::id()));
+    let da = generate(DatasetKind::Ycb2d, 4, 3, 64, 1, &a, &|_| {}).unwrap();
+    let db = generate(DatasetKind::Ycb2d, 4, 3, 64, 2, &b, &|_| {}).unwrap();
+    assert_eq!(da, db);
+    for i in 0..4 {
+        let f = format!("images/{i:06}.png");
+        assert_eq!(std::fs::read(a.join(&f)).unwrap(), std::fs::read(b.join(&f)).unwrap(), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
