@@ -346,7 +346,7 @@ fn quiet_xdg_runtime_dir() {
     if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
         return;
     }
-    let dir = std::env::temp_dir().join(format!("odip-xdg-{}", std::process::id()));
+    let dir = std::env::temp_dir().join("odip-xdg-runtime");
     if std::fs::create_dir_all(&dir).is_ok() {
         #[cfg(unix)]
         {
