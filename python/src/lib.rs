@@ -1,0 +1,25 @@
+//! `odip._core`: the pyo3 bindings of the ODIP cell.
+//!
+//! This crate converts and nothing else: Python values to [`odip_env`] types
+//! and back. The gymnasium environments live in the pure-Python package
+//! `odip` beside this crate; everything they need from Rust is here.
+use pyo3::prelude::*;
+
+mod cell;
+mod convert;
+mod errors;
+mod slot;
+mod spaces;
+mod vec;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<cell::PyCell>()?;
+    m.add_class::<vec::PyCellVec>()?;
+    m.add_function(wrap_pyfunction!(spaces::default_config_json, m)?)?;
+    m.add_function(wrap_pyfunction!(spaces::observation_specs, m)?)?;
+    m.add_function(wrap_pyfunction!(spaces::action_specs, m)?)?;
+    m.add_function(wrap_pyfunction!(spaces::category_names, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,220 @@
+"""``odip/GorCell-v0``: one robot cell, one Grasp-Observe-Release per step."""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium
+import numpy as np
+
+from odip import _core
+from odip.envs import infos as _infos
+from odip.envs.actions import check_action
+from odip.envs.config import config_json, make_config
+from odip.envs.spaces import CONTROL_MODES, action_space, observation_space
+from odip.errors import InvalidConfigError
+
+__all__ = ["GorCellEnv"]
+
+ObsType = dict[str, np.ndarray]
+
+
+class GorCellEnv(gymnasium.Env[ObsType, Any]):
+    """A robot cell that teaches a detector new objects by Grasp-Observe-Release.
+
+    ## Description
+
+    A parallel-jaw gripper picks one object out of a dense pile of one novel
+    category on the N-table, shows it to a close-up camera from ``k`` wrist
+    rotations (the *support* crops) and releases it on the sparse B-table,
+    where the before/after depth images around the release point give a
+    one-shot box label. Physics is rapier3d, rendering wgpu (headless; Mesa's
+    lavapipe on machines without a GPU). The simulation runs in Rust
+    (``odip._core``); this class converts and checks.
+
+    ## Action Space
+
+    Chosen by ``control_mode``:
+
+    - ``"top_down"`` (default): ``Box(4,)`` float32 ``[x, y, yaw, width]``: the
+      grasp point on the N-table (m, world frame, within the reach envelope
+      ``|x|, |y| <= 0.17``), the closing-axis yaw (rad, ``[-pi, pi]``) and the
+      finger opening (m, ``(0, 0.085]``). The approach is straight down and the
+      height comes from the robot's own depth image (``Cell::top_down_action``).
+    - ``"pose"``: ``Box(8,)`` float32 ``[x, y, z, qw, qx, qy, qz, width]``: the
+      full 6-DoF GOR action (``odip_env::cell::spaces::action_spec``). The box
+      bounds the quaternion by ``[-1, 1]``; the cell normalises it, and a pose
+      whose approach is more than 80 deg from straight down (or the zero
+      quaternion) raises :class:`odip.InvalidActionError` naming
+      ``action.orientation``, so random samples of this space are often invalid.
+    - ``"proposer"``: ``Discrete(num_candidates)``: index ``i`` picks the
+      ``i``-th best candidate of the top-down grasp proposer
+      (``odip_agent::TopDownPolicy``), recomputed on each observation. When
+      fewer candidates exist the index wraps (``i % m``); with none the grasp
+      goes to the table centre. ``info["proposer_candidates"]`` is ``m``.
+
+    The release point: with ``auto_release=True`` (default) the cell chooses
+    a free spot on the B-table from its own depth image. With
+    ``auto_release=False`` the Box modes append ``[release_x, release_y]``
+    (m, world, within 0.13 of the B-table centre ``(0.7, 0)``); the proposer
+    mode always releases automatically.
+
+    Invalid actions (wrong shape or dtype, NaN, out of bounds) raise
+    :class:`odip.InvalidActionError` (a ``ValueError``) naming the field, and
+    leave the environment unchanged.
+
+    ## Observation Space
+
+    A ``Dict`` mirroring the Rust ``Observation`` (``spaces.rs``), with
+    ``s = image_size``, ``k = support_views``, ``ss = support_size``:
+
+    | key | shape | dtype | meaning |
+    |---|---|---|---|
+    | ``udo_rgb`` | ``(s, s, 3)`` | uint8 | N-table RGB (the dense pile) |
+    | ``udo_depth`` | ``(s, s)`` | float32 | N-table metric depth, m (0 = no hit) |
+    | ``cloud`` | ``(cloud_points, 3)`` | float32 | seeded fixed-size N-table cloud, world frame, m |
+    | ``moa_rgb`` | ``(s, s, 3)`` | uint8 | B-table RGB after the last release |
+    | ``supports`` | ``(k, ss, ss, 3)`` | uint8 | support crops of this step's object (zeros without a label) |
+    | ``one_shot_box`` | ``(4,)`` | float32 | one-shot box ``x0, y0, x1, y1`` in MOA pixels (zeros without a label) |
+    | ``has_label`` | ``(1,)`` | uint8 | 1 when this step produced a one-shot label |
+
+    No ground truth is in the observation. It is reachable only through
+    :meth:`privileged_ground_truth`, :meth:`privileged_moa_truth` and the
+    info keys ``privileged_one_shot_iou`` and ``privileged_grasped_category``,
+    for evaluation and dataset annotation.
+
+    ## Rewards
+
+    The product of the terms in ``info["reward_terms"]``: 1 for a complete
+    GOR (the object was held after the lift, came to rest on the B-table and
+    got a one-shot box), else 0.
+
+    ## Starting State
+
+    ``reset`` drops a new pile of ``pile_size`` objects of one category
+    (drawn from ``categories`` by the seed, or ``options["category"]``) into
+    the N-table tray and lets it settle, scatters base objects on the
+    B-table, and draws light, table texture and camera jitter
+    (``randomization``), all from the seed. ``options["pile_size"]`` fixes
+    the pile size.
+
+    ## Episode End
+
+    Terminated when the N-table is empty. Truncated by gymnasium's
+    ``TimeLimit`` after ``max_episode_steps`` (40 as registered).
+
+    ## Arguments
+
+    ```python
+    gymnasium.make("odip/GorCell-v0", render_mode="rgb_array", control_mode="top_down",
+                   auto_release=True, num_candidates=8, image_size=256, support_views=5,
+                   support_size=128, categories=["cube", "can", "box", "bottle"], pile_size=None,
+                   randomization=True)
+    ```
+
+    - ``render_mode``: ``"rgb_array"`` (N-table | B-table side by side) or ``None``.
+    - ``control_mode``, ``auto_release``, ``num_candidates``: see Action Space.
+    - Every other keyword sets the Rust ``CellConfig`` field of its name:
+      ``image_size`` (32-2048), ``focal_256``, ``support_views`` (``k``, 1-16),
+      ``support_size``, ``categories`` (names), ``pile_size`` (``(lo, hi)``,
+      ``None`` = each category's dense range), ``distractors``,
+      ``base_objects``, ``cloud_points``, ``clear_released``,
+      ``randomization`` (``True``, ``False`` or a dict of ``light``,
+      ``table``, ``camera``, ``camera_jitter_m``), ``physics``, ``gripper``
+      (dicts). An unknown keyword raises :class:`odip.InvalidConfigError`.
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        control_mode: str = "top_down",
+        auto_release: bool = True,
+        num_candidates: int = 8,
+        **config: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise InvalidConfigError(f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}")
+        if control_mode not in CONTROL_MODES:
+            raise InvalidConfigError(f"unknown control_mode {control_mode!r}; known: {', '.join(CONTROL_MODES)}")
+        if not (isinstance(num_candidates, int) and 1 <= num_candidates <= 64):
+            raise InvalidConfigError(f"num_candidates = {num_candidates!r} must be an int within 1..=64")
+        self.render_mode = render_mode
+        self.control_mode = control_mode
+        self.auto_release = bool(auto_release)
+        self.config = make_config(**config)
+        text = config_json(self.config)
+        self._cell: _core.Cell | None = _core.Cell(text, num_candidates if control_mode == "proposer" else None)
+        self.observation_space = observation_space(text)
+        self.action_space = action_space(text, control_mode, self.auto_release, num_candidates)
+
+    def _require_cell(self) -> _core.Cell:
+        if self._cell is None:
+            from odip.errors import StateError
+
+            raise StateError("the environment is closed")
+        return self._cell
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[ObsType, dict[str, Any]]:
+        """Starts an episode. ``options``: ``category`` (a name) and ``pile_size`` (an int)."""
+        super().reset(seed=seed)
+        options = dict(options or {})
+        category = options.pop("category", None)
+        pile_size = options.pop("pile_size", None)
+        if options:
+            raise InvalidConfigError(f"unknown reset options {sorted(options)}; known: category, pile_size")
+        cell_seed = seed if seed is not None else int(self.np_random.integers(2**63))
+        if cell_seed < 0:
+            raise InvalidConfigError(f"seed = {seed} must be non-negative")
+        obs, info = self._require_cell().reset(cell_seed, category, pile_size)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
+        """One Grasp-Observe-Release; see the class docstring for the action."""
+        cell = self._require_cell()
+        row = check_action(action, self.action_space, self.control_mode, self.auto_release)
+        if self.control_mode == "proposer":
+            info_m = len(cell.candidates()[1])
+        obs, reward, terminated, truncated, info = cell.step(self.control_mode, row)
+        info = _infos.step_info(info)
+        if self.control_mode == "proposer":
+            info["proposer_candidates"] = info_m
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        """The N-table and B-table images side by side, ``(s, 2s + 4, 3)`` uint8."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; use render_mode='rgb_array'")
+            return None
+        return self._require_cell().render_composite()
+
+    def grasp_candidates(self) -> tuple[np.ndarray, np.ndarray]:
+        """The proposer's candidates for the current observation (``proposer`` mode):
+        ``(actions (m, 8) [x y z qw qx qy qz width], scores (m,))``, best first."""
+        return self._require_cell().candidates()
+
+    def privileged_ground_truth(self, table: str = "n") -> dict[str, Any]:
+        """PRIVILEGED: ground truth of the current image of ``table`` (``"n"`` or ``"b"``).
+
+        For evaluation and dataset annotation only, never for a policy. A dict
+        with ``table``, ``width``, ``height``, ``instances`` (``instance_id``,
+        ``category``, ``tight_box``, ``amodal_box``, ``visibility``,
+        ``visible_pixels``, ``heavily_occluded``) and ``mask`` (``(h, w)``
+        uint32 instance ids, 0 = background).
+        """
+        return self._require_cell().privileged_ground_truth(table)
+
+    def privileged_moa_truth(self) -> dict[str, Any] | None:
+        """PRIVILEGED: ground truth of the MOA image of the last release (the released
+        object included), or ``None`` before the first release. Evaluation only."""
+        return self._require_cell().privileged_moa_truth()
+
+    def close(self) -> None:
+        """Frees the cell and its renderer; calling it again is harmless."""
+        self._cell = None
+        super().close()
