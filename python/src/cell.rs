@@ -20,19 +20,25 @@ pub fn reset_job(seed: u64, category: Option<&str>, pile_size: Option<usize>) ->
     Ok(Job::Reset { seed, options: ResetOptions { category, pile_size } })
 }
 
-/// `(obs, reward, terminated, truncated, info)` or `(obs, info)` of `out`.
-pub fn output_to_py<'py>(py: Python<'py>, out: Output, cfg: &odip_env::CellConfig, extra: Option<&Bound<'py, PyDict>>) -> PyResult<(Bound<'py, PyDict>, f32, bool, bool, Bound<'py, PyAny>)> {
-    let (parts, reward, term, trunc, info) = match out {
+/// The observation parts, reward, flags and info dict of `out` (a reset
+/// gives reward 0 and no flags).
+pub fn output_parts<'py>(py: Python<'py>, out: Output, cfg: &odip_env::CellConfig) -> PyResult<(ObsParts, f32, bool, bool, Bound<'py, PyAny>)> {
+    Ok(match out {
         Output::Reset(obs, info) => (ObsParts::new(obs, None, cfg), 0.0, false, false, convert::to_py(py, &info)?),
         Output::Step(s) => {
-            let s = *s;
+            let mut s = *s;
             let info = convert::to_py(py, &s.info)?;
             if let Some(r) = &s.record {
                 info.set_item("release_point", r.release_point.to_vec())?;
             }
-            (ObsParts::new(s.observation, s.record.as_ref(), cfg), s.reward, s.terminated, s.truncated, info)
+            (ObsParts::new(s.observation, s.record.take(), cfg), s.reward, s.terminated, s.truncated, info)
         }
-    };
+    })
+}
+
+/// `(obs, reward, terminated, truncated, info)` of `out`, `extra` merged into the info.
+fn output_to_py<'py>(py: Python<'py>, out: Output, cfg: &odip_env::CellConfig, extra: Option<&Bound<'py, PyDict>>) -> PyResult<(Bound<'py, PyDict>, f32, bool, bool, Bound<'py, PyAny>)> {
+    let (parts, reward, term, trunc, info) = output_parts(py, out, cfg)?;
     if let Some(e) = extra {
         info.call_method1("update", (e,))?;
     }

@@ -20,25 +20,27 @@ pub struct ObsParts {
 }
 
 impl ObsParts {
-    /// Moves the buffers out of `obs` and `record` (zeros where no label was produced).
-    pub fn new(obs: Observation, record: Option<&GorRecord>, cfg: &CellConfig) -> ObsParts {
+    /// Moves the buffers out of `obs` and `record` (zeros where no label was
+    /// produced). With a record, `moa_rgb` is the record's MOA image (the one
+    /// its one-shot box refers to), taken before `clear_released` removed the object.
+    pub fn new(obs: Observation, record: Option<GorRecord>, cfg: &CellConfig) -> ObsParts {
         let (k, ss) = (cfg.support_views, cfg.support_size as usize);
-        let (supports, one_shot_box, has_label) = match record {
+        let (supports, one_shot_box, has_label, moa_rgb) = match record {
             Some(r) => {
                 let mut s = Vec::with_capacity(k * ss * ss * 3);
                 for img in &r.supports {
                     s.extend_from_slice(&img.data);
                 }
                 s.resize(k * ss * ss * 3, 0);
-                (s, r.one_shot_box.to_xyxy().to_vec(), vec![1])
+                (s, r.one_shot_box.to_xyxy().to_vec(), vec![1], r.moa_rgb.data)
             }
-            None => (vec![0; k * ss * ss * 3], vec![0.0; 4], vec![0]),
+            None => (vec![0; k * ss * ss * 3], vec![0.0; 4], vec![0], obs.moa_rgb.data),
         };
         ObsParts {
             udo_rgb: obs.udo_rgb.data,
             udo_depth: obs.udo_depth.data,
             cloud: obs.cloud.into_iter().flatten().collect(),
-            moa_rgb: obs.moa_rgb.data,
+            moa_rgb,
             supports,
             one_shot_box,
             has_label,

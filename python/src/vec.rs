@@ -5,8 +5,9 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use crate::convert::{self, ObsParts};
+use crate::slot::Slot;
 use crate::errors::BindError;
-use crate::slot::{Job, Output, Slot};
+use crate::slot::{Job, Output};
 
 type ResetRequest = (u64, Option<String>, Option<usize>);
 
@@ -78,17 +79,7 @@ impl PyCellVec {
         let infos = PyList::empty(py);
         for (i, r) in results.into_iter().enumerate() {
             let out = r.map_err(|e| BindError::InEnv(i, Box::new(e)))?;
-            let (p, reward, term, trunc, info) = match out {
-                Output::Reset(obs, info) => (ObsParts::new(obs, None, &self.config), 0.0, false, false, convert::to_py(py, &info)?),
-                Output::Step(s) => {
-                    let s = *s;
-                    let info = convert::to_py(py, &s.info)?;
-                    if let Some(r) = &s.record {
-                        info.set_item("release_point", r.release_point.to_vec())?;
-                    }
-                    (ObsParts::new(s.observation, s.record.as_ref(), &self.config), s.reward, s.terminated, s.truncated, info)
-                }
-            };
+            let (p, reward, term, trunc, info) = crate::cell::output_parts(py, out, &self.config)?;
             parts.push(p);
             rewards.push(reward);
             terms.push(term);

@@ -73,7 +73,7 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
     | ``udo_rgb`` | ``(s, s, 3)`` | uint8 | N-table RGB (the dense pile) |
     | ``udo_depth`` | ``(s, s)`` | float32 | N-table metric depth, m (0 = no hit) |
     | ``cloud`` | ``(cloud_points, 3)`` | float32 | seeded fixed-size N-table cloud, world frame, m |
-    | ``moa_rgb`` | ``(s, s, 3)`` | uint8 | B-table RGB after the last release |
+    | ``moa_rgb`` | ``(s, s, 3)`` | uint8 | B-table RGB: the MOA image of this step's release when it produced a label (the image ``one_shot_box`` refers to), else the B-table as it stands |
     | ``supports`` | ``(k, ss, ss, 3)`` | uint8 | support crops of this step's object (zeros without a label) |
     | ``one_shot_box`` | ``(4,)`` | float32 | one-shot box ``x0, y0, x1, y1`` in MOA pixels (zeros without a label) |
     | ``has_label`` | ``(1,)`` | uint8 | 1 when this step produced a one-shot label |
