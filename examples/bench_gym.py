@@ -77,7 +77,7 @@ def vector(reps: int) -> dict:
             for _ in range(n_steps):
                 a = rng.uniform(space.low, space.high, (n, *space.shape)).astype(np.float32)
                 _, _, _, _, info = ve.step(a)
-                picks += int(np.sum(info["_step"])) if name.startswith("native") else n
+                picks += int(np.sum(info.get("_step", 0))) if name.startswith("native") else n
             rates[name].append(picks / (time.perf_counter() - t0))
     for name, rs in rates.items():
         print(f"{name:8s}: env-steps/s (picks, resets amortised) max {max(rs):.2f} / med {statistics.median(rs):.2f}  all {np.round(rs, 2).tolist()}")

@@ -20,11 +20,14 @@ pub fn reset_job(seed: u64, category: Option<&str>, pile_size: Option<usize>) ->
     Ok(Job::Reset { seed, options: ResetOptions { category, pile_size } })
 }
 
+/// `(obs, reward, terminated, truncated, info)` as returned to Python.
+pub type StepTuple<'py> = (Bound<'py, PyDict>, f32, bool, bool, Bound<'py, PyAny>);
+
 /// The observation parts, reward, flags and info dict of `out` (a reset
 /// gives reward 0 and no flags).
 pub fn output_parts<'py>(py: Python<'py>, out: Output, cfg: &odip_env::CellConfig) -> PyResult<(ObsParts, f32, bool, bool, Bound<'py, PyAny>)> {
     Ok(match out {
-        Output::Reset(obs, info) => (ObsParts::new(obs, None, cfg), 0.0, false, false, convert::to_py(py, &info)?),
+        Output::Reset(obs, info) => (ObsParts::new(*obs, None, cfg), 0.0, false, false, convert::to_py(py, &info)?),
         Output::Step(s) => {
             let mut s = *s;
             let info = convert::to_py(py, &s.info)?;
@@ -37,7 +40,7 @@ pub fn output_parts<'py>(py: Python<'py>, out: Output, cfg: &odip_env::CellConfi
 }
 
 /// `(obs, reward, terminated, truncated, info)` of `out`, `extra` merged into the info.
-fn output_to_py<'py>(py: Python<'py>, out: Output, cfg: &odip_env::CellConfig, extra: Option<&Bound<'py, PyDict>>) -> PyResult<(Bound<'py, PyDict>, f32, bool, bool, Bound<'py, PyAny>)> {
+fn output_to_py<'py>(py: Python<'py>, out: Output, cfg: &odip_env::CellConfig, extra: Option<&Bound<'py, PyDict>>) -> PyResult<StepTuple<'py>> {
     let (parts, reward, term, trunc, info) = output_parts(py, out, cfg)?;
     if let Some(e) = extra {
         info.call_method1("update", (e,))?;
@@ -93,7 +96,7 @@ impl PyCell {
 
     /// One GOR step with the action row `row` in control mode `mode`; returns
     /// `(obs, reward, terminated, truncated, info)`. Changes nothing on error.
-    fn step<'py>(&mut self, py: Python<'py>, mode: &str, row: PyReadonlyArray1<'py, f64>) -> PyResult<(Bound<'py, PyDict>, f32, bool, bool, Bound<'py, PyAny>)> {
+    fn step<'py>(&mut self, py: Python<'py>, mode: &str, row: PyReadonlyArray1<'py, f64>) -> PyResult<StepTuple<'py>> {
         let command = convert::command(mode, row.as_slice()?)?;
         let action = self.slot.prepare(command)?;
         let extra = PyDict::new(py);

@@ -26,7 +26,7 @@ pub enum Job {
 
 /// What a job returns.
 pub enum Output {
-    Reset(Observation, ResetInfo),
+    Reset(Box<Observation>, ResetInfo),
     Step(Box<StepOutcome>),
 }
 
@@ -87,7 +87,7 @@ impl Slot {
             let out = match &job {
                 Job::Reset { seed, options } => {
                     let (obs, info) = self.cell.reset(*seed, options)?;
-                    Output::Reset(obs, info)
+                    Output::Reset(Box::new(obs), info)
                 }
                 Job::Step(action) => Output::Step(Box::new(self.cell.step(action)?)),
             };

@@ -10,6 +10,8 @@ use crate::errors::BindError;
 use crate::slot::{Job, Output};
 
 type ResetRequest = (u64, Option<String>, Option<usize>);
+/// Batched `(obs, rewards, terminated, truncated, infos)`.
+type BatchTuple<'py> = (Bound<'py, PyDict>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyList>);
 
 /// `n` cells with one config. Use it through `odip.envs.GorCellVectorEnv`.
 #[pyclass(name = "CellVec", module = "odip._core")]
@@ -47,7 +49,7 @@ impl PyCellVec {
         resets: Vec<Option<ResetRequest>>,
         mode: &str,
         actions: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyList>)> {
+    ) -> PyResult<BatchTuple<'py>> {
         let n = self.slots.len();
         let a = actions.as_array();
         if resets.len() != n || a.nrows() != n {
