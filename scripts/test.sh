@@ -1,7 +1,13 @@
 #!/usr/bin/env bash
-# Every test: Rust (cargo test over the default members) and, once the
-# Python package is there, its pytest suite.
+# Every test: the Rust suite, the Rust examples (each asserts what it shows),
+# then the Python package built from this checkout and its pytest suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/system-deps.sh
-cargo test --quiet 2>&1
+cargo test --quiet
+cargo build --release --quiet   # the binary the Python parity test compares with
+for ex in gor_episode custom_policy export_dataset; do
+  cargo run --release --quiet --example "$ex"
+done
+python3 -m pip install --quiet --root-user-action=ignore ".[test]"
+ODIP_BIN="$PWD/target/release/odip" python3 -m pytest -q tests/python

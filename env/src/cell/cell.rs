@@ -288,6 +288,7 @@ impl Cell {
                 let t = k as f32 / n as f32;
                 let s = t * t * (3.0 - 2.0 * t);
                 g.drive_to(&mut scene.world, lerp(&from, &to, s));
+                g.wake_touched(&mut scene.world);
                 scene.world.step();
             }
         }

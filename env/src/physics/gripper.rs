@@ -190,6 +190,29 @@ impl Gripper {
         })
     }
 
+    /// Wakes every body the fingers or the palm touch. Call it every step
+    /// the gripper moves: a sleeping object squeezed by the fingers must
+    /// follow the hand, not stay pinned where it fell asleep.
+    pub fn wake_touched(&self, world: &mut PhysicsWorld) {
+        let mut touched = Vec::new();
+        let palm_colliders = world.bodies.get(self.palm).map(|b| b.colliders().to_vec()).unwrap_or_default();
+        for c in self.finger_colliders.iter().chain(palm_colliders.iter()) {
+            for pair in world.narrow_phase.contact_pairs_with(*c) {
+                let other = if pair.collider1 == *c { pair.collider2 } else { pair.collider1 };
+                if let Some(parent) = world.colliders.get(other).and_then(|o| o.parent()) {
+                    touched.push(parent);
+                }
+            }
+        }
+        for h in touched {
+            if let Some(b) = world.bodies.get_mut(h) {
+                if b.is_sleeping() {
+                    b.wake_up(true);
+                }
+            }
+        }
+    }
+
     /// Poses of the palm box and the two fingers, for rendering.
     pub fn part_poses(&self, world: &PhysicsWorld) -> [Isometry3<f32>; 3] {
         let tcp = self.tcp(world);

@@ -31,11 +31,14 @@ pub struct PhysicsParameters {
     /// Penetration the solver leaves uncorrected, metres. `0.0002` by default
     /// (rapier's 1 mm is a third of a finger-pad contact patch here).
     pub allowed_penetration: f32,
+    /// Seconds a body must stay nearly still before it sleeps (sleeping
+    /// bodies cost nothing to step). `0.5` by default; rapier's is 2.
+    pub sleep_after: f32,
 }
 
 impl Default for PhysicsParameters {
     fn default() -> Self {
-        PhysicsParameters { dt: 1.0 / 240.0, solver_iterations: 4, friction: 0.9, angular_damping: 4.0, linear_damping: 0.1, contact_frequency: 300.0, allowed_penetration: 0.0002 }
+        PhysicsParameters { dt: 1.0 / 240.0, solver_iterations: 4, friction: 0.9, angular_damping: 4.0, linear_damping: 0.1, contact_frequency: 300.0, allowed_penetration: 0.0002, sleep_after: 0.5 }
     }
 }
 
@@ -144,13 +147,16 @@ impl PhysicsWorld {
             return None;
         }
         let shape = if shapes.len() == 1 { shapes.into_iter().next().map(|(_, s)| s)? } else { SharedShape::compound(shapes) };
-        let body = self.bodies.insert(
-            RigidBodyBuilder::dynamic()
-                .pose(pose)
-                .angular_damping(self.params.angular_damping)
-                .linear_damping(self.params.linear_damping)
-                .build(),
-        );
+        let mut rb = RigidBodyBuilder::dynamic()
+            .pose(pose)
+            .angular_damping(self.params.angular_damping)
+            .linear_damping(self.params.linear_damping)
+            .build();
+        let act = rb.activation_mut();
+        act.time_until_sleep = self.params.sleep_after;
+        act.normalized_linear_threshold = 0.01;
+        act.angular_threshold = 0.2;
+        let body = self.bodies.insert(rb);
         let collider = ColliderBuilder::new(shape)
             .density(density)
             .friction(self.params.friction)
