@@ -9,6 +9,18 @@ pub enum AgentError {
     /// An error from the cell.
     #[error(transparent)]
     Env(#[from] odip_env::EnvError),
+    /// A file that cannot be read or written (the message names the path).
+    #[error("i/o: {0}")]
+    Io(String),
+    /// A dataset, results file or checkpoint whose content is malformed or inconsistent.
+    #[error("bad data: {0}")]
+    Data(String),
+    /// A detector configuration or input that does not fit the model (sizes, shots).
+    #[error("detector: {0}")]
+    Detector(String),
+    /// An error from the tensor library.
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
 }
 
 pub type Result<T> = std::result::Result<T, AgentError>;

@@ -1,8 +1,12 @@
 //! # odip-agent: the ODIP agent
 //!
 //! The robot's side of the cell: [`grasp`] policies that turn an observation
-//! into ranked GOR actions without reading ground truth.
+//! into ranked GOR actions without reading ground truth; [`eval`], COCO box evaluation
+//! that agrees with pycocotools; [`detect`], the few-shot (DAnA-style) and conventional
+//! detectors with their training, evaluation and checkpoints.
+pub mod detect;
 pub mod error;
+pub mod eval;
 pub mod grasp;
 
 pub use error::{AgentError, Result};

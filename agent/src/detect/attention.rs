@@ -1,0 +1,82 @@
+//! DAnA's two attention mechanisms, from basic candle ops (differentiable; checked
+//! against numerical gradients).
+use candle_core::{Tensor, D};
+use candle_nn::{init, ops::softmax, VarBuilder};
+
+use super::layers::Conv;
+use super::ops::{layer_norm_last, position_encoding};
+use crate::error::Result;
+
+/// Background attenuation: a 1×1 conv scores every support position, a softmax over the
+/// positions of each shot weighs the features into one global vector `g`, and
+/// `F' = F + γ·g` is returned (broadcast over positions). Names: `{prefix}.score.*`.
+pub(crate) struct BackgroundAttenuation {
+    score: Conv,
+    gamma: f64,
+}
+
+impl BackgroundAttenuation {
+    pub fn new(c: usize, gamma: f64, vb: VarBuilder) -> Result<Self> {
+        Ok(BackgroundAttenuation { score: Conv::new(c, 1, 1, 1, true, vb.pp("score"))?, gamma })
+    }
+    /// `(N, C, h, w)` → `(N, C, h, w)`.
+    pub fn forward(&self, f: &Tensor) -> Result<Tensor> {
+        let (n, c, h, w) = f.dims4()?;
+        let a = softmax(&self.score.forward(f)?.reshape((n, 1, h * w))?, D::Minus1)?;
+        let g = f.reshape((n, c, h * w))?.broadcast_mul(&a)?.sum_keepdim(D::Minus1)?; // (N, C, 1)
+        Ok(f.broadcast_add(&(g * self.gamma)?.reshape((n, c, 1, 1))?)?)
+    }
+}
+
+/// Cross-image spatial attention. Query and support features are projected to `d`
+/// channels, layer-normed, given a sinusoidal position encoding and mean-centred over
+/// positions; every query position attends (scaled dot product ÷√d, softmax over all
+/// positions of one shot) over the support positions and reads the support features;
+/// the result is averaged over the `k` shots. Names: `{prefix}.q.*`, `{prefix}.k.*`,
+/// `{prefix}.q_norm.*`, `{prefix}.k_norm.*`.
+pub(crate) struct CrossImageAttention {
+    q: Tensor,
+    k: Tensor,
+    q_norm: (Tensor, Tensor),
+    k_norm: (Tensor, Tensor),
+    d: usize,
+}
+
+fn norm_params(d: usize, vb: VarBuilder) -> Result<(Tensor, Tensor)> {
+    Ok((vb.get_with_hints(d, "weight", init::ONE)?, vb.get_with_hints(d, "bias", init::ZERO)?))
+}
+
+impl CrossImageAttention {
+    pub fn new(c: usize, d: usize, vb: VarBuilder) -> Result<Self> {
+        let lin = init::Init::Randn { mean: 0.0, stdev: (1.0 / c as f64).sqrt() };
+        Ok(CrossImageAttention {
+            q: vb.get_with_hints((c, d), "q.weight", lin)?,
+            k: vb.get_with_hints((c, d), "k.weight", lin)?,
+            q_norm: norm_params(d, vb.pp("q_norm"))?,
+            k_norm: norm_params(d, vb.pp("k_norm"))?,
+            d,
+        })
+    }
+
+    fn embed(&self, f: &Tensor, w: &Tensor, norm: &(Tensor, Tensor)) -> Result<Tensor> {
+        let (n, c, h, wd) = f.dims4()?;
+        let x = f.reshape((n, c, h * wd))?.transpose(1, 2)?.contiguous()?; // (N, L, C)
+        let e = layer_norm_last(&x.broadcast_matmul(w)?, &norm.0, &norm.1, 1e-5)?;
+        let e = e.broadcast_add(&position_encoding(h, wd, self.d)?)?;
+        Ok(e.broadcast_sub(&e.mean_keepdim(1)?)?)
+    }
+
+    /// `query (B, C, H, W)`, `support (B·k, C, h, w)` (shots of episode `b` are rows
+    /// `b·k .. b·k+k`) → attended support features `(B, C, H, W)`.
+    pub fn forward(&self, query: &Tensor, support: &Tensor, shots: usize) -> Result<Tensor> {
+        let (b, c, hq, wq) = query.dims4()?;
+        let (_, _, hs, ws) = support.dims4()?;
+        let q = self.embed(query, &self.q, &self.q_norm)?.unsqueeze(1)?; // (B, 1, Lq, d)
+        let k = self.embed(support, &self.k, &self.k_norm)?.reshape((b, shots, hs * ws, self.d))?;
+        let s = (q.broadcast_matmul(&k.transpose(2, 3)?)? / (self.d as f64).sqrt())?; // (B, k, Lq, Ls)
+        let a = softmax(&s, D::Minus1)?;
+        let v = support.reshape((b, shots, c, hs * ws))?.transpose(2, 3)?; // (B, k, Ls, C)
+        let out = a.matmul(&v.contiguous()?)?.mean(1)?; // (B, Lq, C)
+        Ok(out.transpose(1, 2)?.reshape((b, c, hq, wq))?)
+    }
+}

@@ -1,0 +1,141 @@
+//! Datasets in the format `odip dataset` writes (`DIR/annotations.json` + `DIR/images/*.png`),
+//! image tensors, support crops and seeded augmentation.
+use candle_core::{Device, Tensor};
+use odip_env::image::RgbImage;
+use rand::Rng;
+use std::path::{Path, PathBuf};
+
+use crate::error::{AgentError, Result};
+use crate::eval::{CocoAnnotation, CocoDataset};
+
+/// A COCO dataset with its images decoded in memory (256² RGB8 is 192 KiB an image).
+#[derive(Clone, Debug)]
+pub struct ImageSet {
+    pub coco: CocoDataset,
+    /// `images[i]` is the pixels of `coco.images[i]`.
+    pub images: Vec<RgbImage>,
+    pub dir: PathBuf,
+}
+
+/// Decodes a PNG (RGB8, RGBA8, grey 8) into RGB8.
+pub fn read_png(path: &Path) -> Result<RgbImage> {
+    let io = |e: String| AgentError::Io(format!("{}: {e}", path.display()));
+    let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+    let mut dec = png::Decoder::new(std::io::BufReader::new(file));
+    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+    let mut reader = dec.read_info().map_err(|e| io(e.to_string()))?;
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).map_err(|e| io(e.to_string()))?;
+    let px = (info.width * info.height) as usize;
+    let data: Vec<u8> = match info.color_type {
+        png::ColorType::Rgb => buf[..px * 3].to_vec(),
+        png::ColorType::Rgba => buf[..px * 4].chunks(4).flat_map(|c| [c[0], c[1], c[2]]).collect(),
+        png::ColorType::Grayscale => buf[..px].iter().flat_map(|&g| [g, g, g]).collect(),
+        png::ColorType::GrayscaleAlpha => buf[..px * 2].chunks(2).flat_map(|c| [c[0], c[0], c[0]]).collect(),
+        other => return Err(io(format!("unsupported PNG colour type {other:?}"))),
+    };
+    Ok(RgbImage { width: info.width, height: info.height, data })
+}
+
+impl ImageSet {
+    /// Reads `dir/annotations.json` and every image it lists.
+    pub fn load(dir: impl AsRef<Path>) -> Result<Self> {
+        let dir = dir.as_ref().to_path_buf();
+        let coco = CocoDataset::load(dir.join("annotations.json"))?;
+        let images = coco.images.iter().map(|im| read_png(&dir.join(&im.file_name))).collect::<Result<Vec<_>>>()?;
+        for (im, px) in coco.images.iter().zip(&images) {
+            if (px.width, px.height) != (im.width, im.height) {
+                return Err(AgentError::Data(format!(
+                    "{}: image {} is {}x{}, annotations say {}x{}",
+                    dir.display(),
+                    im.file_name,
+                    px.width,
+                    px.height,
+                    im.width,
+                    im.height
+                )));
+            }
+        }
+        Ok(ImageSet { coco, images, dir })
+    }
+    /// An in-memory set (tests, synthetic data).
+    pub fn from_parts(coco: CocoDataset, images: Vec<RgbImage>) -> Self {
+        ImageSet { coco, images, dir: PathBuf::new() }
+    }
+    /// Annotations of the `i`-th image.
+    pub fn annotations(&self, i: usize) -> Vec<&CocoAnnotation> {
+        self.coco.annotations_of(self.coco.images[i].id).collect()
+    }
+    /// Sorted category ids of the `categories` list.
+    pub fn category_ids(&self) -> Vec<u32> {
+        let mut c: Vec<u32> = self.coco.categories.iter().map(|c| c.id).collect();
+        c.sort();
+        c
+    }
+}
+
+/// Normalised `(B, 3, size, size)` tensor of images resized to `size`²:
+/// `(v / 255 - 0.5) / 0.25`.
+pub fn images_to_tensor(images: &[&RgbImage], size: usize) -> Result<Tensor> {
+    let n = size * size;
+    let mut v = vec![0f32; images.len() * 3 * n];
+    for (b, im) in images.iter().enumerate() {
+        let r = im.resized(size as u32, size as u32);
+        for (p, px) in r.data.chunks(3).enumerate() {
+            for c in 0..3 {
+                v[(b * 3 + c) * n + p] = (px[c] as f32 / 255.0 - 0.5) / 0.25;
+            }
+        }
+    }
+    Ok(Tensor::from_vec(v, (images.len(), 3, size, size), &Device::Cpu)?)
+}
+
+/// A square support crop around `bbox` (xywh): side `1.2·max(w, h)` (at least 8 px),
+/// centred on the box, zero outside the image, resized to `size`².
+pub fn crop_support(img: &RgbImage, bbox: [f64; 4], size: usize) -> RgbImage {
+    let side = (1.2 * bbox[2].max(bbox[3])).max(8.0);
+    let (cx, cy) = (bbox[0] + bbox[2] / 2.0, bbox[1] + bbox[3] / 2.0);
+    let (x0, y0) = ((cx - side / 2.0).round() as i64, (cy - side / 2.0).round() as i64);
+    let s = side.round() as u32;
+    let mut out = RgbImage::filled(s, s, [0, 0, 0]);
+    for y in 0..s {
+        for x in 0..s {
+            let (sx, sy) = (x0 + x as i64, y0 + y as i64);
+            if sx >= 0 && sy >= 0 && (sx as u32) < img.width && (sy as u32) < img.height {
+                out.put(x as i64, y as i64, img.get(sx as u32, sy as u32));
+            }
+        }
+    }
+    out.resized(size as u32, size as u32)
+}
+
+/// Mirrors an image left–right.
+pub fn flip_horizontal(img: &RgbImage) -> RgbImage {
+    let mut out = img.clone();
+    let w = img.width as usize;
+    for y in 0..img.height as usize {
+        for x in 0..w {
+            let (d, s) = ((y * w + x) * 3, (y * w + w - 1 - x) * 3);
+            out.data[d..d + 3].copy_from_slice(&img.data[s..s + 3]);
+        }
+    }
+    out
+}
+
+/// Colour jitter: brightness, contrast and saturation each scaled by a factor drawn
+/// uniformly from `[1 - strength, 1 + strength]`.
+pub fn color_jitter(img: &RgbImage, strength: f32, rng: &mut impl Rng) -> RgbImage {
+    let mut f = || 1.0 + strength * (2.0 * rng.random::<f32>() - 1.0);
+    let (b, c, s) = (f(), f(), f());
+    let mean = img.data.iter().map(|&v| v as f32).sum::<f32>() / img.data.len().max(1) as f32;
+    let mut out = img.clone();
+    for (o, px) in out.data.chunks_mut(3).zip(img.data.chunks(3)) {
+        let grey = 0.299 * px[0] as f32 + 0.587 * px[1] as f32 + 0.114 * px[2] as f32;
+        for k in 0..3 {
+            let v = grey + s * (px[k] as f32 - grey);
+            let v = mean + c * (v - mean);
+            o[k] = (v * b).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    out
+}

@@ -1,0 +1,143 @@
+//! Inference over datasets: support sets, COCO evaluation of either detector, drawing.
+use odip_env::image::{PixelBox, RgbImage};
+use rand::seq::IndexedRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use super::boxes::{xyxy_to_xywh, Detection};
+use super::data::{crop_support, images_to_tensor, ImageSet};
+use super::model::{ConventionalModel, FewShotModel};
+use crate::error::{AgentError, Result};
+use crate::eval::{evaluate_detections, CocoDetection, CocoSummary};
+
+/// `k` support crops per category, as the robot's close-ups or as GT crops.
+#[derive(Clone, Debug, Default)]
+pub struct SupportSet {
+    pub by_category: BTreeMap<u32, Vec<RgbImage>>,
+}
+
+impl SupportSet {
+    /// `k` crops of non-ignored GT boxes (short side ≥ `min_px`) per category of `set`,
+    /// drawn with `seed`; categories without such boxes are left out.
+    pub fn sample(set: &ImageSet, k: usize, size: usize, min_px: f64, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut all: BTreeMap<u32, Vec<(usize, [f64; 4])>> = BTreeMap::new();
+        for i in 0..set.images.len() {
+            for a in set.annotations(i) {
+                if !a.is_ignored() && a.bbox[2].min(a.bbox[3]) >= min_px {
+                    all.entry(a.category_id).or_default().push((i, a.bbox));
+                }
+            }
+        }
+        let by_category = all
+            .into_iter()
+            .map(|(c, v)| (c, v.choose_multiple(&mut rng, k.min(v.len())).map(|(i, b)| crop_support(&set.images[*i], *b, size)).collect()))
+            .collect();
+        SupportSet { by_category }
+    }
+}
+
+/// Anything that turns an image into detections; implemented by both models.
+pub trait BoxPredictor {
+    /// Boxes in `image`'s pixels. Few-shot models run once per category of `supports`.
+    fn predict(&self, image: &RgbImage, supports: Option<&SupportSet>) -> Result<Vec<Detection>>;
+}
+
+impl BoxPredictor for FewShotModel {
+    fn predict(&self, image: &RgbImage, supports: Option<&SupportSet>) -> Result<Vec<Detection>> {
+        let s = supports.ok_or_else(|| AgentError::Detector("a few-shot detector needs a support set".into()))?;
+        let cfg = self.net.config();
+        let qf = self.net.query_features(&images_to_tensor(&[image], cfg.query_size)?)?;
+        let mut out = Vec::new();
+        for (&c, crops) in &s.by_category {
+            if crops.is_empty() {
+                continue;
+            }
+            let sf = self.net.support_features(&images_to_tensor(&crops.iter().collect::<Vec<_>>(), cfg.support_size)?)?;
+            out.extend(self.net.detect_features(&qf, &sf, crops.len(), c, image.width, image.height)?);
+        }
+        Ok(out)
+    }
+}
+
+impl BoxPredictor for ConventionalModel {
+    fn predict(&self, image: &RgbImage, _supports: Option<&SupportSet>) -> Result<Vec<Detection>> {
+        self.net.detect(image)
+    }
+}
+
+/// COCO numbers plus every detection in COCO results format.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub summary: CocoSummary,
+    pub detections: Vec<CocoDetection>,
+    /// Images per second of inference (all categories of an image count as one).
+    pub images_per_second: f64,
+}
+
+/// Runs `model` on every image of `set` and scores it with COCO AP.
+pub fn evaluate_on(model: &dyn BoxPredictor, set: &ImageSet, supports: Option<&SupportSet>) -> Result<EvalReport> {
+    let t0 = std::time::Instant::now();
+    let mut detections = Vec::new();
+    for (im, px) in set.coco.images.iter().zip(&set.images) {
+        for d in model.predict(px, supports)? {
+            let b = xyxy_to_xywh(d.bbox);
+            detections.push(CocoDetection { image_id: im.id, category_id: d.category_id, bbox: b.map(|v| v as f64), score: d.score as f64 });
+        }
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    Ok(EvalReport {
+        summary: evaluate_detections(&set.coco, &detections),
+        detections,
+        images_per_second: set.images.len() as f64 / secs.max(1e-9),
+    })
+}
+
+/// [`evaluate_on`] for a dataset directory.
+pub fn evaluate(model: &dyn BoxPredictor, data_dir: impl AsRef<Path>, supports: Option<&SupportSet>) -> Result<EvalReport> {
+    evaluate_on(model, &ImageSet::load(data_dir)?, supports)
+}
+
+/// A fixed colour per category id.
+fn colour(c: u32) -> [u8; 3] {
+    const P: [[u8; 3]; 12] = [
+        [230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
+        [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [170, 110, 40],
+    ];
+    P[(c as usize + P.len() - 1) % P.len()]
+}
+
+/// A copy of `image` with the detections scoring at least `min_score` outlined in their
+/// category's colour (2 px; 1 px below score 0.5).
+pub fn draw_detections(image: &RgbImage, dets: &[Detection], min_score: f32) -> RgbImage {
+    let mut out = image.clone();
+    for d in dets.iter().filter(|d| d.score >= min_score) {
+        let b = PixelBox { x0: d.bbox[0], y0: d.bbox[1], x1: d.bbox[2], y1: d.bbox[3] };
+        out.draw_box(&b, colour(d.category_id), if d.score >= 0.5 { 2 } else { 1 });
+    }
+    out
+}
+
+/// Draws each image's detections from `report` into `out_dir/<file name>.png`.
+pub fn draw_report(set: &ImageSet, report: &EvalReport, min_score: f32, out_dir: impl AsRef<Path>) -> Result<()> {
+    let out_dir = out_dir.as_ref();
+    std::fs::create_dir_all(out_dir).map_err(|e| AgentError::Io(format!("{}: {e}", out_dir.display())))?;
+    for (im, px) in set.coco.images.iter().zip(&set.images) {
+        let dets: Vec<Detection> = report
+            .detections
+            .iter()
+            .filter(|d| d.image_id == im.id)
+            .map(|d| Detection {
+                bbox: super::boxes::xywh_to_xyxy(d.bbox.map(|v| v as f32)),
+                score: d.score as f32,
+                category_id: d.category_id,
+            })
+            .collect();
+        let name = Path::new(&im.file_name).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or(format!("{}.png", im.id));
+        draw_detections(px, &dets, min_score).save_png(out_dir.join(name))?;
+    }
+    Ok(())
+}

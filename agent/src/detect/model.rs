@@ -1,0 +1,114 @@
+//! Models with their variables: seeded construction and safetensors checkpoints.
+//!
+//! A checkpoint is two files: `NAME.safetensors` (all variables, f32, written by
+//! `VarMap::save`, readable with Python's `safetensors.numpy.load_file`) and
+//! `NAME.json` (a [`CheckpointMeta`]: kind, config, category ids). Tensor names follow
+//! the module paths, e.g. `trunk.stem1.conv.weight` `(32, 3, 3, 3)`,
+//! `trunk.res8.b.norm.bias`, `ba.score.weight`, `cisa.q.weight` `(C, d)`,
+//! `cisa.q_norm.weight`, `fuse.conv.weight`, `head.tower.conv.weight`,
+//! `head.out.weight` `(classes + 4, C, 1, 1)`, `head.out.bias`; the conventional
+//! detector has `neck.{a,b}.*` instead of `ba`, `cisa`, `fuse`.
+use candle_nn::VarMap;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+use super::config::DetectorConfig;
+use super::conventional::Detector;
+use super::fewshot::FewShotDetector;
+use super::init::seeded_var_builder;
+use crate::error::{AgentError, Result};
+
+/// The JSON sidecar of a checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    /// `"fsod"` or `"conventional"`.
+    pub kind: String,
+    pub config: DetectorConfig,
+    /// Heat channel → COCO category id (conventional only; empty for few-shot).
+    pub category_ids: Vec<u32>,
+}
+
+fn paths(path: &Path) -> (PathBuf, PathBuf) {
+    (path.with_extension("safetensors"), path.with_extension("json"))
+}
+
+fn save(map: &VarMap, meta: &CheckpointMeta, path: &Path) -> Result<()> {
+    let (st, js) = paths(path);
+    map.save(&st).map_err(|e| AgentError::Io(format!("{}: {e}", st.display())))?;
+    crate::eval::format::write_json(&js, meta)
+}
+
+fn read_meta(path: &Path, kind: &str) -> Result<CheckpointMeta> {
+    let (_, js) = paths(path);
+    let text = std::fs::read_to_string(&js).map_err(|e| AgentError::Io(format!("{}: {e}", js.display())))?;
+    let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| AgentError::Data(format!("{}: {e}", js.display())))?;
+    if meta.kind != kind {
+        return Err(AgentError::Data(format!("{} holds a {} model, expected {kind}", js.display(), meta.kind)));
+    }
+    Ok(meta)
+}
+
+fn load_vars(map: &mut VarMap, path: &Path) -> Result<()> {
+    let (st, _) = paths(path);
+    let names: Vec<String> = map.data().lock().unwrap().keys().cloned().collect();
+    let file = candle_core::safetensors::load(&st, &candle_core::Device::Cpu).map_err(|e| AgentError::Io(format!("{}: {e}", st.display())))?;
+    if let Some(missing) = names.iter().find(|n| !file.contains_key(*n)) {
+        return Err(AgentError::Data(format!("{} lacks tensor {missing}", st.display())));
+    }
+    map.load(&st).map_err(|e| AgentError::Data(format!("{}: {e}", st.display())))
+}
+
+/// A [`FewShotDetector`] with its variables.
+pub struct FewShotModel {
+    pub varmap: VarMap,
+    pub net: FewShotDetector,
+}
+
+impl FewShotModel {
+    /// A freshly initialised model; the same seed gives bit-identical weights.
+    pub fn new(cfg: &DetectorConfig, seed: u64) -> Result<Self> {
+        let varmap = VarMap::new();
+        let net = FewShotDetector::new(cfg, seeded_var_builder(&varmap, seed))?;
+        Ok(FewShotModel { varmap, net })
+    }
+    /// Writes `path.safetensors` and `path.json`.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let meta = CheckpointMeta { kind: "fsod".into(), config: self.net.config().clone(), category_ids: vec![] };
+        save(&self.varmap, &meta, path.as_ref())
+    }
+    /// Reads a checkpoint written by [`Self::save`].
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let meta = read_meta(path.as_ref(), "fsod")?;
+        let mut m = Self::new(&meta.config, 0)?;
+        load_vars(&mut m.varmap, path.as_ref())?;
+        Ok(m)
+    }
+}
+
+/// A conventional [`Detector`] with its variables.
+pub struct ConventionalModel {
+    pub varmap: VarMap,
+    pub net: Detector,
+}
+
+impl ConventionalModel {
+    pub fn new(cfg: &DetectorConfig, category_ids: &[u32], seed: u64) -> Result<Self> {
+        let varmap = VarMap::new();
+        let net = Detector::new(cfg, category_ids, seeded_var_builder(&varmap, seed))?;
+        Ok(ConventionalModel { varmap, net })
+    }
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let meta = CheckpointMeta {
+            kind: "conventional".into(),
+            config: self.net.config().clone(),
+            category_ids: self.net.category_ids().to_vec(),
+        };
+        save(&self.varmap, &meta, path.as_ref())
+    }
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let meta = read_meta(path.as_ref(), "conventional")?;
+        let mut m = Self::new(&meta.config, &meta.category_ids, 0)?;
+        load_vars(&mut m.varmap, path.as_ref())?;
+        Ok(m)
+    }
+}

@@ -1,0 +1,181 @@
+//! Hand-written differentiable ops: an im2col convolution (one gemm forward, col2im in
+//! backward, because candle's stock conv2d backward is ~25× its forward on CPU) and a
+//! layer norm built from basic ops (candle's fused one has no gradient). Each is checked
+//! against numerical gradients in `agent/tests/detect_gradients.rs`.
+use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor, D};
+
+use crate::error::{AgentError, Result};
+
+/// Geometry of a square-kernel 2-D convolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Geom {
+    c: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+}
+
+impl Geom {
+    fn out(&self) -> (usize, usize) {
+        ((self.h + 2 * self.pad - self.k) / self.stride + 1, (self.w + 2 * self.pad - self.k) / self.stride + 1)
+    }
+    fn ckk(&self) -> usize {
+        self.c * self.k * self.k
+    }
+    /// Calls `f(col_row, col_index, image_index)` for every in-bounds tap of one batch item.
+    #[inline]
+    fn for_taps(&self, mut f: impl FnMut(usize, usize, usize)) {
+        let (ho, wo) = self.out();
+        let l = ho * wo;
+        for c in 0..self.c {
+            for ky in 0..self.k {
+                for kx in 0..self.k {
+                    let row = (c * self.k + ky) * self.k + kx;
+                    for oy in 0..ho {
+                        let iy = (oy * self.stride + ky) as isize - self.pad as isize;
+                        if iy < 0 || iy >= self.h as isize {
+                            continue;
+                        }
+                        let base_i = (c * self.h + iy as usize) * self.w;
+                        let base_o = row * l + oy * wo;
+                        for ox in 0..wo {
+                            let ix = (ox * self.stride + kx) as isize - self.pad as isize;
+                            if ix >= 0 && ix < self.w as isize {
+                                f(row, base_o + ox, base_i + ix as usize);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout) -> candle_core::Result<&'a [f32]> {
+    match (s, l.contiguous_offsets()) {
+        (CpuStorage::F32(v), Some((a, b))) => Ok(&v[a..b]),
+        _ => candle_core::bail!("im2col/col2im need a contiguous f32 tensor"),
+    }
+}
+
+/// `(B, C, H, W)` → `(B, C·k·k, Ho·Wo)`.
+struct Im2Col(Geom);
+/// `(B, C·k·k, Ho·Wo)` → `(B, C, H, W)`, summing overlapping taps (the adjoint of im2col).
+struct Col2Im(Geom);
+
+impl CustomOp1 for Im2Col {
+    fn name(&self) -> &'static str {
+        "odip-im2col"
+    }
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = self.0;
+        let x = f32_slice(s, l)?;
+        let dims = l.shape().dims();
+        if dims.len() != 4 || dims[1] != g.c || dims[2] != g.h || dims[3] != g.w {
+            candle_core::bail!("im2col expects (B, {}, {}, {}), got {:?}", g.c, g.h, g.w, dims);
+        }
+        let (ho, wo) = g.out();
+        let (per_in, per_out) = (g.c * g.h * g.w, g.ckk() * ho * wo);
+        let mut out = vec![0f32; dims[0] * per_out];
+        for b in 0..dims[0] {
+            let (xi, o) = (&x[b * per_in..(b + 1) * per_in], &mut out[b * per_out..(b + 1) * per_out]);
+            g.for_taps(|_, oi, ii| o[oi] = xi[ii]);
+        }
+        Ok((CpuStorage::F32(out), Shape::from((dims[0], g.ckk(), ho * wo))))
+    }
+    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(grad.contiguous()?.apply_op1(Col2Im(self.0))?))
+    }
+}
+
+impl CustomOp1 for Col2Im {
+    fn name(&self) -> &'static str {
+        "odip-col2im"
+    }
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = self.0;
+        let x = f32_slice(s, l)?;
+        let dims = l.shape().dims();
+        let (ho, wo) = g.out();
+        if dims.len() != 3 || dims[1] != g.ckk() || dims[2] != ho * wo {
+            candle_core::bail!("col2im expects (B, {}, {}), got {:?}", g.ckk(), ho * wo, dims);
+        }
+        let (per_in, per_out) = (g.ckk() * ho * wo, g.c * g.h * g.w);
+        let mut out = vec![0f32; dims[0] * per_out];
+        for b in 0..dims[0] {
+            let (xi, o) = (&x[b * per_in..(b + 1) * per_in], &mut out[b * per_out..(b + 1) * per_out]);
+            g.for_taps(|_, ci, ii| o[ii] += xi[ci]);
+        }
+        Ok((CpuStorage::F32(out), Shape::from((dims[0], g.c, g.h, g.w))))
+    }
+    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(grad.contiguous()?.apply_op1(Im2Col(self.0))?))
+    }
+}
+
+/// 2-D convolution of `x` `(B, C, H, W)` with `w` `(O, C, k, k)` as im2col + one batched
+/// gemm; optional bias `(O,)`. Equals candle's `conv2d` (to float rounding) with correct
+/// gradients for `x`, `w` and `b`.
+pub fn conv2d_im2col(x: &Tensor, w: &Tensor, b: Option<&Tensor>, stride: usize, pad: usize) -> Result<Tensor> {
+    let (bsz, c, h, wd) = x.dims4()?;
+    let (o, ci, k, k2) = w.dims4()?;
+    if ci != c || k != k2 {
+        return Err(AgentError::Detector(format!("conv weight {:?} does not fit input {:?}", w.dims(), x.dims())));
+    }
+    if h + 2 * pad < k || wd + 2 * pad < k {
+        return Err(AgentError::Detector(format!("input {h}x{wd} smaller than kernel {k} with padding {pad}")));
+    }
+    let g = Geom { c, h, w: wd, k, stride, pad };
+    let (ho, wo) = g.out();
+    let y = if k == 1 && stride == 1 && pad == 0 {
+        // A 1×1 conv is a plain matmul: no im2col copy needed.
+        let cols = x.reshape((bsz, c, h * wd))?;
+        w.reshape((o, c))?.broadcast_left(bsz)?.matmul(&cols)?
+    } else {
+        let cols = x.contiguous()?.apply_op1(Im2Col(g))?;
+        w.reshape((o, g.ckk()))?.broadcast_left(bsz)?.matmul(&cols)?
+    };
+    let y = y.reshape((bsz, o, ho, wo))?;
+    Ok(match b {
+        Some(b) => y.broadcast_add(&b.reshape((1, o, 1, 1))?)?,
+        None => y,
+    })
+}
+
+/// Layer norm over the last dimension from basic ops (differentiable, unlike
+/// `candle_nn::ops::layer_norm`): `(x - mean) / sqrt(var + eps) * gamma + beta`.
+pub fn layer_norm_last(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
+    let mean = x.mean_keepdim(D::Minus1)?;
+    let xc = x.broadcast_sub(&mean)?;
+    let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+    let y = xc.broadcast_div(&(var + eps)?.sqrt()?)?;
+    Ok(y.broadcast_mul(gamma)?.broadcast_add(beta)?)
+}
+
+/// Sinusoidal 2-D position encoding `(h·w, dim)`: the first half of the channels encode
+/// the row, the second half the column (sin/cos pairs at geometric frequencies, as in
+/// DETR); positions are normalised to `[0, 2π]` so that query and support maps of
+/// different sizes share one frame.
+pub fn position_encoding(h: usize, w: usize, dim: usize) -> Result<Tensor> {
+    if dim % 4 != 0 {
+        return Err(AgentError::Detector(format!("position encoding dim {dim} is not a multiple of 4")));
+    }
+    let q = dim / 4;
+    let mut v = vec![0f32; h * w * dim];
+    for y in 0..h {
+        for x in 0..w {
+            let p = &mut v[(y * w + x) * dim..(y * w + x + 1) * dim];
+            let (py, px) = ((y as f32 + 0.5) / h as f32 * std::f32::consts::TAU, (x as f32 + 0.5) / w as f32 * std::f32::consts::TAU);
+            for i in 0..q {
+                let f = 10000f32.powf(i as f32 / q as f32).recip() * 8.0;
+                p[2 * i] = (py * f).sin();
+                p[2 * i + 1] = (py * f).cos();
+                p[2 * q + 2 * i] = (px * f).sin();
+                p[2 * q + 2 * i + 1] = (px * f).cos();
+            }
+        }
+    }
+    Ok(Tensor::from_vec(v, (h * w, dim), &candle_core::Device::Cpu)?.to_dtype(DType::F32)?)
+}

@@ -1,0 +1,299 @@
+//! Seeded training loops: episodic for the few-shot detector, plain for the baseline.
+use candle_core::{Tensor, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use odip_env::image::RgbImage;
+use rand::seq::IndexedRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use super::config::DetectorConfig;
+use super::data::{color_jitter, crop_support, flip_horizontal, images_to_tensor, ImageSet};
+use super::head::{build_targets, center_loss, LossParts, TargetBox};
+use super::model::{ConventionalModel, FewShotModel};
+use crate::error::{AgentError, Result};
+
+/// Training settings shared by both detectors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub model: DetectorConfig,
+    /// Optimiser steps. `2000` by default.
+    pub steps: usize,
+    /// Peak AdamW learning rate (linear warm-up over `warmup` steps, then cosine). `1e-3`.
+    pub lr: f64,
+    pub warmup: usize,
+    /// Weight decay on conv/linear weights only (not on norms or biases). `1e-4`.
+    pub weight_decay: f64,
+    /// Support shots per episode. `3` (paper).
+    pub shots: usize,
+    /// Images per step of the conventional detector. `2`.
+    pub batch_size: usize,
+    pub seed: u64,
+    /// Random horizontal flips of queries and supports. `true`.
+    pub flip: bool,
+    /// Colour-jitter strength (brightness, contrast, saturation factors in `1 ± jitter`). `0.2`.
+    pub jitter: f32,
+    /// Add the 2-way negative episode (a support of another category, usually with no
+    /// boxes) to every step. `true`.
+    pub negative_episodes: bool,
+    /// Support crops come only from non-ignored GT boxes at least this many pixels on
+    /// their short side. `6`.
+    pub min_support_px: f64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            model: DetectorConfig::default(),
+            steps: 2000,
+            lr: 1e-3,
+            warmup: 50,
+            weight_decay: 1e-4,
+            shots: 3,
+            batch_size: 2,
+            seed: 0,
+            flip: true,
+            jitter: 0.2,
+            negative_episodes: true,
+            min_support_px: 6.0,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// A few steps of the tiny model, for smoke tests.
+    pub fn smoke() -> Self {
+        TrainConfig { model: DetectorConfig::tiny(), steps: 5, warmup: 1, ..Default::default() }
+    }
+}
+
+/// What a training run measured.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Total loss of every step.
+    pub losses: Vec<f32>,
+    /// Loss terms of the last step.
+    pub last: LossPartsSer,
+    pub seconds: f64,
+    /// Query images per second (each few-shot step sees one query in two episodes).
+    pub images_per_second: f64,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LossPartsSer {
+    pub heat: f32,
+    pub offset: f32,
+    pub size: f32,
+}
+
+impl From<LossParts> for LossPartsSer {
+    fn from(p: LossParts) -> Self {
+        LossPartsSer { heat: p.heat, offset: p.offset, size: p.size }
+    }
+}
+
+/// Two AdamW optimisers: one with decay for weights (rank ≥ 2), one without.
+struct Opt {
+    decay: AdamW,
+    plain: AdamW,
+    cfg: TrainConfig,
+}
+
+impl Opt {
+    fn new(vars: Vec<Var>, cfg: &TrainConfig) -> Result<Self> {
+        let (d, p): (Vec<Var>, Vec<Var>) = vars.into_iter().partition(|v| v.rank() >= 2);
+        let pa = |wd| ParamsAdamW { lr: cfg.lr, weight_decay: wd, ..Default::default() };
+        Ok(Opt { decay: AdamW::new(d, pa(cfg.weight_decay))?, plain: AdamW::new(p, pa(0.0))?, cfg: cfg.clone() })
+    }
+    fn step(&mut self, step: usize, loss: &Tensor) -> Result<()> {
+        let c = &self.cfg;
+        let lr = if step < c.warmup {
+            c.lr * (step + 1) as f64 / c.warmup as f64
+        } else {
+            let t = (step - c.warmup) as f64 / (c.steps - c.warmup).max(1) as f64;
+            c.lr * (0.05 + 0.95 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
+        };
+        self.decay.set_learning_rate(lr);
+        self.plain.set_learning_rate(lr);
+        let grads = loss.backward()?;
+        self.decay.step(&grads)?;
+        self.plain.step(&grads)?;
+        Ok(())
+    }
+}
+
+/// A query image after augmentation, with its boxes (xyxy, query-input pixels).
+struct Query {
+    image: RgbImage,
+    /// `(category_id, bbox, ignored)`.
+    boxes: Vec<(u32, [f32; 4], bool)>,
+}
+
+fn augment_query(set: &ImageSet, i: usize, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> Query {
+    let img = &set.images[i];
+    let flip = cfg.flip && rng.random::<bool>();
+    let mut image = if flip { flip_horizontal(img) } else { img.clone() };
+    if cfg.jitter > 0.0 {
+        image = color_jitter(&image, cfg.jitter, rng);
+    }
+    let s = cfg.model.query_size as f32;
+    let (sx, sy) = (s / img.width as f32, s / img.height as f32);
+    let boxes = set
+        .annotations(i)
+        .into_iter()
+        .map(|a| {
+            let [x, y, w, h] = a.bbox.map(|v| v as f32);
+            let (x0, x1) = if flip { (img.width as f32 - x - w, img.width as f32 - x) } else { (x, x + w) };
+            (a.category_id, [x0 * sx, y * sy, x1 * sx, (y + h) * sy], a.is_ignored())
+        })
+        .collect();
+    Query { image, boxes }
+}
+
+/// Support crops of every category: `(image index, crop)`.
+fn support_pool(set: &ImageSet, cfg: &TrainConfig) -> BTreeMap<u32, Vec<(usize, RgbImage)>> {
+    let mut pool: BTreeMap<u32, Vec<(usize, RgbImage)>> = BTreeMap::new();
+    for i in 0..set.images.len() {
+        for a in set.annotations(i) {
+            if !a.is_ignored() && a.bbox[2].min(a.bbox[3]) >= cfg.min_support_px {
+                pool.entry(a.category_id).or_default().push((i, crop_support(&set.images[i], a.bbox, cfg.model.support_size)));
+            }
+        }
+    }
+    pool
+}
+
+fn sample_supports(pool: &[(usize, RgbImage)], query: usize, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
+    let others: Vec<&(usize, RgbImage)> = pool.iter().filter(|(i, _)| *i != query).collect();
+    (0..cfg.shots)
+        .map(|_| {
+            let crop = &others.choose(rng).expect("non-empty pool").1;
+            let crop = if cfg.flip && rng.random::<bool>() { flip_horizontal(crop) } else { crop.clone() };
+            if cfg.jitter > 0.0 {
+                color_jitter(&crop, cfg.jitter, rng)
+            } else {
+                crop
+            }
+        })
+        .collect()
+}
+
+fn targets_for(q: &Query, category: u32) -> Vec<TargetBox> {
+    q.boxes.iter().filter(|b| b.0 == category).map(|b| TargetBox { bbox: b.1, class: 0, ignore: b.2 }).collect()
+}
+
+/// Episodic training of a [`FewShotModel`] on an in-memory set; see [`train_fsod`].
+pub fn train_fsod_on(cfg: &TrainConfig, set: &ImageSet) -> Result<(FewShotModel, TrainReport)> {
+    let model = FewShotModel::new(&cfg.model, cfg.seed)?;
+    let report = continue_fsod(&model, cfg, set)?;
+    Ok((model, report))
+}
+
+/// Runs `cfg.steps` episodic steps on an existing model (fine-tuning).
+///
+/// Each step draws a query image and a category present in it (non-ignored), `shots`
+/// supports cropped from GT boxes of that category in *other* images (DAnA), and — with
+/// `negative_episodes` — a second episode on the same query with supports of another
+/// category (preferably absent from the query, so with no boxes). Targets are the
+/// query's instances of the support category; ignored instances mask the loss.
+pub fn continue_fsod(model: &FewShotModel, cfg: &TrainConfig, set: &ImageSet) -> Result<TrainReport> {
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_f50d);
+    let pool = support_pool(set, cfg);
+    let has_other = |c: u32, i: usize| pool.get(&c).is_some_and(|p| p.iter().any(|(j, _)| *j != i));
+    let usable: Vec<(usize, Vec<u32>)> = (0..set.images.len())
+        .filter_map(|i| {
+            let mut cats: Vec<u32> = set.annotations(i).iter().filter(|a| !a.is_ignored()).map(|a| a.category_id).collect();
+            cats.sort();
+            cats.dedup();
+            cats.retain(|&c| has_other(c, i));
+            (!cats.is_empty()).then_some((i, cats))
+        })
+        .collect();
+    if usable.is_empty() {
+        return Err(AgentError::Data("no image has a category with support crops in another image".into()));
+    }
+    let mut opt = Opt::new(model.varmap.all_vars(), cfg)?;
+    let mut report = TrainReport::default();
+    let t0 = Instant::now();
+    for step in 0..cfg.steps {
+        let (qi, cats) = usable.choose(&mut rng).unwrap();
+        let c = *cats.choose(&mut rng).unwrap();
+        let q = augment_query(set, *qi, cfg, &mut rng);
+        let mut supports = sample_supports(&pool[&c], *qi, cfg, &mut rng);
+        let mut targets = vec![targets_for(&q, c)];
+        if cfg.negative_episodes {
+            let present: Vec<u32> = q.boxes.iter().map(|b| b.0).collect();
+            let negs: Vec<u32> = pool.keys().copied().filter(|&n| n != c && has_other(n, *qi)).collect();
+            let absent: Vec<u32> = negs.iter().copied().filter(|n| !present.contains(n)).collect();
+            if let Some(&n) = if absent.is_empty() { negs.choose(&mut rng) } else { absent.choose(&mut rng) } {
+                supports.extend(sample_supports(&pool[&n], *qi, cfg, &mut rng));
+                targets.push(targets_for(&q, n));
+            }
+        }
+        let b = targets.len();
+        let qf = model.net.query_features(&images_to_tensor(&[&q.image], cfg.model.query_size)?)?;
+        let qf = if b == 1 { qf } else { Tensor::cat(&[&qf, &qf], 0)? };
+        let sf = model.net.support_features(&images_to_tensor(&supports.iter().collect::<Vec<_>>(), cfg.model.support_size)?)?;
+        let out = model.net.head(&qf, &sf, cfg.shots)?;
+        let (_, _, h, w) = out.dims4()?;
+        let t = build_targets(&targets, 1, h, w, DetectorConfig::STRIDE)?;
+        let (loss, parts) = center_loss(&out, &t, 1)?;
+        opt.step(step, &loss)?;
+        report.losses.push(loss.to_scalar()?);
+        report.last = parts.into();
+    }
+    report.seconds = t0.elapsed().as_secs_f64();
+    report.images_per_second = cfg.steps as f64 / report.seconds.max(1e-9);
+    Ok(report)
+}
+
+/// Trains a few-shot detector from scratch on `data_dir` (`annotations.json` + `images/`).
+pub fn train_fsod(cfg: &TrainConfig, data_dir: impl AsRef<Path>) -> Result<(FewShotModel, TrainReport)> {
+    train_fsod_on(cfg, &ImageSet::load(data_dir)?)
+}
+
+/// Trains the conventional [`super::Detector`] on an in-memory set, one heat channel per
+/// entry of the set's `categories` list (sorted by id).
+pub fn train_conventional_on(cfg: &TrainConfig, set: &ImageSet) -> Result<(ConventionalModel, TrainReport)> {
+    let cats = set.category_ids();
+    let model = ConventionalModel::new(&cfg.model, &cats, cfg.seed)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xc0_17e7);
+    let mut opt = Opt::new(model.varmap.all_vars(), cfg)?;
+    let mut report = TrainReport::default();
+    let t0 = Instant::now();
+    let n = set.images.len();
+    if n == 0 {
+        return Err(AgentError::Data("no training images".into()));
+    }
+    for step in 0..cfg.steps {
+        let qs: Vec<Query> = (0..cfg.batch_size).map(|_| augment_query(set, rng.random_range(0..n), cfg, &mut rng)).collect();
+        let x = images_to_tensor(&qs.iter().map(|q| &q.image).collect::<Vec<_>>(), cfg.model.query_size)?;
+        let out = model.net.forward(&x)?;
+        let (_, _, h, w) = out.dims4()?;
+        let targets: Vec<Vec<TargetBox>> = qs
+            .iter()
+            .map(|q| {
+                q.boxes
+                    .iter()
+                    .filter_map(|b| cats.iter().position(|&c| c == b.0).map(|class| TargetBox { bbox: b.1, class, ignore: b.2 }))
+                    .collect()
+            })
+            .collect();
+        let t = build_targets(&targets, cats.len(), h, w, DetectorConfig::STRIDE)?;
+        let (loss, parts) = center_loss(&out, &t, cats.len())?;
+        opt.step(step, &loss)?;
+        report.losses.push(loss.to_scalar()?);
+        report.last = parts.into();
+    }
+    report.seconds = t0.elapsed().as_secs_f64();
+    report.images_per_second = (cfg.steps * cfg.batch_size) as f64 / report.seconds.max(1e-9);
+    Ok(report).map(|r| (model, r))
+}
+
+/// Trains the conventional detector on `data_dir`.
+pub fn train_conventional(cfg: &TrainConfig, data_dir: impl AsRef<Path>) -> Result<(ConventionalModel, TrainReport)> {
+    train_conventional_on(cfg, &ImageSet::load(data_dir)?)
+}
