@@ -62,7 +62,7 @@ impl CrossImageAttention {
         let (n, c, h, wd) = f.dims4()?;
         let x = f.reshape((n, c, h * wd))?.transpose(1, 2)?.contiguous()?; // (N, L, C)
         let e = layer_norm_last(&x.broadcast_matmul(w)?, &norm.0, &norm.1, 1e-5)?;
-        let e = e.broadcast_add(&position_encoding(h, wd, self.d)?)?;
+        let e = e.broadcast_add(&position_encoding(h, wd, self.d)?.to_dtype(e.dtype())?)?;
         Ok(e.broadcast_sub(&e.mean_keepdim(1)?)?)
     }
 

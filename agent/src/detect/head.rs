@@ -28,7 +28,7 @@ impl CenterHead {
         let y = self.out.forward(&self.tower.forward(x)?)?;
         let mut prior = vec![0f32; self.classes + 4];
         prior[..self.classes].iter_mut().for_each(|p| *p = HEAT_PRIOR_LOGIT as f32);
-        let prior = Tensor::from_vec(prior, (1, self.classes + 4, 1, 1), &Device::Cpu)?;
+        let prior = Tensor::from_vec(prior, (1, self.classes + 4, 1, 1), &Device::Cpu)?.to_dtype(y.dtype())?;
         Ok(y.broadcast_add(&prior)?)
     }
 }

@@ -2,7 +2,7 @@
 //! backward, because candle's stock conv2d backward is ~25× its forward on CPU) and a
 //! layer norm built from basic ops (candle's fused one has no gradient). Each is checked
 //! against numerical gradients in `agent/tests/detect_gradients.rs`.
-use candle_core::{CpuStorage, CustomOp1, DType, Layout, Shape, Tensor, D};
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor, D};
 
 use crate::error::{AgentError, Result};
 
@@ -53,11 +53,20 @@ impl Geom {
     }
 }
 
-fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout) -> candle_core::Result<&'a [f32]> {
-    match (s, l.contiguous_offsets()) {
-        (CpuStorage::F32(v), Some((a, b))) => Ok(&v[a..b]),
-        _ => candle_core::bail!("im2col/col2im need a contiguous f32 tensor"),
+fn slice<'a, T>(v: &'a [T], l: &Layout) -> candle_core::Result<&'a [T]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&v[a..b]),
+        None => candle_core::bail!("im2col/col2im need a contiguous tensor"),
     }
+}
+
+/// Runs `f(x, out, geometry)` per batch item on f32 or f64 storage.
+fn per_item<T: Copy + Default>(x: &[T], b: usize, per_in: usize, per_out: usize, f: impl Fn(&[T], &mut [T])) -> Vec<T> {
+    let mut out = vec![T::default(); b * per_out];
+    for i in 0..b {
+        f(&x[i * per_in..(i + 1) * per_in], &mut out[i * per_out..(i + 1) * per_out]);
+    }
+    out
 }
 
 /// `(B, C, H, W)` → `(B, C·k·k, Ho·Wo)`.
@@ -71,19 +80,18 @@ impl CustomOp1 for Im2Col {
     }
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let g = self.0;
-        let x = f32_slice(s, l)?;
         let dims = l.shape().dims();
         if dims.len() != 4 || dims[1] != g.c || dims[2] != g.h || dims[3] != g.w {
             candle_core::bail!("im2col expects (B, {}, {}, {}), got {:?}", g.c, g.h, g.w, dims);
         }
         let (ho, wo) = g.out();
-        let (per_in, per_out) = (g.c * g.h * g.w, g.ckk() * ho * wo);
-        let mut out = vec![0f32; dims[0] * per_out];
-        for b in 0..dims[0] {
-            let (xi, o) = (&x[b * per_in..(b + 1) * per_in], &mut out[b * per_out..(b + 1) * per_out]);
-            g.for_taps(|_, oi, ii| o[oi] = xi[ii]);
-        }
-        Ok((CpuStorage::F32(out), Shape::from((dims[0], g.ckk(), ho * wo))))
+        let (b, per_in, per_out) = (dims[0], g.c * g.h * g.w, g.ckk() * ho * wo);
+        let out = match s {
+            CpuStorage::F32(v) => CpuStorage::F32(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, oi, ii| o[oi] = x[ii]))),
+            CpuStorage::F64(v) => CpuStorage::F64(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, oi, ii| o[oi] = x[ii]))),
+            _ => candle_core::bail!("im2col supports f32 and f64"),
+        };
+        Ok((out, Shape::from((b, g.ckk(), ho * wo))))
     }
     fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
         Ok(Some(grad.contiguous()?.apply_op1(Col2Im(self.0))?))
@@ -96,19 +104,18 @@ impl CustomOp1 for Col2Im {
     }
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let g = self.0;
-        let x = f32_slice(s, l)?;
         let dims = l.shape().dims();
         let (ho, wo) = g.out();
         if dims.len() != 3 || dims[1] != g.ckk() || dims[2] != ho * wo {
             candle_core::bail!("col2im expects (B, {}, {}), got {:?}", g.ckk(), ho * wo, dims);
         }
-        let (per_in, per_out) = (g.ckk() * ho * wo, g.c * g.h * g.w);
-        let mut out = vec![0f32; dims[0] * per_out];
-        for b in 0..dims[0] {
-            let (xi, o) = (&x[b * per_in..(b + 1) * per_in], &mut out[b * per_out..(b + 1) * per_out]);
-            g.for_taps(|_, ci, ii| o[ii] += xi[ci]);
-        }
-        Ok((CpuStorage::F32(out), Shape::from((dims[0], g.c, g.h, g.w))))
+        let (b, per_in, per_out) = (dims[0], g.ckk() * ho * wo, g.c * g.h * g.w);
+        let out = match s {
+            CpuStorage::F32(v) => CpuStorage::F32(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, ci, ii| o[ii] += x[ci]))),
+            CpuStorage::F64(v) => CpuStorage::F64(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, ci, ii| o[ii] += x[ci]))),
+            _ => candle_core::bail!("col2im supports f32 and f64"),
+        };
+        Ok((out, Shape::from((b, g.c, g.h, g.w))))
     }
     fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
         Ok(Some(grad.contiguous()?.apply_op1(Im2Col(self.0))?))
@@ -177,5 +184,5 @@ pub fn position_encoding(h: usize, w: usize, dim: usize) -> Result<Tensor> {
             }
         }
     }
-    Ok(Tensor::from_vec(v, (h * w, dim), &candle_core::Device::Cpu)?.to_dtype(DType::F32)?)
+    Ok(Tensor::from_vec(v, (h * w, dim), &candle_core::Device::Cpu)?)
 }

@@ -1,0 +1,95 @@
+//! Detector behaviour on a synthetic squares dataset: reading the `odip dataset` layout,
+//! seeded determinism, checkpoint round trips, and overfitting a handful of images.
+mod common;
+
+use odip_agent::detect::{
+    evaluate, evaluate_on, train_conventional_on, train_fsod_on, BoxPredictor, ConventionalModel, FewShotModel,
+    ImageSet, SupportSet, TrainConfig,
+};
+
+#[test]
+fn dataset_round_trips_through_disk() {
+    let set = common::squares(4, 64, 3, 1, true);
+    let dir = common::tmp_dir("roundtrip");
+    common::write(&set, &dir);
+    let back = ImageSet::load(&dir).unwrap();
+    assert_eq!(back.coco, set.coco);
+    assert_eq!(back.images, set.images);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn same_seed_gives_bit_identical_losses() {
+    let set = common::squares(6, 64, 3, 2, true);
+    let cfg = TrainConfig { steps: 4, ..TrainConfig::smoke() };
+    let a = train_fsod_on(&cfg, &set).unwrap().1.losses;
+    let b = train_fsod_on(&cfg, &set).unwrap().1.losses;
+    assert_eq!(a, b);
+    let c = train_fsod_on(&TrainConfig { seed: 1, ..cfg.clone() }, &set).unwrap().1.losses;
+    assert_ne!(a, c);
+    let a = train_conventional_on(&cfg, &set).unwrap().1.losses;
+    let b = train_conventional_on(&cfg, &set).unwrap().1.losses;
+    assert_eq!(a, b);
+    assert!(a.iter().all(|l| l.is_finite()));
+}
+
+#[test]
+fn checkpoints_round_trip_exactly() {
+    let set = common::squares(6, 64, 3, 3, false);
+    let cfg = TrainConfig { steps: 3, ..TrainConfig::smoke() };
+    let (model, _) = train_fsod_on(&cfg, &set).unwrap();
+    let dir = common::tmp_dir("ckpt");
+    model.save(dir.join("fsod")).unwrap();
+    let back = FewShotModel::load(dir.join("fsod")).unwrap();
+    let supports = SupportSet::sample(&set, 3, 32, 6.0, 0);
+    for img in &set.images {
+        assert_eq!(model.predict(img, Some(&supports)).unwrap(), back.predict(img, Some(&supports)).unwrap());
+    }
+    // Names documented in `detect::model`.
+    let tensors = candle_core::safetensors::load(dir.join("fsod.safetensors"), &candle_core::Device::Cpu).unwrap();
+    assert_eq!(tensors["trunk.stem1.conv.weight"].dims(), &[8, 3, 3, 3]);
+    assert_eq!(tensors["cisa.q.weight"].dims(), &[32, 16]);
+    assert_eq!(tensors["head.out.weight"].dims(), &[5, 32, 1, 1]);
+    assert!(FewShotModel::load(dir.join("missing")).is_err());
+
+    let (conv, _) = train_conventional_on(&cfg, &set).unwrap();
+    conv.save(dir.join("conv")).unwrap();
+    let back = ConventionalModel::load(dir.join("conv")).unwrap();
+    assert_eq!(conv.predict(&set.images[0], None).unwrap(), back.predict(&set.images[0], None).unwrap());
+    assert!(FewShotModel::load(dir.join("conv")).is_err(), "kind mismatch must be refused");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// A tiny few-shot detector memorises 8 images: AP50 near 1 on them, only boxes of the
+/// supports' category. Numbers measured with seed 0; the bounds leave a margin.
+#[test]
+fn tiny_fsod_overfits_a_handful_of_images() {
+    let set = common::squares(8, 64, 3, 4, false);
+    let cfg = TrainConfig { steps: 400, lr: 3e-3, warmup: 20, jitter: 0.0, flip: false, ..TrainConfig::smoke() };
+    let t0 = std::time::Instant::now();
+    let (model, rep) = train_fsod_on(&cfg, &set).unwrap();
+    let supports = SupportSet::sample(&set, 3, cfg.model.support_size, 6.0, 0);
+    let ev = evaluate_on(&model, &set, Some(&supports)).unwrap();
+    eprintln!("fsod: {:.1}s, loss {:?} -> {:?}\n{}", t0.elapsed().as_secs_f64(), rep.losses[0], rep.losses.last(), ev.summary.table());
+    // Seed 0 measured AP 0.923, AP50 1.0.
+    assert!(ev.summary.ap50 > 0.99, "AP50 {}", ev.summary.ap50);
+    assert!(ev.summary.ap > 0.85, "AP {}", ev.summary.ap);
+}
+
+#[test]
+fn tiny_conventional_detector_overfits_a_handful_of_images() {
+    let set = common::squares(8, 64, 3, 5, false);
+    let cfg = TrainConfig { steps: 300, lr: 3e-3, warmup: 20, jitter: 0.0, flip: false, ..TrainConfig::smoke() };
+    let t0 = std::time::Instant::now();
+    let (model, rep) = train_conventional_on(&cfg, &set).unwrap();
+    let dir = common::tmp_dir("conv-eval");
+    common::write(&set, &dir);
+    let ev = evaluate(&model, &dir, None).unwrap();
+    eprintln!("conv: {:.1}s, loss {:?} -> {:?}\n{}", t0.elapsed().as_secs_f64(), rep.losses[0], rep.losses.last(), ev.summary.table());
+    // Seed 0 measured AP 1.0.
+    assert!(ev.summary.ap50 > 0.99, "AP50 {}", ev.summary.ap50);
+    assert!(ev.summary.ap > 0.9, "AP {}", ev.summary.ap);
+    odip_agent::detect::draw_report(&ImageSet::load(&dir).unwrap(), &ev, 0.3, dir.join("drawn")).unwrap();
+    assert!(dir.join("drawn/000000.png").exists());
+    std::fs::remove_dir_all(dir).unwrap();
+}
