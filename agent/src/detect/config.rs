@@ -64,3 +64,42 @@ impl DetectorConfig {
         Ok(())
     }
 }
+
+/// Analytic operation counts (2 FLOPs per multiply-add; convolutions, attention and
+/// head only; norms and element-wise work are left out), for throughput reports.
+impl DetectorConfig {
+    /// Trunk forward FLOPs for one `size`² image.
+    pub fn trunk_flops(&self, size: usize) -> f64 {
+        let [w0, w1, w2] = self.widths.map(|w| w as f64);
+        let s = size as f64;
+        let conv = |hw: f64, cin: f64, cout: f64, k: f64| 2.0 * hw * cin * k * k * cout;
+        conv((s / 2.0).powi(2), 3.0, w0, 3.0)
+            + conv((s / 4.0).powi(2), w0, w1, 3.0)
+            + 2.0 * conv((s / 4.0).powi(2), w1, w1, 3.0)
+            + conv((s / 8.0).powi(2), w1, w2, 3.0)
+            + 2.0 * conv((s / 8.0).powi(2), w2, w2, 3.0)
+    }
+    /// Head forward FLOPs (tower + output) on one query map with `outputs` channels.
+    fn head_flops(&self, outputs: usize) -> f64 {
+        let lq = (self.query_size / Self::STRIDE).pow(2) as f64;
+        let c = self.widths[2] as f64;
+        2.0 * lq * (9.0 * c * c + c * outputs as f64)
+    }
+    /// Forward FLOPs of one few-shot step: one query trunk, `episodes · shots` support
+    /// trunks, and per episode background attenuation, attention, fusion and head.
+    pub fn fsod_forward_flops(&self, shots: usize, episodes: usize) -> f64 {
+        let lq = (self.query_size / Self::STRIDE).pow(2) as f64;
+        let ls = (self.support_size / Self::STRIDE).pow(2) as f64;
+        let (c, d) = (self.widths[2] as f64, self.attn_dim as f64);
+        let n = (shots * episodes) as f64;
+        let attn = 2.0 * (lq * c * d + n / episodes as f64 * ls * c * d) + 2.0 * n / episodes as f64 * lq * ls * (d + c);
+        let per_episode = attn + 2.0 * lq * 3.0 * c * c + self.head_flops(1);
+        self.trunk_flops(self.query_size) + n * self.trunk_flops(self.support_size) + episodes as f64 * per_episode
+    }
+    /// Forward FLOPs of the conventional detector on one image.
+    pub fn conventional_forward_flops(&self, classes: usize) -> f64 {
+        let lq = (self.query_size / Self::STRIDE).pow(2) as f64;
+        let c = self.widths[2] as f64;
+        self.trunk_flops(self.query_size) + 2.0 * 2.0 * lq * 9.0 * c * c + self.head_flops(classes + 4)
+    }
+}

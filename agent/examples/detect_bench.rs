@@ -1,0 +1,46 @@
+//! Throughput of the detectors at a given configuration on a dataset directory:
+//! `detect_bench TRAIN_DIR TEST_DIR [query_size] [steps]` prints JSON with training and
+//! inference images/s, estimated GFLOP/s (analytic FLOPs, training = 3× forward) and the
+//! peak resident memory.
+use odip_agent::detect::{evaluate_on, train_conventional_on, train_fsod_on, DetectorConfig, ImageSet, SupportSet, TrainConfig};
+
+fn peak_rss_mib() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    s.lines().find(|l| l.starts_with("VmHWM")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0) / 1024.0
+}
+
+fn main() -> odip_agent::Result<()> {
+    let a: Vec<String> = std::env::args().collect();
+    let train = ImageSet::load(&a[1])?;
+    let test = ImageSet::load(&a[2])?;
+    let size: usize = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(256);
+    let steps: usize = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(20);
+    let model = DetectorConfig { query_size: size, ..Default::default() };
+    let cfg = TrainConfig { model: model.clone(), steps, ..Default::default() };
+    let (fsod, r1) = train_fsod_on(&cfg, &train)?;
+    let ep = if cfg.negative_episodes { 2 } else { 1 };
+    let fsod_train_gflops = 3.0 * model.fsod_forward_flops(cfg.shots, ep) * r1.images_per_second / 1e9;
+    let (conv, r2) = train_conventional_on(&cfg, &train)?;
+    let classes = train.category_ids().len();
+    let conv_train_gflops = 3.0 * model.conventional_forward_flops(classes) * r2.images_per_second / 1e9;
+    let supports = SupportSet::sample(&train, cfg.shots, model.support_size, 6.0, 0);
+    let e1 = evaluate_on(&fsod, &test, Some(&supports))?;
+    let k = supports.by_category.len() as f64;
+    let fsod_inf_flops = model.trunk_flops(size) + k * (model.fsod_forward_flops(cfg.shots, 1) - model.trunk_flops(size));
+    let e2 = evaluate_on(&conv, &test, None)?;
+    let out = serde_json::json!({
+        "query_size": size, "steps": steps, "threads": std::env::var("RAYON_NUM_THREADS").ok(),
+        "fsod_train_images_per_s": r1.images_per_second, "fsod_train_gflops": fsod_train_gflops,
+        "fsod_forward_gflop_per_step": model.fsod_forward_flops(cfg.shots, ep) / 1e9,
+        "conv_train_images_per_s": r2.images_per_second, "conv_train_gflops": conv_train_gflops,
+        "conv_forward_gflop_per_image": model.conventional_forward_flops(classes) / 1e9,
+        "fsod_infer_images_per_s": e1.images_per_second, "fsod_infer_categories": k,
+        "fsod_infer_gflops": fsod_inf_flops * e1.images_per_second / 1e9,
+        "conv_infer_images_per_s": e2.images_per_second,
+        "conv_infer_gflops": model.conventional_forward_flops(classes) * e2.images_per_second / 1e9,
+        "peak_rss_mib": peak_rss_mib(),
+        "fsod_last_loss": r1.losses.last(), "conv_last_loss": r2.losses.last(),
+    });
+    println!("{}", serde_json::to_string_pretty(&out).unwrap());
+    Ok(())
+}
