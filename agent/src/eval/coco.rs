@@ -376,3 +376,47 @@ impl CocoEval {
 pub fn evaluate_detections(gt: &CocoDataset, dets: &[CocoDetection]) -> CocoSummary {
     CocoEval::run(gt, dets).summary()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::format::{CocoCategory, CocoImage};
+
+    fn gt_ann(id: u64, bbox: [f64; 4], iscrowd: u8) -> CocoAnnotation {
+        CocoAnnotation { id, image_id: 1, category_id: 1, bbox, area: None, iscrowd, ignore: 0, visibility: None, amodal_bbox: None }
+    }
+    fn det(bbox: [f64; 4], score: f64) -> CocoDetection {
+        CocoDetection { image_id: 1, category_id: 1, bbox, score }
+    }
+    fn dataset(anns: Vec<CocoAnnotation>) -> CocoDataset {
+        CocoDataset {
+            images: vec![CocoImage { id: 1, file_name: "a.png".into(), width: 256, height: 256 }],
+            annotations: anns,
+            categories: vec![CocoCategory { id: 1, name: "cube".into(), supercategory: "novel".into() }],
+        }
+    }
+
+    /// One exact hit (0.9), one false positive (0.8), one GT missed: recall reaches 0.5
+    /// with precision 1, so 51 of the 101 recall points score 1 → AP = 51/101 at every
+    /// IoU threshold (hand-computed, and what pycocotools prints).
+    #[test]
+    fn half_recall_gives_51_of_101() {
+        let gt = dataset(vec![gt_ann(1, [10., 10., 40., 40.], 0), gt_ann(2, [100., 100., 40., 40.], 0)]);
+        let s = evaluate_detections(&gt, &[det([10., 10., 40., 40.], 0.9), det([200., 200., 20., 20.], 0.8)]);
+        assert!((s.ap - 51.0 / 101.0).abs() < 1e-12, "{}", s.ap);
+        assert!((s.ap50 - 51.0 / 101.0).abs() < 1e-12);
+        assert_eq!(s.ar100, 0.5);
+        assert_eq!(s.ap_small, -1.0); // no small GT
+        assert!((s.ap_medium - 51.0 / 101.0).abs() < 1e-12);
+    }
+
+    /// Detections inside a crowd GT are ignored, not false positives: AP stays 1.
+    #[test]
+    fn crowd_absorbs_detections() {
+        let gt = dataset(vec![gt_ann(1, [10., 10., 40., 40.], 0), gt_ann(2, [100., 100., 80., 80.], 1)]);
+        let s = evaluate_detections(&gt, &[det([10., 10., 40., 40.], 0.5), det([110., 110., 20., 20.], 0.9), det([120., 120., 30., 30.], 0.8)]);
+        // Precision is tp / (tp + fp + eps), as in pycocotools: 1 - 1e-16, not 1.
+        assert!((s.ap - 1.0).abs() < 1e-12, "{}", s.ap);
+        assert_eq!(coco_iou(&[110., 110., 20., 20.], &[100., 100., 80., 80.], true), 1.0);
+    }
+}
