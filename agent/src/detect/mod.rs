@@ -48,6 +48,17 @@
 //! * Checkpoints: [`FewShotModel::save`]/[`FewShotModel::load`] (and the conventional
 //!   ones) write `NAME.safetensors` + `NAME.json`; tensor names are listed in [`model`].
 //! * Box utilities: [`iou`], [`nms`], [`top_k`], [`xyxy_to_xywh`], [`xywh_to_xyxy`].
+//!
+//! # Measured (2-core Xeon, shared machine; `detect_bench`, `conv_bench` examples)
+//!
+//! At the default 256² queries, 2 threads: few-shot training 1.0 steps/s (one query, two
+//! episodes of 3 shots; 3.1 GFLOP forward a step, ≈ 9 GFLOP/s), conventional training
+//! 1.7 img/s (≈ 13 GFLOP/s), inference 2.6 img/s few-shot over 4 categories (≈ 12 GFLOP/s)
+//! and 6.7 img/s conventional (≈ 16 GFLOP/s), peak RSS 350 MiB. That is 3–5 % of the
+//! ~296 GFLOP/s peak: a single 3×3 im2col conv reaches 38–52 GFLOP/s forward on one
+//! thread (2–3× candle's conv2d), so the gap is element-wise work (GroupNorm, ReLU,
+//! residual adds, allocation), the next thing to optimise. At 128² one thread trains
+//! 4.5 few-shot steps/s.
 mod attention;
 pub mod boxes;
 mod config;
