@@ -277,8 +277,8 @@ impl Cell {
         g.teleport(&mut scene.world, pre, action.width);
         let lerp = |a: &Isometry3<f32>, b: &Isometry3<f32>, t: f32| a.lerp_slerp(b, t);
         let lifted = Translation3::new(0.0, 0.0, 0.15) * grasp;
-        let phases: [(f32, Isometry3<f32>, Isometry3<f32>, Option<f32>); 4] =
-            [(0.35, pre, grasp, None), (0.3, grasp, grasp, Some(0.0)), (0.45, grasp, lifted, None), (0.15, lifted, lifted, None)];
+        // (seconds, from, to, finger command at the start): approach, close, lift, hold
+        let phases = [(0.35, pre, grasp, None), (0.3, grasp, grasp, Some(0.0)), (0.45, grasp, lifted, None), (0.15, lifted, lifted, None)];
         for (duration, from, to, close) in phases {
             if let Some(w) = close {
                 g.command_opening(&mut scene.world, w);

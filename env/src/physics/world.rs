@@ -77,11 +77,13 @@ pub struct PhysicsWorld {
 impl PhysicsWorld {
     /// An empty world with gravity −9.81 m/s² along z.
     pub fn new(params: PhysicsParameters) -> Self {
-        let mut integration = IntegrationParameters::default();
-        integration.dt = params.dt;
-        integration.num_solver_iterations = params.solver_iterations;
+        let mut integration = IntegrationParameters {
+            dt: params.dt,
+            num_solver_iterations: params.solver_iterations,
+            normalized_allowed_linear_error: params.allowed_penetration,
+            ..Default::default()
+        };
         integration.contact_softness.natural_frequency = params.contact_frequency;
-        integration.normalized_allowed_linear_error = params.allowed_penetration;
         PhysicsWorld {
             params,
             gravity: Vector3::new(0.0, 0.0, -9.81),

@@ -162,7 +162,7 @@ impl Renderer {
     /// Uploads a mesh once; draw it with [`DrawInstance::mesh`] = the returned id.
     pub fn add_mesh(&mut self, mesh: &Mesh) -> Result<MeshId> {
         let n = mesh.vertices.len();
-        if n == 0 || mesh.indices.is_empty() || mesh.indices.len() % 3 != 0 {
+        if n == 0 || mesh.indices.is_empty() || !mesh.indices.len().is_multiple_of(3) {
             return Err(EnvError::invalid(
                 "mesh.indices.len",
                 mesh.indices.len(),
