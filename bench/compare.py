@@ -31,5 +31,11 @@ for name, a, b, better, target in rows:
 one = json.loads((out / "odip_1core.json").read_text()) if (out / "odip_1core.json").exists() else None
 print(f"GOR steps/s (256x256, 5 views, top-down policy): {o['gor_steps_per_s']:.1f} on 2 cores" + (f", {one['gor_steps_per_s']:.1f} on one core (taskset, LP_NUM_THREADS=1)" if one else "") + " (target >= 8 on one core)")
 print(f"dense-ycb2d images/s: {o['dense_ycb2d_images_per_s_1_thread']:.1f} on 1 thread, {o['dense_ycb2d_images_per_s_all_threads']:.1f} on {o['threads']} (target >= 10)")
+gym_path = out / "odip_gym.json"
+if gym_path.exists():
+    g = json.loads(gym_path.read_text())
+    v = g["vector"]
+    print(f"Python env (a GOR per step), env-steps/s incl. resets: {g['single']['steps_per_s']:.2f} = {g['single']['steps_per_s'] / mj_env:.2f}x MuJoCo's pick env (target >= 1.5x)")
+    print(f"native vector env: 2 cells {v['native2']['median']:.2f} vs 1 cell {v['native1']['median']:.2f} = {v['native2']['median'] / v['native1']['median']:.2f}x (target >= 1.7x); AsyncVectorEnv(2) {v['async2']['median']:.2f}")
 print(f"one cell resident: {o['cell_rss_mb']:.0f} MB (target < 200)")
 (out / "summary.json").write_text(json.dumps(dict(odip=o, mujoco=dict(env_steps_per_s=mj_env, settle_wall_s=mj_settle, us_per_step=mj_us, render_640x480_rgbd_seg_ms=mj_render)), indent=1))

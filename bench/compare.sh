@@ -21,4 +21,7 @@ export MUJOCO_GL=egl
 (cd "$PEERS" && ./venv/bin/python bench_env.py --engine mj --skip-vec --reps 2 --out "$OUT/mj_env.json" > "$OUT/mj_env.log" 2>&1)
 ./target/release/odip bench --json --skip-dataset > "$OUT/odip2.json"
 LP_NUM_THREADS=1 RAYON_NUM_THREADS=1 taskset -c 0 ./target/release/odip bench --json --skip-dataset --reps 2 > "$OUT/odip_1core.json"
+if python3 -c "import odip" 2>/dev/null; then
+  python3 examples/bench_gym.py --reps 3 --out "$OUT/odip_gym.json" > "$OUT/odip_gym.log" 2>&1
+fi
 python3 bench/compare.py "$OUT"

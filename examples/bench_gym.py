@@ -89,9 +89,14 @@ def vector(reps: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--out", default=None, help="write the figures as JSON here")
     a = ap.parse_args()
-    single(a.reps)
-    vector(a.reps)
+    res = dict(single=single(a.reps), vector={k: dict(median=statistics.median(v), max=max(v), all=v) for k, v in vector(a.reps).items()})
+    if a.out:
+        import json
+
+        with open(a.out, "w") as f:
+            json.dump(res, f, indent=1)
 
 
 if __name__ == "__main__":
