@@ -18,6 +18,10 @@ enum Command {
     Dataset(cli::dataset::DatasetArgs),
     /// Measure physics, rendering and GOR throughput.
     Bench(cli::bench::BenchArgs),
+    /// Train a detector (fsod or conventional) on a dataset folder and write a checkpoint.
+    TrainDetector(cli::detector::TrainArgs),
+    /// Score a detector checkpoint on a dataset folder (COCO AP), write detections and drawings.
+    Eval(cli::detector::EvalArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -26,5 +30,7 @@ fn main() -> anyhow::Result<()> {
         Command::Demo(a) => cli::demo::run(a),
         Command::Dataset(a) => cli::dataset::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::TrainDetector(a) => cli::detector::train(a),
+        Command::Eval(a) => cli::detector::eval(a),
     }
 }

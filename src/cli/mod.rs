@@ -1,4 +1,5 @@
 pub mod bench;
 pub mod dataset;
 pub mod demo;
+pub mod detector;
 pub mod sheet;

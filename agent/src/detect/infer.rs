@@ -9,7 +9,8 @@ use std::path::Path;
 
 use super::boxes::{xyxy_to_xywh, Detection};
 use super::data::{crop_support, images_to_tensor, ImageSet};
-use super::model::{ConventionalModel, FewShotModel};
+use super::data::read_png;
+use super::model::{AnyModel, ConventionalModel, FewShotModel};
 use crate::error::{AgentError, Result};
 use crate::eval::{evaluate_detections, CocoDetection, CocoSummary};
 
@@ -37,6 +38,38 @@ impl SupportSet {
             .map(|(c, v)| (c, v.choose_multiple(&mut rng, k.min(v.len())).map(|(i, b)| crop_support(&set.images[*i], *b, size)).collect()))
             .collect();
         SupportSet { by_category }
+    }
+
+    /// Support crops from a folder with one sub-folder per category, named by its id
+    /// (`DIR/3/*.png`, or `DIR/3_bleach/*.png`: the digits before the first `_`), each
+    /// PNG resized to `size`² (the robot's close-ups, or crops saved by hand). Files are
+    /// read in name order; other entries are skipped.
+    pub fn from_dir(dir: impl AsRef<Path>, size: usize) -> Result<Self> {
+        let dir = dir.as_ref();
+        let io = |e: std::io::Error| AgentError::Io(format!("{}: {e}", dir.display()));
+        let mut by_category = BTreeMap::new();
+        for entry in std::fs::read_dir(dir).map_err(io)? {
+            let entry = entry.map_err(io)?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let Ok(id) = name.split('_').next().unwrap_or("").parse::<u32>() else { continue };
+            if !entry.path().is_dir() {
+                continue;
+            }
+            let mut files: Vec<_> = std::fs::read_dir(entry.path())
+                .map_err(io)?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
+                .collect();
+            files.sort();
+            let crops = files.iter().map(|p| read_png(p).map(|im| im.resized(size as u32, size as u32))).collect::<Result<Vec<_>>>()?;
+            if !crops.is_empty() {
+                by_category.insert(id, crops);
+            }
+        }
+        if by_category.is_empty() {
+            return Err(AgentError::Data(format!("{}: no category sub-folder (named by id) with PNG support crops", dir.display())));
+        }
+        Ok(SupportSet { by_category })
     }
 }
 
@@ -66,6 +99,15 @@ impl BoxPredictor for FewShotModel {
 impl BoxPredictor for ConventionalModel {
     fn predict(&self, image: &RgbImage, _supports: Option<&SupportSet>) -> Result<Vec<Detection>> {
         self.net.detect(image)
+    }
+}
+
+impl BoxPredictor for AnyModel {
+    fn predict(&self, image: &RgbImage, supports: Option<&SupportSet>) -> Result<Vec<Detection>> {
+        match self {
+            AnyModel::FewShot(m) => m.predict(image, supports),
+            AnyModel::Conventional(m) => m.predict(image, supports),
+        }
     }
 }
 

@@ -80,8 +80,11 @@ pub use data::ImageSet;
 pub use fewshot::FewShotDetector;
 pub use head::{LossParts, TargetBox};
 pub use infer::{draw_detections, draw_report, evaluate, evaluate_on, BoxPredictor, EvalReport, SupportSet};
-pub use model::{CheckpointMeta, ConventionalModel, FewShotModel};
-pub use train::{continue_fsod, train_conventional, train_conventional_on, train_fsod, train_fsod_on, LossPartsSer, TrainConfig, TrainReport};
+pub use model::{AnyModel, CheckpointMeta, ConventionalModel, FewShotModel};
+pub use train::{
+    continue_fsod, continue_fsod_with, train_conventional, train_conventional_on, train_conventional_with, train_fsod, train_fsod_on, LossPartsSer, Progress,
+    TrainConfig, TrainReport,
+};
 
 /// Attention blocks exposed for gradient checks and benchmarks only.
 #[doc(hidden)]

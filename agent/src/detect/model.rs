@@ -112,3 +112,42 @@ impl ConventionalModel {
         Ok(m)
     }
 }
+
+/// Either kind of checkpoint, for callers that learn the kind only from the file (the
+/// `odip eval` command, the Python binding). Use the concrete models when the kind is known.
+pub enum AnyModel {
+    FewShot(FewShotModel),
+    Conventional(ConventionalModel),
+}
+
+impl AnyModel {
+    /// Reads `path.json` to learn the kind, then loads the matching model.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let (_, js) = paths(path);
+        let text = std::fs::read_to_string(&js).map_err(|e| AgentError::Io(format!("{}: {e}", js.display())))?;
+        let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| AgentError::Data(format!("{}: {e}", js.display())))?;
+        match meta.kind.as_str() {
+            "fsod" => Ok(AnyModel::FewShot(FewShotModel::load(path)?)),
+            "conventional" => Ok(AnyModel::Conventional(ConventionalModel::load(path)?)),
+            other => Err(AgentError::Data(format!("{}: unknown model kind {other:?} (expected \"fsod\" or \"conventional\")", js.display()))),
+        }
+    }
+    /// `"fsod"` or `"conventional"`, as in [`CheckpointMeta::kind`].
+    pub fn kind(&self) -> &'static str {
+        match self {
+            AnyModel::FewShot(_) => "fsod",
+            AnyModel::Conventional(_) => "conventional",
+        }
+    }
+    pub fn config(&self) -> &DetectorConfig {
+        match self {
+            AnyModel::FewShot(m) => m.net.config(),
+            AnyModel::Conventional(m) => m.net.config(),
+        }
+    }
+    /// Whether [`super::BoxPredictor::predict`] needs a support set.
+    pub fn needs_supports(&self) -> bool {
+        matches!(self, AnyModel::FewShot(_))
+    }
+}

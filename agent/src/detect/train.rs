@@ -200,6 +200,14 @@ pub fn train_fsod_on(cfg: &TrainConfig, set: &ImageSet) -> Result<(FewShotModel,
 /// category (preferably absent from the query, so with no boxes). Targets are the
 /// query's instances of the support category; ignored instances mask the loss.
 pub fn continue_fsod(model: &FewShotModel, cfg: &TrainConfig, set: &ImageSet) -> Result<TrainReport> {
+    continue_fsod_with(model, cfg, set, &mut |_, _| {})
+}
+
+/// A training progress callback: `(step, loss)` after every optimiser step (0-based).
+pub type Progress<'a> = &'a mut dyn FnMut(usize, f32);
+
+/// [`continue_fsod`] calling `progress(step, loss)` after every step (for progress bars).
+pub fn continue_fsod_with(model: &FewShotModel, cfg: &TrainConfig, set: &ImageSet, progress: Progress<'_>) -> Result<TrainReport> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_f50d);
     let pool = support_pool(set, cfg);
     let has_other = |c: u32, i: usize| pool.get(&c).is_some_and(|p| p.iter().any(|(j, _)| *j != i));
@@ -242,8 +250,10 @@ pub fn continue_fsod(model: &FewShotModel, cfg: &TrainConfig, set: &ImageSet) ->
         let t = build_targets(&targets, 1, h, w, DetectorConfig::STRIDE)?;
         let (loss, parts) = center_loss(&out, &t, 1)?;
         opt.step(step, &loss)?;
-        report.losses.push(loss.to_scalar()?);
+        let l: f32 = loss.to_scalar()?;
+        report.losses.push(l);
         report.last = parts.into();
+        progress(step, l);
     }
     report.seconds = t0.elapsed().as_secs_f64();
     report.images_per_second = cfg.steps as f64 / report.seconds.max(1e-9);
@@ -258,6 +268,11 @@ pub fn train_fsod(cfg: &TrainConfig, data_dir: impl AsRef<Path>) -> Result<(FewS
 /// Trains the conventional [`super::Detector`] on an in-memory set, one heat channel per
 /// entry of the set's `categories` list (sorted by id).
 pub fn train_conventional_on(cfg: &TrainConfig, set: &ImageSet) -> Result<(ConventionalModel, TrainReport)> {
+    train_conventional_with(cfg, set, &mut |_, _| {})
+}
+
+/// [`train_conventional_on`] calling `progress(step, loss)` after every step.
+pub fn train_conventional_with(cfg: &TrainConfig, set: &ImageSet, progress: Progress<'_>) -> Result<(ConventionalModel, TrainReport)> {
     let cats = set.category_ids();
     let model = ConventionalModel::new(&cfg.model, &cats, cfg.seed)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xc0_17e7);
@@ -285,8 +300,10 @@ pub fn train_conventional_on(cfg: &TrainConfig, set: &ImageSet) -> Result<(Conve
         let t = build_targets(&targets, cats.len(), h, w, DetectorConfig::STRIDE)?;
         let (loss, parts) = center_loss(&out, &t, cats.len())?;
         opt.step(step, &loss)?;
-        report.losses.push(loss.to_scalar()?);
+        let l: f32 = loss.to_scalar()?;
+        report.losses.push(l);
         report.last = parts.into();
+        progress(step, l);
     }
     report.seconds = t0.elapsed().as_secs_f64();
     report.images_per_second = (cfg.steps * cfg.batch_size) as f64 / report.seconds.max(1e-9);

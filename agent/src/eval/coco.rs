@@ -91,15 +91,21 @@ impl CocoSummary {
             self.ar100, self.ar_small, self.ar_medium, self.ar_large,
         ]
     }
-    /// A plain-text table (AP in percent) of the overall and per-category numbers.
+    /// A plain-text table (AP in percent) of the overall and per-category numbers; categories
+    /// without ground truth are listed on one line below it.
     pub fn table(&self) -> String {
         let pct = |v: f64| if v < 0.0 { "   -".to_string() } else { format!("{:5.1}", 100.0 * v) };
         let mut s = format!("{:<12} {:>5} {:>5} {:>5} {:>6}\n", "category", "AP", "AP50", "AP75", "#gt");
-        for c in &self.per_category {
+        // Categories without ground truth have no AP (-1): one line names them all.
+        for c in self.per_category.iter().filter(|c| c.num_gt > 0) {
             s += &format!("{:<12} {} {} {} {:>6}\n", c.name, pct(c.ap), pct(c.ap50), pct(c.ap75), c.num_gt);
         }
         let n: usize = self.per_category.iter().map(|c| c.num_gt).sum();
         s += &format!("{:<12} {} {} {} {:>6}\n", "all", pct(self.ap), pct(self.ap50), pct(self.ap75), n);
+        let empty: Vec<&str> = self.per_category.iter().filter(|c| c.num_gt == 0).map(|c| c.name.as_str()).collect();
+        if !empty.is_empty() {
+            s += &format!("(no ground truth, no AP: {})\n", empty.join(", "));
+        }
         s
     }
 }

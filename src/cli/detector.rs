@@ -1,0 +1,213 @@
+//! `odip train-detector` and `odip eval`: train either detector on a dataset folder,
+//! score a checkpoint with COCO AP, write its detections and drawings.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+use odip_agent::detect::{
+    continue_fsod_with, draw_report, evaluate_on, train_conventional_with, AnyModel, DetectorConfig, FewShotModel, ImageSet, SupportSet,
+    TrainConfig, TrainReport,
+};
+
+/// Which detector `odip train-detector` trains.
+#[derive(clap::ValueEnum, Clone, Copy, PartialEq, Eq, Debug)]
+pub enum Kind {
+    /// The few-shot, support-conditioned detector (episodic training).
+    Fsod,
+    /// The conventional baseline: one heat channel a category, fully annotated images.
+    Conventional,
+}
+
+impl Kind {
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Fsod => "fsod",
+            Kind::Conventional => "conventional",
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    #[arg(value_enum)]
+    pub kind: Kind,
+    /// Dataset folder (annotations.json + images/), as `odip dataset` writes it.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Checkpoint path: writes CKPT.safetensors, CKPT.json and CKPT.train.json (losses).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Optimiser steps.
+    #[arg(long, default_value_t = 2000)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Query side in pixels (a multiple of 8; 256 is the datasets' native size, 128 is ~4x faster).
+    #[arg(long, default_value_t = 256)]
+    pub size: usize,
+    /// Peak learning rate (AdamW, warm-up then cosine).
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Support shots per episode (fsod).
+    #[arg(long, default_value_t = 3)]
+    pub shots: usize,
+    /// Images per step (conventional).
+    #[arg(long, default_value_t = 2)]
+    pub batch_size: usize,
+    /// The tiny model of the tests (widths 8/16/32, 32 px supports), for smoke runs.
+    #[arg(long)]
+    pub tiny: bool,
+    /// Continue from this few-shot checkpoint instead of a fresh model (fsod only).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+}
+
+fn bar(steps: usize, kind: &str) -> anyhow::Result<ProgressBar> {
+    let bar = ProgressBar::new(steps as u64);
+    bar.set_style(ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} {msg} {per_sec} ETA {eta}")?.progress_chars("=> "));
+    bar.set_prefix(kind.to_string());
+    Ok(bar)
+}
+
+pub fn train(a: TrainArgs) -> anyhow::Result<()> {
+    let base = if a.tiny { DetectorConfig::tiny() } else { DetectorConfig::default() };
+    let model = DetectorConfig { query_size: a.size, ..base };
+    let cfg = TrainConfig { model, steps: a.steps, seed: a.seed, lr: a.lr, shots: a.shots, batch_size: a.batch_size, ..Default::default() };
+    let set = ImageSet::load(&a.data).with_context(|| format!("loading {}", a.data.display()))?;
+    let bar = bar(a.steps, a.kind.name())?;
+    // Mean loss of the last 20 steps: single steps are too noisy to read.
+    let mut recent: Vec<f32> = Vec::new();
+    let mut progress = |step: usize, loss: f32| {
+        recent.push(loss);
+        if recent.len() > 20 {
+            recent.remove(0);
+        }
+        bar.set_position(step as u64 + 1);
+        bar.set_message(format!("loss {:.3}", recent.iter().sum::<f32>() / recent.len() as f32));
+    };
+    let report: TrainReport = match a.kind {
+        Kind::Fsod => {
+            let m = match &a.init {
+                Some(p) => FewShotModel::load(p).with_context(|| format!("loading {}", p.display()))?,
+                None => FewShotModel::new(&cfg.model, cfg.seed)?,
+            };
+            let r = continue_fsod_with(&m, &cfg, &set, &mut progress)?;
+            m.save(&a.out)?;
+            r
+        }
+        Kind::Conventional => {
+            if a.init.is_some() {
+                bail!("--init continues a few-shot checkpoint; conventional training starts fresh");
+            }
+            let (m, r) = train_conventional_with(&cfg, &set, &mut progress)?;
+            m.save(&a.out)?;
+            r
+        }
+    };
+    bar.finish();
+    let log = a.out.with_extension("train.json");
+    std::fs::write(&log, serde_json::to_string(&serde_json::json!({ "config": cfg, "report": report }))?)?;
+    let first = report.losses.first().copied().unwrap_or(f32::NAN);
+    let last = report.losses.last().copied().unwrap_or(f32::NAN);
+    println!(
+        "{}: {} steps in {:.1} s ({:.2} images/s), loss {:.3} -> {:.3} -> {} (+ .json, losses in {})",
+        a.kind.name(),
+        a.steps,
+        report.seconds,
+        report.images_per_second,
+        first,
+        last,
+        a.out.with_extension("safetensors").display(),
+        log.display()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// Checkpoint written by `odip train-detector` (CKPT.safetensors + CKPT.json; either kind).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Test dataset folder (annotations.json + images/).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Few-shot supports: a number k (k GT crops a category, drawn from --data with --seed),
+    /// a dataset folder (k = 3 crops a category drawn from it) or a folder of crops with one
+    /// sub-folder per category id (`DIR/3/*.png`). Default: 3 crops from --data.
+    #[arg(long)]
+    pub supports: Option<String>,
+    /// Seed of the support draw.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the raw detections in COCO results format (image_id, category_id, bbox x,y,w,h, score).
+    #[arg(long)]
+    pub detections: Option<PathBuf>,
+    /// Write the COCO summary (twelve numbers, per-category table, images/s) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write each image with its predicted boxes to DIR/<file name>.png.
+    #[arg(long)]
+    pub draw: Option<PathBuf>,
+    /// Smallest score drawn by --draw.
+    #[arg(long, default_value_t = 0.3)]
+    pub min_score: f32,
+}
+
+/// The support set `--supports` names (see [`EvalArgs::supports`]).
+fn supports(spec: Option<&str>, test: &ImageSet, size: usize, seed: u64) -> anyhow::Result<SupportSet> {
+    const MIN_PX: f64 = 6.0;
+    let set = match spec {
+        None => SupportSet::sample(test, 3, size, MIN_PX, seed),
+        Some(s) if s.parse::<usize>().is_ok() => SupportSet::sample(test, s.parse()?, size, MIN_PX, seed),
+        Some(dir) if Path::new(dir).join("annotations.json").is_file() => SupportSet::sample(&ImageSet::load(dir)?, 3, size, MIN_PX, seed),
+        Some(dir) => SupportSet::from_dir(dir, size)?,
+    };
+    if set.by_category.values().all(|v| v.is_empty()) {
+        bail!("the support set is empty: no category has a usable crop");
+    }
+    Ok(set)
+}
+
+pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
+    let model = AnyModel::load(&a.model).with_context(|| format!("loading {}", a.model.display()))?;
+    let test = ImageSet::load(&a.data).with_context(|| format!("loading {}", a.data.display()))?;
+    let sup = if model.needs_supports() {
+        Some(supports(a.supports.as_deref(), &test, model.config().support_size, a.seed)?)
+    } else {
+        if a.supports.is_some() {
+            eprintln!("note: --supports is ignored by a conventional detector");
+        }
+        None
+    };
+    let report = evaluate_on(&model, &test, sup.as_ref())?;
+    let s = &report.summary;
+    print!("{}", s.table());
+    println!(
+        "{} model, {} images ({:.2} images/s): AP {:.1}, AP50 {:.1}, AP75 {:.1}, AR100 {:.1}, {} detections",
+        model.kind(),
+        test.images.len(),
+        report.images_per_second,
+        100.0 * s.ap,
+        100.0 * s.ap50,
+        100.0 * s.ap75,
+        100.0 * s.ar100,
+        report.detections.len()
+    );
+    if let Some(p) = &a.json {
+        let doc = serde_json::json!({
+            "model": a.model, "data": a.data, "kind": model.kind(),
+            "images": test.images.len(), "images_per_second": report.images_per_second,
+            "stats": s.stats(), "summary": s,
+        });
+        std::fs::write(p, serde_json::to_string_pretty(&doc)?).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = &a.detections {
+        std::fs::write(p, serde_json::to_string(&report.detections)?).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(d) = &a.draw {
+        draw_report(&test, &report, a.min_score, d)?;
+        println!("drawings (score >= {}) -> {}", a.min_score, d.display());
+    }
+    Ok(())
+}
