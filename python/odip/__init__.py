@@ -4,17 +4,19 @@
 >>> env = gym.make("odip/GorCell-v0", render_mode="rgb_array", image_size=64)
 
 Importing :mod:`odip` registers ``odip/GorCell-v0`` (see :class:`odip.envs.GorCellEnv`).
+The detectors trained by ``odip train-detector`` load with :func:`odip.detect.load`.
 """
 
 from __future__ import annotations
 
-from odip import envs
+from odip import detect, envs
 from odip._core import __version__
 from odip.envs import GorCellEnv, GorCellVectorEnv
-from odip.errors import InvalidActionError, InvalidConfigError, OdipError, RenderError, StateError
+from odip.errors import DetectorError, InvalidActionError, InvalidConfigError, OdipError, RenderError, StateError
 
 __all__ = [
     "__version__",
+    "detect",
     "envs",
     "GorCellEnv",
     "GorCellVectorEnv",
@@ -23,4 +25,5 @@ __all__ = [
     "InvalidConfigError",
     "StateError",
     "RenderError",
+    "DetectorError",
 ]

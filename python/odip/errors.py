@@ -7,7 +7,7 @@ value, e.g. ``"action.width"``, or ``None``) and, from a vector env,
 
 from __future__ import annotations
 
-__all__ = ["OdipError", "InvalidActionError", "InvalidConfigError", "StateError", "RenderError"]
+__all__ = ["OdipError", "InvalidActionError", "InvalidConfigError", "StateError", "RenderError", "DetectorError"]
 
 
 class OdipError(Exception):
@@ -37,4 +37,13 @@ class RenderError(OdipError, RuntimeError):
     """The renderer could not be opened or a frame failed.
 
     On a machine without a GPU install Mesa's ``mesa-vulkan-drivers``.
+    """
+
+
+class DetectorError(OdipError, ValueError):
+    """A detector checkpoint, dataset or input :mod:`odip.detect` cannot use.
+
+    ``field`` names the bad argument (``"model"``, ``"data_dir"``, ``"image"``,
+    ``"supports"``, ``"category"``) or is ``None``. Missing files are reported here
+    too, with the path in the message.
     """

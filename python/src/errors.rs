@@ -12,6 +12,7 @@ pyo3::import_exception!(odip.errors, InvalidActionError);
 pyo3::import_exception!(odip.errors, InvalidConfigError);
 pyo3::import_exception!(odip.errors, StateError);
 pyo3::import_exception!(odip.errors, RenderError);
+pyo3::import_exception!(odip.errors, DetectorError);
 
 /// What a binding call can fail with.
 #[derive(Debug)]
@@ -24,6 +25,9 @@ pub enum BindError {
     Poisoned,
     /// A bad config JSON document.
     Config(String),
+    /// A detector checkpoint, dataset or input that cannot be used (`odip.detect`); the
+    /// message and the name of the bad argument.
+    Detector(String, Option<&'static str>),
     /// An error of sub-environment `index` of a vector env.
     InEnv(usize, Box<BindError>),
 }
@@ -70,6 +74,7 @@ fn to_pyerr(py: Python<'_>, e: BindError, env_index: Option<usize>) -> PyErr {
         BindError::Env(e @ EnvError::Render(_)) => with_field(py, RenderError::new_err(format!("{prefix}{e}")), None, env_index),
         BindError::Env(e) => with_field(py, OdipError::new_err(format!("{prefix}{e}")), None, env_index),
         BindError::Agent(e) => with_field(py, OdipError::new_err(format!("{prefix}grasp proposer: {e}")), None, env_index),
+        BindError::Detector(msg, field) => with_field(py, DetectorError::new_err(format!("{prefix}{msg}")), field, env_index),
         BindError::Config(msg) => with_field(py, InvalidConfigError::new_err(format!("{prefix}invalid config: {msg}")), Some("config"), env_index),
         BindError::Panic(msg) => with_field(py, OdipError::new_err(format!("{prefix}internal error (Rust panic): {msg}; this cell is now unusable, create a new environment")), None, env_index),
         BindError::Poisoned => with_field(py, OdipError::new_err(format!("{prefix}this cell hit an internal error earlier and is unusable; create a new environment")), None, env_index),

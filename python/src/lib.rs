@@ -7,6 +7,7 @@ use pyo3::prelude::*;
 
 mod cell;
 mod convert;
+mod detector;
 mod errors;
 mod slot;
 mod spaces;
@@ -16,6 +17,7 @@ mod vec;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<cell::PyCell>()?;
     m.add_class::<vec::PyCellVec>()?;
+    m.add_class::<detector::PyDetector>()?;
     m.add_function(wrap_pyfunction!(spaces::default_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(spaces::observation_specs, m)?)?;
     m.add_function(wrap_pyfunction!(spaces::action_specs, m)?)?;

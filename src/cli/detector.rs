@@ -1,7 +1,7 @@
 //! `odip train-detector` and `odip eval`: train either detector on a dataset folder,
 //! score a checkpoint with COCO AP, write its detections and drawings.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -154,26 +154,11 @@ pub struct EvalArgs {
     pub min_score: f32,
 }
 
-/// The support set `--supports` names (see [`EvalArgs::supports`]).
-fn supports(spec: Option<&str>, test: &ImageSet, size: usize, seed: u64) -> anyhow::Result<SupportSet> {
-    const MIN_PX: f64 = 6.0;
-    let set = match spec {
-        None => SupportSet::sample(test, 3, size, MIN_PX, seed),
-        Some(s) if s.parse::<usize>().is_ok() => SupportSet::sample(test, s.parse()?, size, MIN_PX, seed),
-        Some(dir) if Path::new(dir).join("annotations.json").is_file() => SupportSet::sample(&ImageSet::load(dir)?, 3, size, MIN_PX, seed),
-        Some(dir) => SupportSet::from_dir(dir, size)?,
-    };
-    if set.by_category.values().all(|v| v.is_empty()) {
-        bail!("the support set is empty: no category has a usable crop");
-    }
-    Ok(set)
-}
-
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let model = AnyModel::load(&a.model).with_context(|| format!("loading {}", a.model.display()))?;
     let test = ImageSet::load(&a.data).with_context(|| format!("loading {}", a.data.display()))?;
     let sup = if model.needs_supports() {
-        Some(supports(a.supports.as_deref(), &test, model.config().support_size, a.seed)?)
+        Some(SupportSet::from_spec(a.supports.as_deref(), &test, model.config().support_size, a.seed)?)
     } else {
         if a.supports.is_some() {
             eprintln!("note: --supports is ignored by a conventional detector");

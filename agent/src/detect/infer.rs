@@ -40,6 +40,25 @@ impl SupportSet {
         SupportSet { by_category }
     }
 
+    /// The support set a command-line or Python argument names: `None` → 3 GT crops a
+    /// category of `test`; `"k"` (a number) → `k` crops of `test`; a dataset folder (with
+    /// `annotations.json`) → 3 crops a category of that dataset; any other folder →
+    /// [`Self::from_dir`]. Draws use `seed`; crops are `size`² pixels. Errors when no
+    /// category has a usable crop.
+    pub fn from_spec(spec: Option<&str>, test: &ImageSet, size: usize, seed: u64) -> Result<Self> {
+        const MIN_PX: f64 = 6.0;
+        let set = match spec {
+            None => Self::sample(test, 3, size, MIN_PX, seed),
+            Some(s) if s.parse::<usize>().is_ok() => Self::sample(test, s.parse().unwrap_or(3), size, MIN_PX, seed),
+            Some(dir) if Path::new(dir).join("annotations.json").is_file() => Self::sample(&ImageSet::load(dir)?, 3, size, MIN_PX, seed),
+            Some(dir) => Self::from_dir(dir, size)?,
+        };
+        if set.by_category.values().all(|v| v.is_empty()) {
+            return Err(AgentError::Data("the support set is empty: no category has a usable crop".into()));
+        }
+        Ok(set)
+    }
+
     /// Support crops from a folder with one sub-folder per category, named by its id
     /// (`DIR/3/*.png`, or `DIR/3_bleach/*.png`: the digits before the first `_`), each
     /// PNG resized to `size`² (the robot's close-ups, or crops saved by hand). Files are
