@@ -1,7 +1,10 @@
 //! Throughput of the detectors at a given configuration on a dataset directory:
 //! `detect_bench TRAIN_DIR TEST_DIR [query_size] [steps]` prints JSON with training and
 //! inference images/s, estimated GFLOP/s (analytic FLOPs, training = 3× forward) and the
-//! peak resident memory.
+//! peak resident memory. It runs twice in one process, side by side: `reference` (candle's
+//! GroupNorm + add + relu, per-tap im2col) and `fused` (the fused GroupNorm op, row
+//! im2col/col2im), so that the two figures share the machine's load; `speedup` divides them.
+use odip_agent::detect::ops::set_fused_kernels;
 use odip_agent::detect::{evaluate_on, train_conventional_on, train_fsod_on, DetectorConfig, ImageSet, SupportSet, TrainConfig};
 
 fn peak_rss_mib() -> f64 {
@@ -15,6 +18,31 @@ fn main() -> odip_agent::Result<()> {
     let test = ImageSet::load(&a[2])?;
     let size: usize = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(256);
     let steps: usize = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(20);
+    set_fused_kernels(false);
+    let reference = bench(&train, &test, size, steps)?;
+    set_fused_kernels(true);
+    let fused = bench(&train, &test, size, steps)?;
+    let mut speedup = serde_json::Map::new();
+    for (k, v) in fused.as_object().unwrap() {
+        if k.ends_with("images_per_s") {
+            speedup.insert(k.clone(), serde_json::json!(v.as_f64().unwrap() / reference[k].as_f64().unwrap()));
+        }
+    }
+    // The two paths round differently (f64 statistics in the fused norm): not bit-identical
+    // to each other, but each is bit-identical run to run (`detect_model` tests).
+    let losses = |v: &serde_json::Value| v["fsod_losses"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>();
+    let max_rel_loss_diff = losses(&reference).iter().zip(losses(&fused)).map(|(a, b)| (a - b).abs() / a.abs().max(1e-9)).fold(0.0, f64::max);
+    let out = serde_json::json!({
+        "query_size": size, "steps": steps, "threads": std::env::var("RAYON_NUM_THREADS").ok(),
+        "reference": reference, "fused": fused, "speedup": speedup,
+        "peak_rss_mib": peak_rss_mib(), "fsod_max_rel_loss_diff": max_rel_loss_diff,
+    });
+    println!("{}", serde_json::to_string_pretty(&out).unwrap());
+    Ok(())
+}
+
+fn bench(train: &ImageSet, test: &ImageSet, size: usize, steps: usize) -> odip_agent::Result<serde_json::Value> {
+    let (train, test) = (train.clone(), test.clone());
     let model = DetectorConfig { query_size: size, ..Default::default() };
     let cfg = TrainConfig { model: model.clone(), steps, ..Default::default() };
     let (fsod, r1) = train_fsod_on(&cfg, &train)?;
@@ -28,8 +56,7 @@ fn main() -> odip_agent::Result<()> {
     let k = supports.by_category.len() as f64;
     let fsod_inf_flops = model.trunk_flops(size) + k * (model.fsod_forward_flops(cfg.shots, 1) - model.trunk_flops(size));
     let e2 = evaluate_on(&conv, &test, None)?;
-    let out = serde_json::json!({
-        "query_size": size, "steps": steps, "threads": std::env::var("RAYON_NUM_THREADS").ok(),
+    Ok(serde_json::json!({
         "fsod_train_images_per_s": r1.images_per_second, "fsod_train_gflops": fsod_train_gflops,
         "fsod_forward_gflop_per_step": model.fsod_forward_flops(cfg.shots, ep) / 1e9,
         "conv_train_images_per_s": r2.images_per_second, "conv_train_gflops": conv_train_gflops,
@@ -38,9 +65,7 @@ fn main() -> odip_agent::Result<()> {
         "fsod_infer_gflops": fsod_inf_flops * e1.images_per_second / 1e9,
         "conv_infer_images_per_s": e2.images_per_second,
         "conv_infer_gflops": model.conventional_forward_flops(classes) * e2.images_per_second / 1e9,
-        "peak_rss_mib": peak_rss_mib(),
         "fsod_last_loss": r1.losses.last(), "conv_last_loss": r2.losses.last(),
-    });
-    println!("{}", serde_json::to_string_pretty(&out).unwrap());
-    Ok(())
+        "fsod_losses": r1.losses,
+    }))
 }

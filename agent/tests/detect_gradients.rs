@@ -103,3 +103,48 @@ fn attention_gradients_are_correct() {
         assert!(e < 1e-5, "attention grad {name}: rel error {e}");
     }
 }
+
+/// The fused GroupNorm (+ residual) (+ ReLU) op against candle's `GroupNorm` + add +
+/// `relu` (f64: agreement to 1e-12) and against numerical gradients for every input.
+/// Inputs are offset by 3 so that the mean is far from zero (a one-pass variance bug
+/// would show) and ReLU cuts about half the outputs.
+#[test]
+fn fused_group_norm_matches_candle_and_has_correct_gradients() {
+    use odip_agent::detect::norm::group_norm_act;
+    let x = Var::from_tensor(&(randn(&[2, 6, 4, 5], 21) + 3.0).unwrap()).unwrap();
+    let g = Var::from_tensor(&(randn(&[6], 22) + 1.0).unwrap()).unwrap();
+    let b = Var::from_tensor(&randn(&[6], 23)).unwrap();
+    let res = Var::from_tensor(&randn(&[2, 6, 4, 5], 24)).unwrap();
+    let r = randn(&[2, 6, 4, 5], 25);
+    let gn = candle_nn::GroupNorm::new(g.as_tensor().clone(), b.as_tensor().clone(), 6, 3, 1e-5).unwrap();
+    for (residual, relu) in [(false, false), (false, true), (true, true)] {
+        let rr = residual.then_some(res.as_tensor());
+        let ours = group_norm_act(&x, &g, &b, 3, 1e-5, rr, relu).unwrap();
+        let mut theirs = candle_nn::Module::forward(&gn, &x).unwrap();
+        if let Some(rr) = rr {
+            theirs = (theirs + rr).unwrap();
+        }
+        if relu {
+            theirs = theirs.relu().unwrap();
+        }
+        let d: f64 = (&ours - theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+        assert!(d < 1e-12, "residual {residual} relu {relu}: max diff {d}");
+        let f = || (group_norm_act(&x, &g, &b, 3, 1e-5, residual.then_some(res.as_tensor()), relu).unwrap() * &r).unwrap().sum_all().unwrap();
+        let mut vars = vec![("x", &x), ("gamma", &g), ("beta", &b)];
+        if residual {
+            vars.push(("residual", &res));
+        }
+        for (name, v) in vars {
+            let e = grad_error(v, 60, &f);
+            assert!(e < 1e-6, "fused group norm (residual {residual}, relu {relu}) grad {name}: rel error {e}");
+        }
+    }
+    // f32 agrees with candle's f32 to float rounding.
+    let x32 = x.as_tensor().to_dtype(DType::F32).unwrap();
+    let (g32, b32) = (g.as_tensor().to_dtype(DType::F32).unwrap(), b.as_tensor().to_dtype(DType::F32).unwrap());
+    let gn32 = candle_nn::GroupNorm::new(g32.clone(), b32.clone(), 6, 3, 1e-5).unwrap();
+    let ours = group_norm_act(&x32, &g32, &b32, 3, 1e-5, None, true).unwrap();
+    let theirs = candle_nn::Module::forward(&gn32, &x32).unwrap().relu().unwrap();
+    let d: f32 = (ours - theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+    assert!(d < 1e-5, "f32 max diff {d}");
+}

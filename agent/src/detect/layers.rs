@@ -3,7 +3,8 @@ use candle_core::{Module, Tensor};
 use candle_nn::{init, GroupNorm, VarBuilder};
 
 use super::config::DetectorConfig;
-use super::ops::conv2d_im2col;
+use super::norm::group_norm_act;
+use super::ops::{conv2d_im2col, fused_kernels};
 use crate::error::Result;
 
 /// A square-kernel convolution evaluated by [`conv2d_im2col`].
@@ -33,22 +34,42 @@ impl Conv {
 }
 
 /// Conv → GroupNorm → ReLU. Names: `{prefix}.conv.*`, `{prefix}.norm.{weight,bias}`.
+///
+/// The norm, residual add and ReLU run as one fused op ([`group_norm_act`]) unless
+/// [`super::ops::set_fused_kernels`]`(false)` selects candle's `GroupNorm` + add + `relu`.
 pub(crate) struct ConvNorm {
     conv: Conv,
     norm: GroupNorm,
+    gamma: Tensor,
+    beta: Tensor,
+    groups: usize,
 }
+
+const GN_EPS: f64 = 1e-5;
 
 impl ConvNorm {
     pub fn new(c_in: usize, c_out: usize, k: usize, stride: usize, groups: usize, vb: VarBuilder) -> Result<Self> {
         let conv = Conv::new(c_in, c_out, k, stride, false, vb.pp("conv"))?;
-        let norm = candle_nn::group_norm(groups, c_out, 1e-5, vb.pp("norm"))?;
-        Ok(ConvNorm { conv, norm })
+        let vn = vb.pp("norm");
+        let gamma = vn.get_with_hints(c_out, "weight", init::Init::Const(1.))?;
+        let beta = vn.get_with_hints(c_out, "bias", init::Init::Const(0.))?;
+        let norm = GroupNorm::new(gamma.clone(), beta.clone(), c_out, groups, GN_EPS)?;
+        Ok(ConvNorm { conv, norm, gamma, beta, groups })
     }
-    pub fn forward_pre(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.norm.forward(&self.conv.forward(x)?)?)
+    /// `act(norm(conv(x)) + residual)`.
+    fn apply(&self, x: &Tensor, residual: Option<&Tensor>, relu: bool) -> Result<Tensor> {
+        let y = self.conv.forward(x)?;
+        if fused_kernels() {
+            return group_norm_act(&y, &self.gamma, &self.beta, self.groups, GN_EPS, residual, relu);
+        }
+        let mut y = self.norm.forward(&y)?;
+        if let Some(r) = residual {
+            y = (y + r)?;
+        }
+        Ok(if relu { y.relu()? } else { y })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.forward_pre(x)?.relu()?)
+        self.apply(x, None, true)
     }
 }
 
@@ -63,7 +84,7 @@ impl Residual {
         Ok(Residual { a: ConvNorm::new(c, c, 3, 1, groups, vb.pp("a"))?, b: ConvNorm::new(c, c, 3, 1, groups, vb.pp("b"))? })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok((self.b.forward_pre(&self.a.forward(x)?)? + x)?.relu()?)
+        self.b.apply(&self.a.forward(x)?, Some(x), true)
     }
 }
 

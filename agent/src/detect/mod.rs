@@ -69,6 +69,7 @@ mod head;
 mod infer;
 pub mod init;
 mod layers;
+pub mod norm;
 pub mod model;
 pub mod ops;
 mod train;

@@ -3,8 +3,25 @@
 //! layer norm built from basic ops (candle's fused one has no gradient). Each is checked
 //! against numerical gradients in `agent/tests/detect_gradients.rs`.
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor, D};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::error::{AgentError, Result};
+
+static FUSED: AtomicBool = AtomicBool::new(true);
+
+/// Selects the fused kernels (the default: [`super::norm::group_norm_act`], the
+/// row-copy im2col/col2im) or, with `false`, the reference path they replaced (candle's
+/// `GroupNorm` + add + `relu`, the per-tap im2col/col2im), process-wide. For side-by-side
+/// benchmarks (`detect_bench`) and equivalence tests; both give the same results to float
+/// rounding and both are deterministic.
+pub fn set_fused_kernels(on: bool) {
+    FUSED.store(on, Ordering::Relaxed);
+}
+
+/// Whether the fused kernels are selected (see [`set_fused_kernels`]).
+pub fn fused_kernels() -> bool {
+    FUSED.load(Ordering::Relaxed)
+}
 
 /// Geometry of a square-kernel 2-D convolution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,6 +70,83 @@ impl Geom {
     }
 }
 
+impl Geom {
+    /// Valid output columns `ox` of kernel column `kx`: those with `0 <= ox·s + kx - pad < w`.
+    #[inline]
+    fn ox_range(&self, kx: usize) -> (usize, usize) {
+        let (_, wo) = self.out();
+        let lo = self.pad.saturating_sub(kx).div_ceil(self.stride).min(wo);
+        // ox·s + kx - pad <= w - 1  ⇔  ox <= (w - 1 + pad - kx) / s
+        let hi = if self.w + self.pad > kx { ((self.w - 1 + self.pad - kx) / self.stride + 1).min(wo) } else { 0 };
+        (lo, hi.max(lo))
+    }
+    /// im2col of one batch item by rows: zero runs and (strided) copies, no per-tap
+    /// closure and no pre-zeroed buffer. Appends `ckk · Ho·Wo` values to `out`.
+    fn im2col_rows<T: Copy + Default>(&self, x: &[T], out: &mut Vec<T>) {
+        let (ho, wo) = self.out();
+        let z = T::default();
+        for c in 0..self.c {
+            for ky in 0..self.k {
+                for kx in 0..self.k {
+                    let (lo, hi) = self.ox_range(kx);
+                    for oy in 0..ho {
+                        let iy = (oy * self.stride + ky) as isize - self.pad as isize;
+                        if iy < 0 || iy >= self.h as isize {
+                            out.extend(std::iter::repeat_n(z, wo));
+                            continue;
+                        }
+                        let row = &x[(c * self.h + iy as usize) * self.w..][..self.w];
+                        out.extend(std::iter::repeat_n(z, lo));
+                        let first = lo * self.stride + kx - self.pad;
+                        if self.stride == 1 {
+                            out.extend_from_slice(&row[first..first + (hi - lo)]);
+                        } else {
+                            out.extend(row[first..].iter().step_by(self.stride).take(hi - lo));
+                        }
+                        out.extend(std::iter::repeat_n(z, wo - hi));
+                    }
+                }
+            }
+        }
+    }
+    /// col2im of one batch item by rows (the adjoint of [`Self::im2col_rows`]): `out`
+    /// (zeroed, `C·H·W`) accumulates the taps.
+    fn col2im_rows<T: Copy + std::ops::AddAssign>(&self, cols: &[T], out: &mut [T]) {
+        let (ho, wo) = self.out();
+        for c in 0..self.c {
+            for ky in 0..self.k {
+                for kx in 0..self.k {
+                    let (lo, hi) = self.ox_range(kx);
+                    let r = (c * self.k + ky) * self.k + kx;
+                    for oy in 0..ho {
+                        let iy = (oy * self.stride + ky) as isize - self.pad as isize;
+                        if iy < 0 || iy >= self.h as isize || hi == lo {
+                            continue;
+                        }
+                        let src = &cols[(r * ho + oy) * wo + lo..(r * ho + oy) * wo + hi];
+                        let first = lo * self.stride + kx - self.pad;
+                        let dst = &mut out[(c * self.h + iy as usize) * self.w + first..(c * self.h + iy as usize + 1) * self.w];
+                        for (d, &v) in dst.iter_mut().step_by(self.stride).zip(src) {
+                            *d += v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// im2col of a batch with the row kernel.
+fn im2col_fast<T: Copy + Default>(x: &[T], g: &Geom, b: usize) -> Vec<T> {
+    let (ho, wo) = g.out();
+    let per_in = g.c * g.h * g.w;
+    let mut out = Vec::with_capacity(b * g.ckk() * ho * wo);
+    for i in 0..b {
+        g.im2col_rows(&x[i * per_in..(i + 1) * per_in], &mut out);
+    }
+    out
+}
+
 fn slice<'a, T>(v: &'a [T], l: &Layout) -> candle_core::Result<&'a [T]> {
     match l.contiguous_offsets() {
         Some((a, b)) => Ok(&v[a..b]),
@@ -86,7 +180,10 @@ impl CustomOp1 for Im2Col {
         }
         let (ho, wo) = g.out();
         let (b, per_in, per_out) = (dims[0], g.c * g.h * g.w, g.ckk() * ho * wo);
+        let fast = fused_kernels();
         let out = match s {
+            CpuStorage::F32(v) if fast => CpuStorage::F32(im2col_fast(slice(v, l)?, &g, b)),
+            CpuStorage::F64(v) if fast => CpuStorage::F64(im2col_fast(slice(v, l)?, &g, b)),
             CpuStorage::F32(v) => CpuStorage::F32(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, oi, ii| o[oi] = x[ii]))),
             CpuStorage::F64(v) => CpuStorage::F64(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, oi, ii| o[oi] = x[ii]))),
             _ => candle_core::bail!("im2col supports f32 and f64"),
@@ -110,7 +207,10 @@ impl CustomOp1 for Col2Im {
             candle_core::bail!("col2im expects (B, {}, {}), got {:?}", g.ckk(), ho * wo, dims);
         }
         let (b, per_in, per_out) = (dims[0], g.ckk() * ho * wo, g.c * g.h * g.w);
+        let fast = fused_kernels();
         let out = match s {
+            CpuStorage::F32(v) if fast => CpuStorage::F32(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.col2im_rows(x, o))),
+            CpuStorage::F64(v) if fast => CpuStorage::F64(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.col2im_rows(x, o))),
             CpuStorage::F32(v) => CpuStorage::F32(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, ci, ii| o[ii] += x[ci]))),
             CpuStorage::F64(v) => CpuStorage::F64(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, ci, ii| o[ii] += x[ci]))),
             _ => candle_core::bail!("col2im supports f32 and f64"),
