@@ -51,14 +51,27 @@
 //!
 //! # Measured (2-core Xeon, shared machine; `detect_bench`, `conv_bench` examples)
 //!
-//! At the default 256² queries, 2 threads: few-shot training 1.0 steps/s (one query, two
-//! episodes of 3 shots; 3.1 GFLOP forward a step, ≈ 9 GFLOP/s), conventional training
-//! 1.7 img/s (≈ 13 GFLOP/s), inference 2.6 img/s few-shot over 4 categories (≈ 12 GFLOP/s)
-//! and 6.7 img/s conventional (≈ 16 GFLOP/s), peak RSS 350 MiB. That is 3–5 % of the
-//! ~296 GFLOP/s peak: a single 3×3 im2col conv reaches 38–52 GFLOP/s forward on one
-//! thread (2–3× candle's conv2d), so the gap is element-wise work (GroupNorm, ReLU,
-//! residual adds, allocation), the next thing to optimise. At 128² one thread trains
-//! 4.5 few-shot steps/s.
+//! `RAYON_NUM_THREADS=1 detect_bench TRAIN TEST 256 10` (finetune sets of 40 and 30
+//! images; the machine shared with another job, load ≈ 3), reference kernels vs fused,
+//! side by side in one run:
+//!
+//! | 256², 1 thread              | reference        | fused            | speed-up |
+//! |-----------------------------|------------------|------------------|----------|
+//! | few-shot training, steps/s  | 2.33 (21.8 GF/s) | 3.41 (31.9 GF/s) | 1.46×    |
+//! | conventional training, img/s| 3.05 (22.4 GF/s) | 4.33 (31.8 GF/s) | 1.42×    |
+//! | few-shot inference, img/s (4 categories) | 6.9 (32 GF/s) | 7.6 (36 GF/s) | 1.11× |
+//! | conventional inference, img/s | 14.6 (36 GF/s) | 16.9 (41 GF/s) | 1.16×   |
+//!
+//! (GF/s: analytic FLOPs, training = 3× forward; peak RSS 355 MiB.) "Reference" is
+//! candle's GroupNorm + add + relu and the per-tap im2col/col2im ([`ops::set_fused_kernels`]);
+//! "fused" is [`norm::group_norm_act`] (two passes forward, three backward, instead of
+//! ~25 allocating passes) and the row im2col/col2im. Before the change a profile of
+//! few-shot training had gemm 37 %, the im2col closure 10 %, `ReduceSum` 11 %, memset 7 %,
+//! broadcast binary ops 11 %. One thread peaks near 150 GFLOP/s (AVX-512), so the fused
+//! path reaches about 21 % of one core's peak and 11 % of the 2-core ~296 GFLOP/s.
+//! glibc malloc thresholds (`MALLOC_MMAP_THRESHOLD_`, `MALLOC_TRIM_THRESHOLD_`) changed
+//! both paths by < 5 %, within noise here. At 128² one thread trains 4.5 few-shot steps/s
+//! (reference path).
 mod attention;
 pub mod boxes;
 mod config;
