@@ -10,4 +10,4 @@ pub mod eval;
 pub mod grasp;
 
 pub use error::{AgentError, Result};
-pub use grasp::{GraspCandidate, GraspPolicy, TopDownPolicy};
+pub use grasp::{AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, TopDownPolicy};

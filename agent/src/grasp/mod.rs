@@ -1,6 +1,25 @@
-//! Grasp policies.
+//! Grasp policies: [`RandomPolicy`], [`TopDownPolicy`], [`AntipodalPolicy`] and the
+//! learned coarse-to-fine [`C2fPolicy`], all behind the [`GraspPolicy`] trait.
+mod antipodal;
+mod c2f;
+mod cloud_index;
+mod gripper_shape;
 mod policy;
+mod pose;
+mod random;
 mod top_down;
 
+pub use antipodal::AntipodalPolicy;
+pub use c2f::{load_samples, save_samples, train_c2f, C2fConfig, C2fModel, C2fPolicy, GraspSample, TrainGraspConfig, TrainGraspReport};
+pub use cloud_index::CloudIndex;
+pub use gripper_shape::GripperShape;
 pub use policy::{GraspCandidate, GraspPolicy};
-pub use top_down::{validate_cloud, TopDownPolicy};
+pub use pose::{action_from, action_pose, grasp_angle, grasp_nms, rotation_from_axes};
+pub use random::RandomPolicy;
+pub use top_down::{validate_cloud, TopDownPolicy, MIN_CLOUD_POINTS};
+
+/// The orientation-bin encoding, exposed for tests only.
+#[doc(hidden)]
+pub mod c2f_testing {
+    pub use super::c2f::bins::*;
+}

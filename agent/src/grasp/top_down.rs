@@ -126,10 +126,17 @@ impl GraspPolicy for TopDownPolicy {
     }
 }
 
-/// Rejects clouds a policy cannot work from.
+/// Fewer points than this and no policy can estimate normals or find a surface.
+pub const MIN_CLOUD_POINTS: usize = 32;
+
+/// Rejects clouds a policy cannot work from: empty, with fewer than
+/// [`MIN_CLOUD_POINTS`] points, or holding a non-finite value.
 pub fn validate_cloud(cloud: &[[f32; 3]]) -> Result<()> {
     if cloud.is_empty() {
         return Err(AgentError::InvalidCloud("the point cloud is empty".into()));
+    }
+    if cloud.len() < MIN_CLOUD_POINTS {
+        return Err(AgentError::InvalidCloud(format!("the point cloud has {} points; at least {MIN_CLOUD_POINTS} are needed", cloud.len())));
     }
     if let Some((i, p)) = cloud.iter().enumerate().find(|(_, p)| !p.iter().all(|v| v.is_finite())) {
         return Err(AgentError::InvalidCloud(format!("point {i} = {p:?} is not finite")));

@@ -1,0 +1,192 @@
+//! [`AntipodalPolicy`]: antipodal point pairs from the cloud, checked for collision.
+//!
+//! 1. Normals by local PCA over the 12 nearest neighbours ([`CloudIndex`]),
+//!    oriented towards the N-table camera.
+//! 2. Seeds drawn (seeded) among the points above the table; for each, the
+//!    partners within the opening whose normals face away from each other
+//!    along the line joining them (antipodality: the mean of `-n_i·d` and
+//!    `n_j·d`, at least [`AntipodalPolicy::min_antipodality`]). From a single
+//!    overhead view the visible pairs are mostly the rims of top faces, whose
+//!    PCA normals tilt outwards; that is enough to find the closing line.
+//! 3. The closing axis is the pair direction; the approach is world-down
+//!    projected perpendicular to it (the most vertical choice), then tilted
+//!    about the closing axis by ±25°, ±50° while within the reach envelope.
+//!    The TCP goes [`AntipodalPolicy::grasp_depth`] along the approach beyond
+//!    the pair's midpoint.
+//! 4. The swept gripper ([`GripperShape`]: fingers at the pre-grasp opening,
+//!    palm) is checked against every cloud point, table and tray included;
+//!    the narrowest collision-free opening of three is kept.
+//! 5. Score = antipodality + 0.6·verticality + 0.4·clearance (per cm, capped
+//!    at 1) + 0.5·height (per 10 cm, capped at 1); grasp NMS at 2 cm and 5°.
+
+use nalgebra::{Point3, UnitQuaternion, Vector3};
+use odip_env::cell::ReachEnvelope;
+use odip_env::physics::GripperParameters;
+use odip_env::Observation;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::cloud_index::CloudIndex;
+use super::gripper_shape::GripperShape;
+use super::policy::{GraspCandidate, GraspPolicy};
+use super::pose::{action_from, grasp_nms, rotation_from_axes};
+use super::top_down::validate_cloud;
+use crate::error::Result;
+
+/// Tunables of [`AntipodalPolicy`].
+pub struct AntipodalPolicy {
+    /// Height of the table top, metres. `0.0` by default.
+    pub table_z: f32,
+    /// Seeds sampled per proposal. `300` by default.
+    pub seeds: usize,
+    /// Pairs (best antipodality first) turned into poses. `160` by default.
+    pub pairs: usize,
+    /// Smallest antipodality accepted. `0.3` by default.
+    pub min_antipodality: f32,
+    /// How far beyond the contact midpoint the TCP goes along the approach, metres. `0.015` by default.
+    pub grasp_depth: f32,
+    /// Candidates returned. `16` by default.
+    pub candidates: usize,
+    /// Seed of the sampler (the same observation gives the same candidates). `0` by default.
+    pub seed: u64,
+    shape: GripperShape,
+}
+
+impl Default for AntipodalPolicy {
+    fn default() -> Self {
+        Self::new(GripperParameters::default())
+    }
+}
+
+/// One candidate closing line.
+struct Pair {
+    a: usize,
+    b: usize,
+    anti: f32,
+}
+
+impl AntipodalPolicy {
+    /// A sampler for the gripper of `params` (use the cell's `config.gripper`).
+    pub fn new(params: GripperParameters) -> Self {
+        AntipodalPolicy {
+            table_z: 0.0,
+            seeds: 300,
+            pairs: 160,
+            min_antipodality: 0.3,
+            grasp_depth: 0.015,
+            candidates: 16,
+            seed: 0,
+            shape: GripperShape::new(params),
+        }
+    }
+
+    /// The antipodal pairs of a cloud, best first (also the learned model's label proposer).
+    fn sample_pairs(&self, index: &CloudIndex, rng: &mut ChaCha8Rng) -> Vec<Pair> {
+        let max_w = self.shape.params().max_opening;
+        let mut seeds: Vec<usize> = (0..index.points.len()).filter(|&i| index.points[i].z > self.table_z + 0.004).collect();
+        seeds.shuffle(rng);
+        seeds.truncate(self.seeds);
+        let mut nb = Vec::new();
+        let mut pairs = Vec::new();
+        for &a in &seeds {
+            let pa = index.points[a];
+            index.radius(&pa, max_w - 0.01, &mut nb);
+            let mut best: Vec<Pair> = Vec::new();
+            for &b in &nb {
+                let b = b as usize;
+                let pb = index.points[b];
+                if b == a || pb.z <= self.table_z + 0.004 {
+                    continue;
+                }
+                let d = pb - pa;
+                let len = d.norm();
+                if len < 0.012 {
+                    continue;
+                }
+                let d = d / len;
+                let (ca, cb) = (-index.normals[a].dot(&d), index.normals[b].dot(&d));
+                let anti = 0.5 * (ca + cb);
+                if ca.min(cb) < 0.15 || anti < self.min_antipodality {
+                    continue;
+                }
+                best.push(Pair { a, b, anti });
+            }
+            best.sort_by(|x, y| y.anti.total_cmp(&x.anti).then(x.b.cmp(&y.b)));
+            pairs.extend(best.into_iter().take(3));
+        }
+        pairs.sort_by(|x, y| y.anti.total_cmp(&x.anti).then(x.a.cmp(&y.a)).then(x.b.cmp(&y.b)));
+        pairs.truncate(self.pairs);
+        pairs
+    }
+
+    /// Collision-checked candidates of the pairs.
+    fn poses(&self, index: &CloudIndex, pairs: &[Pair], envelope: &ReachEnvelope) -> Vec<GraspCandidate> {
+        let p = self.shape.params();
+        let max_w = p.max_opening;
+        let lim = envelope.xy_half;
+        let mut out = Vec::new();
+        let mut near = Vec::new();
+        for pair in pairs {
+            let (pa, pb) = (index.points[pair.a], index.points[pair.b]);
+            let closing = pb - pa;
+            let len = closing.norm();
+            let x = closing / len;
+            let down = -Vector3::z();
+            let a0 = down - x * down.dot(&x);
+            if a0.norm() < 0.2 {
+                continue; // a nearly vertical closing line: no approach within reach
+            }
+            let mid = Point3::from((pa.coords + pb.coords) / 2.0);
+            index.radius(&mid, 0.2, &mut near);
+            let mut best: Option<GraspCandidate> = None;
+            for tilt_deg in [0.0f32, 25.0, -25.0, 50.0, -50.0] {
+                let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(x), tilt_deg.to_radians());
+                let approach = tilt * a0.normalize();
+                let vert = approach.dot(&down).clamp(-1.0, 1.0);
+                if vert.acos().to_degrees() > envelope.max_tilt_deg - 5.0 {
+                    continue;
+                }
+                let rot = rotation_from_axes(&approach, &x);
+                let mut tcp = mid + approach * self.grasp_depth;
+                // keep the fingertips 3 mm above the table
+                let min_z = self.table_z + 0.003 + p.tip_beyond_tcp * vert;
+                tcp.z = tcp.z.max(min_z);
+                if tcp.x.abs() > lim || tcp.y.abs() > lim || tcp.z > self.table_z + envelope.z_max {
+                    continue;
+                }
+                let pose = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(tcp.coords), rot);
+                for width in [len + 0.02, len + 0.035, max_w] {
+                    if width > max_w + 1e-6 {
+                        continue;
+                    }
+                    let Some(clear) = self.shape.clearance(&pose, width, near.iter().map(|&j| &index.points[j as usize]), 0.01) else { continue };
+                    let height = ((mid.z - self.table_z) / 0.1).min(1.0);
+                    let score = pair.anti + 0.6 * vert + 0.4 * (clear / 0.01) + 0.5 * height;
+                    if best.as_ref().is_none_or(|b| score > b.score) {
+                        best = Some(GraspCandidate { action: action_from(tcp, &rot, width), score });
+                    }
+                    break;
+                }
+            }
+            out.extend(best);
+        }
+        out
+    }
+}
+
+impl GraspPolicy for AntipodalPolicy {
+    fn name(&self) -> &str {
+        "antipodal"
+    }
+
+    fn propose(&mut self, obs: &Observation, envelope: &ReachEnvelope) -> Result<Vec<GraspCandidate>> {
+        validate_cloud(&obs.cloud)?;
+        let cam = obs.n_camera.world_from_camera.translation.vector;
+        let index = CloudIndex::new(&obs.cloud, 12, Point3::from(cam));
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        let pairs = self.sample_pairs(&index, &mut rng);
+        let cands = self.poses(&index, &pairs, envelope);
+        Ok(grasp_nms(cands, 0.02, 5f32.to_radians(), self.candidates))
+    }
+}

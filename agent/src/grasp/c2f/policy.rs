@@ -1,0 +1,83 @@
+//! [`C2fPolicy`]: a trained [`C2fModel`] behind the [`GraspPolicy`] trait.
+
+use nalgebra::{Isometry3, Point3, Translation3};
+use odip_env::cell::ReachEnvelope;
+use odip_env::physics::GripperParameters;
+use odip_env::Observation;
+
+use super::bins::{axis_from_roll, bin_direction, BINS};
+use super::net::{C2fModel, FINE};
+use crate::error::Result;
+use crate::grasp::gripper_shape::GripperShape;
+use crate::grasp::policy::{GraspCandidate, GraspPolicy};
+use crate::grasp::pose::{action_from, grasp_nms, rotation_from_axes};
+use crate::grasp::top_down::validate_cloud;
+use crate::grasp::CloudIndex;
+
+/// Decodes the top (point, bin) scores of a [`C2fModel`] into grasps.
+pub struct C2fPolicy {
+    pub model: C2fModel,
+    /// (point, bin) pairs decoded per proposal, best score first. `300` by default.
+    pub decode: usize,
+    /// Drop decoded grasps whose swept gripper hits the cloud. `true` by default.
+    pub collision_check: bool,
+    /// Candidates returned after NMS. `16` by default.
+    pub candidates: usize,
+    /// Height of the table top, metres. `0.0` by default.
+    pub table_z: f32,
+    shape: GripperShape,
+}
+
+impl C2fPolicy {
+    pub fn new(model: C2fModel, params: GripperParameters) -> Self {
+        C2fPolicy { model, decode: 300, collision_check: true, candidates: 16, table_z: 0.0, shape: GripperShape::new(params) }
+    }
+}
+
+impl GraspPolicy for C2fPolicy {
+    fn name(&self) -> &str {
+        "learned"
+    }
+
+    fn propose(&mut self, obs: &Observation, envelope: &ReachEnvelope) -> Result<Vec<GraspCandidate>> {
+        validate_cloud(&obs.cloud)?;
+        let cam = obs.n_camera.world_from_camera.translation.vector;
+        let index = CloudIndex::new(&obs.cloud, 12, Point3::from(cam));
+        let (scores, fine) = self.model.predict(&index)?;
+        let mut order: Vec<usize> = (0..scores.len()).filter(|&q| index.points[q / BINS].z > self.table_z + 0.004).collect();
+        let take = self.decode.min(order.len());
+        if take == 0 {
+            return Ok(Vec::new());
+        }
+        order.select_nth_unstable_by(take - 1, |&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+        order.truncate(take);
+        order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+        let p = self.shape.params();
+        let lim = envelope.xy_half;
+        let mut near = Vec::new();
+        let mut out = Vec::new();
+        for q in order {
+            let (i, b) = (q / BINS, q % BINS);
+            let f = &fine[q * FINE..(q + 1) * FINE];
+            let a = bin_direction(b);
+            let x = axis_from_roll(&a, f[3], f[4]);
+            let rot = rotation_from_axes(&a, &x);
+            let mut pos = index.points[i] + nalgebra::Vector3::new(f[0], f[1], f[2]) * 0.02;
+            pos.x = pos.x.clamp(-lim, lim);
+            pos.y = pos.y.clamp(-lim, lim);
+            pos.z = pos.z.max(self.table_z + 0.003 + p.tip_beyond_tcp * (-a.z)).min(self.table_z + envelope.z_max);
+            let width = (f[5] * p.max_opening + 0.01).clamp(0.02, p.max_opening);
+            let mut width_ok = Some(width);
+            if self.collision_check {
+                let pose = Isometry3::from_parts(Translation3::from(pos.coords), rot);
+                index.radius(&pos, 0.2, &mut near);
+                let pts = || near.iter().map(|&j| &index.points[j as usize]);
+                width_ok = [width, p.max_opening].into_iter().find(|&w| !self.shape.collides(&pose, w, pts()));
+            }
+            if let Some(w) = width_ok {
+                out.push(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
+            }
+        }
+        Ok(grasp_nms(out, 0.02, 5f32.to_radians(), self.candidates))
+    }
+}

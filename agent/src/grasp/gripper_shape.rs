@@ -1,0 +1,81 @@
+//! [`GripperShape`]: the gripper's volume as parry cuboids, for checking a
+//! grasp pose against the point cloud before the robot tries it.
+//!
+//! The shape is the two fingers at the pre-grasp opening and the palm
+//! (geometry of [`GripperParameters`]), each box stretched back along the
+//! approach axis by the approach stroke (the cell approaches from 10 cm
+//! back), so a pose is rejected when anything lies in the path of the hand,
+//! not only where it stops.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use odip_env::physics::GripperParameters;
+use parry3d::query::PointQuery;
+use parry3d::shape::Cuboid;
+
+/// The boxes of the swept gripper in the TCP frame.
+pub struct GripperShape {
+    params: GripperParameters,
+    /// Approach stroke the boxes are stretched by, metres. `0.10` by default (the cell's).
+    pub stroke: f32,
+    /// Points closer than this to a box count as a collision, metres. `0.003` by default
+    /// (about the depth noise and the cloud's sampling).
+    pub margin: f32,
+}
+
+impl GripperShape {
+    pub fn new(params: GripperParameters) -> Self {
+        GripperShape { params, stroke: 0.10, margin: 0.003 }
+    }
+
+    pub fn params(&self) -> &GripperParameters {
+        &self.params
+    }
+
+    /// The boxes (pose in the TCP frame, cuboid) for a pad gap `opening`:
+    /// two fingers then the palm.
+    pub fn boxes(&self, opening: f32) -> [(Isometry3<f32>, Cuboid); 3] {
+        let p = &self.params;
+        let s = self.stroke / 2.0;
+        let fh = p.finger_half();
+        let ph = p.palm_half;
+        let swept = |c: Point3<f32>, h: Vector3<f32>| {
+            (Isometry3::from_parts(Translation3::new(c.x, c.y, c.z - s), UnitQuaternion::identity()), Cuboid::new(Vector3::new(h.x, h.y, h.z + s)))
+        };
+        [
+            swept(p.finger_center(0, opening), fh),
+            swept(p.finger_center(1, opening), fh),
+            swept(p.palm_center(), Vector3::new(ph[0], ph[1], ph[2])),
+        ]
+    }
+
+    /// Clearance of the gripper at `tcp` (world) opened to `opening`: the
+    /// smallest distance from a point of `points` to the hand, capped at
+    /// `cap`; `None` when some point is within [`GripperShape::margin`] of it.
+    pub fn clearance<'a>(&self, tcp: &Isometry3<f32>, opening: f32, points: impl Iterator<Item = &'a Point3<f32>>, cap: f32) -> Option<f32> {
+        let boxes = self.boxes(opening);
+        let inv = tcp.inverse();
+        let mut best = cap;
+        for p in points {
+            let local = inv * p;
+            for (pose, cuboid) in &boxes {
+                let q = pose.inverse_transform_point(&local);
+                // cheap reject before the exact query
+                let h = cuboid.half_extents;
+                if q.x.abs() > h.x + cap || q.y.abs() > h.y + cap || q.z.abs() > h.z + cap {
+                    continue;
+                }
+                let d = cuboid.distance_to_local_point(&q, true);
+                if d <= self.margin {
+                    return None;
+                }
+                best = best.min(d);
+            }
+        }
+        Some(best)
+    }
+
+    /// Whether any point is inside (or within the margin of) the hand.
+    pub fn collides<'a>(&self, tcp: &Isometry3<f32>, opening: f32, points: impl Iterator<Item = &'a Point3<f32>>) -> bool {
+        self.clearance(tcp, opening, points, self.margin * 2.0).is_none()
+    }
+}
