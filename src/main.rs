@@ -18,6 +18,12 @@ enum Command {
     Dataset(cli::dataset::DatasetArgs),
     /// Measure physics, rendering and GOR throughput.
     Bench(cli::bench::BenchArgs),
+    /// Record executed grasp trials (cloud, grasp, success) on dense piles.
+    GraspData(cli::grasp::GraspDataArgs),
+    /// Train the learned coarse-to-fine grasp detector on recorded trials.
+    TrainGrasp(cli::grasp::TrainGraspArgs),
+    /// Measure grasp policies on dense piles, per category, with proposal pictures.
+    GraspEval(cli::grasp::GraspEvalArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -26,5 +32,8 @@ fn main() -> anyhow::Result<()> {
         Command::Demo(a) => cli::demo::run(a),
         Command::Dataset(a) => cli::dataset::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::GraspData(a) => cli::grasp::data(a),
+        Command::TrainGrasp(a) => cli::grasp::train(a),
+        Command::GraspEval(a) => cli::grasp::eval(a),
     }
 }

@@ -2,3 +2,4 @@ pub mod bench;
 pub mod dataset;
 pub mod demo;
 pub mod sheet;
+pub mod grasp;

@@ -1,0 +1,335 @@
+//! `odip grasp-data`, `odip train-grasp`, `odip grasp-eval`: grasp trials in the
+//! cell, the learned C2F detector trained on them, and every policy measured
+//! on dense piles.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use nalgebra::Vector3;
+use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, C2fModel, GraspCandidate, GraspSample, TrainGraspConfig};
+use odip_agent::{AntipodalPolicy, C2fPolicy, GraspPolicy, RandomPolicy, TopDownPolicy};
+use odip_env::image::RgbImage;
+use odip_env::{Category, Cell, CellConfig, Observation, ResetOptions};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// The cell of grasp data and evaluation: default piles and cameras; one
+/// small support view and no base objects, because only the grasp matters here.
+fn grasp_cell_config() -> CellConfig {
+    CellConfig { support_views: 1, support_size: 32, base_objects: (0, 0), ..Default::default() }
+}
+
+#[derive(clap::Args)]
+pub struct GraspDataArgs {
+    /// Output safetensors file of trials.
+    #[arg(long, default_value = "data/grasp/trials.safetensors")]
+    pub out: PathBuf,
+    /// Dense piles to run (categories in turn: cube, can, box, bottle).
+    #[arg(long, default_value_t = 40)]
+    pub piles: usize,
+    /// Seed of the first pile (pile i uses seed + i) and of the proposer choice.
+    #[arg(long, default_value_t = 1000)]
+    pub seed: u64,
+    /// Stop after this many seconds (the trials so far are kept).
+    #[arg(long, default_value_t = 420.0)]
+    pub max_seconds: f64,
+}
+
+/// Runs the antipodal (50 %), top-down (35 %) and random (15 %) proposers in
+/// dense piles, executing a random one of each's top 6 candidates, and
+/// records (cloud, grasp, success) of every executed trial.
+pub fn data(a: GraspDataArgs) -> anyhow::Result<()> {
+    let cfg = grasp_cell_config();
+    let mut cell = Cell::new(cfg.clone()).context("opening the cell")?;
+    let mut anti = AntipodalPolicy::new(cfg.gripper.clone());
+    let mut top = TopDownPolicy::default();
+    let mut random = RandomPolicy::new(a.seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
+    let mut samples: Vec<GraspSample> = Vec::new();
+    let t0 = Instant::now();
+    if let Some(dir) = a.out.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    'piles: for p in 0..a.piles {
+        let ci = p % 4;
+        let (mut obs, info) = cell.reset(a.seed + p as u64, &ResetOptions { category: Some(Category::NOVEL[ci]), pile_size: None })?;
+        for _ in 0..2 * info.pile_size {
+            if t0.elapsed().as_secs_f64() > a.max_seconds {
+                break 'piles;
+            }
+            let u: f32 = rng.random();
+            anti.seed = rng.random();
+            let policy: &mut dyn GraspPolicy = if u < 0.5 { &mut anti } else if u < 0.85 { &mut top } else { &mut random };
+            let cands = match policy.propose(&obs, cell.envelope()) {
+                Ok(c) if !c.is_empty() => c,
+                _ => random.propose(&obs, cell.envelope())?,
+            };
+            let c = &cands[rng.random_range(0..cands.len().min(6))];
+            let out = cell.step(&c.action)?;
+            samples.push(GraspSample { cloud: obs.cloud.clone(), action: c.action.clone(), success: out.info.grasp_success, category: ci as u8 });
+            obs = out.observation;
+            if out.terminated {
+                break;
+            }
+        }
+        save_samples(&samples, &a.out)?;
+        let ok = samples.iter().filter(|s| s.success).count();
+        println!("pile {p} ({}) done: {} trials, {ok} successes, {:.0} s", Category::NOVEL[ci].name(), samples.len(), t0.elapsed().as_secs_f64());
+    }
+    save_samples(&samples, &a.out)?;
+    println!("{} trials written to {}", samples.len(), a.out.display());
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct TrainGraspArgs {
+    /// Trials from `odip grasp-data` (several files may be given).
+    #[arg(long, default_value = "data/grasp/trials.safetensors", num_args = 1..)]
+    pub data: Vec<PathBuf>,
+    /// Checkpoint path (writes PATH.safetensors and PATH.json).
+    #[arg(long, default_value = "models/grasp/c2f")]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 3000)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 420.0)]
+    pub max_seconds: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
+    let mut samples = Vec::new();
+    for d in &a.data {
+        samples.extend(load_samples(d)?);
+    }
+    let cfg = TrainGraspConfig { steps: a.steps, max_seconds: a.max_seconds, seed: a.seed, ..Default::default() };
+    let (model, report) = train_c2f(&cfg, &samples, |s| println!("{s}"))?;
+    if let Some(dir) = a.out.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    model.save(&a.out)?;
+    std::fs::write(a.out.with_extension("report.json"), serde_json::to_string_pretty(&report)?)?;
+    println!(
+        "{} steps in {:.0} s on {} trials ({} successes); held-out AUC {}; checkpoint {}",
+        report.steps,
+        report.seconds,
+        report.train_samples,
+        report.positives,
+        report.val_auc.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into()),
+        a.out.with_extension("safetensors").display()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct GraspEvalArgs {
+    /// Policies, comma-separated: random, top-down, antipodal, learned.
+    #[arg(long, default_value = "top-down,antipodal,learned")]
+    pub policy: String,
+    /// Checkpoint of the learned policy.
+    #[arg(long, default_value = "models/grasp/c2f")]
+    pub model: PathBuf,
+    /// Dense piles per category.
+    #[arg(long, default_value_t = 1)]
+    pub piles: usize,
+    /// Seed of the first pile (evaluation seeds are disjoint from grasp-data's 1000+).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Attempts allowed per pile, as a multiple of its size.
+    #[arg(long, default_value_t = 2.0)]
+    pub attempt_cap: f32,
+    /// Folder for the results JSON and the proposal pictures.
+    #[arg(long, default_value = "out/grasp_eval")]
+    pub out: PathBuf,
+}
+
+#[derive(Serialize, Default, Clone)]
+struct Tally {
+    piles: usize,
+    objects: usize,
+    attempts: usize,
+    successes: usize,
+    /// Attempts made with the top-ranked candidate of a fresh proposal (the
+    /// first try at an object) and how many of them held it.
+    first_attempts: usize,
+    first_successes: usize,
+    cleared_piles: usize,
+    propose_ms: Vec<f64>,
+}
+
+#[derive(Serialize)]
+struct Row {
+    policy: String,
+    category: String,
+    first_attempt_success: f64,
+    success_per_attempt: f64,
+    attempts_per_object: f64,
+    objects_removed: usize,
+    objects: usize,
+    cleared_piles: usize,
+    piles: usize,
+    ms_per_proposal: f64,
+}
+
+fn row(policy: &str, category: &str, t: &Tally) -> Row {
+    let d = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    Row {
+        policy: policy.into(),
+        category: category.into(),
+        first_attempt_success: d(t.first_successes, t.first_attempts),
+        success_per_attempt: d(t.successes, t.attempts),
+        attempts_per_object: d(t.attempts, t.successes),
+        objects_removed: t.successes,
+        objects: t.objects,
+        cleared_piles: t.cleared_piles,
+        piles: t.piles,
+        ms_per_proposal: t.propose_ms.iter().sum::<f64>() / t.propose_ms.len().max(1) as f64,
+    }
+}
+
+fn make_policy(name: &str, model: &Path, cfg: &CellConfig, seed: u64) -> anyhow::Result<Box<dyn GraspPolicy>> {
+    Ok(match name {
+        "random" => Box::new(RandomPolicy::new(seed)),
+        "top-down" => Box::new(TopDownPolicy::default()),
+        "antipodal" => Box::new(AntipodalPolicy::new(cfg.gripper.clone())),
+        "learned" => Box::new(C2fPolicy::new(C2fModel::load(model).with_context(|| format!("loading {}", model.display()))?, cfg.gripper.clone())),
+        other => bail!("unknown policy {other:?}; known: random, top-down, antipodal, learned"),
+    })
+}
+
+pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
+    let cfg = grasp_cell_config();
+    let mut cell = Cell::new(cfg.clone()).context("opening the cell")?;
+    std::fs::create_dir_all(&a.out)?;
+    let mut rows = Vec::new();
+    for name in a.policy.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let mut policy = make_policy(name, &a.model, &cfg, a.seed)?;
+        let mut all = Tally::default();
+        for (ci, cat) in Category::NOVEL.iter().enumerate() {
+            let mut t = Tally::default();
+            for p in 0..a.piles {
+                let seed = a.seed + (ci * a.piles + p) as u64;
+                let (mut obs, info) = cell.reset(seed, &ResetOptions { category: Some(*cat), pile_size: None })?;
+                t.piles += 1;
+                t.objects += info.pile_size;
+                let cap = (a.attempt_cap * info.pile_size as f32).ceil() as usize;
+                let mut misses = 0;
+                for attempt in 0..cap {
+                    let t0 = Instant::now();
+                    let cands = policy.propose(&obs, cell.envelope())?;
+                    t.propose_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+                    if attempt == 0 && p == 0 {
+                        draw_proposals(&obs, &cands, 8).save_png(a.out.join(format!("{name}_{}.png", cat.name())))?;
+                    }
+                    let Some(c) = cands.get(misses % cands.len().max(1)) else { break };
+                    let out = cell.step(&c.action)?;
+                    t.attempts += 1;
+                    if misses == 0 {
+                        t.first_attempts += 1;
+                        t.first_successes += out.info.grasp_success as usize;
+                    }
+                    if out.info.grasp_success {
+                        t.successes += 1;
+                        misses = 0;
+                    } else {
+                        misses += 1;
+                    }
+                    obs = out.observation;
+                    if out.terminated {
+                        t.cleared_piles += 1;
+                        break;
+                    }
+                }
+            }
+            let r = row(name, cat.name(), &t);
+            println!(
+                "{name:>10} {:>7}: first-attempt {:5.1} %  per attempt {:5.1} %  attempts/object {:.2}  removed {}/{}  cleared {}/{}  {:.1} ms/proposal",
+                cat.name(), 100.0 * r.first_attempt_success, 100.0 * r.success_per_attempt, r.attempts_per_object, r.objects_removed, r.objects, r.cleared_piles, r.piles, r.ms_per_proposal
+            );
+            rows.push(r);
+            all.piles += t.piles;
+            all.objects += t.objects;
+            all.attempts += t.attempts;
+            all.successes += t.successes;
+            all.first_attempts += t.first_attempts;
+            all.first_successes += t.first_successes;
+            all.cleared_piles += t.cleared_piles;
+            all.propose_ms.extend(t.propose_ms);
+        }
+        let k = rows.len();
+        let mean_first = rows[k - 4..].iter().map(|r| r.first_attempt_success).sum::<f64>() / 4.0;
+        let r = row(name, "all", &all);
+        println!(
+            "{name:>10}     all: first-attempt {:5.1} % (mean of categories {:5.1} %)  attempts/object {:.2}  {:.1} ms/proposal",
+            100.0 * r.first_attempt_success, 100.0 * mean_first, r.attempts_per_object, r.ms_per_proposal
+        );
+        rows.push(r);
+    }
+    let path = a.out.join("results.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
+    println!("results {}", path.display());
+    Ok(())
+}
+
+/// Top view of the cloud (1 px a millimetre over the tray), coloured by
+/// height, with the best `k` grasps drawn as lines between the finger pads
+/// (red the best, towards yellow the later ones) and a dot at the TCP.
+pub fn draw_proposals(obs: &Observation, cands: &[GraspCandidate], k: usize) -> RgbImage {
+    let (half, px) = (0.18f32, 0.001f32);
+    let side = (2.0 * half / px) as u32;
+    let mut img = RgbImage::filled(side, side, [20, 20, 28]);
+    let to_px = |x: f32, y: f32| (((x + half) / px) as i64, ((half - y) / px) as i64);
+    let zmax = obs.cloud.iter().map(|p| p[2]).fold(0.01f32, f32::max);
+    for p in &obs.cloud {
+        let t = (p[2] / zmax).clamp(0.0, 1.0);
+        // dark blue (table) → green → white (top)
+        let c = [(255.0 * (2.0 * t - 1.0).max(0.0)) as u8, (60.0 + 195.0 * t) as u8, (140.0 + 115.0 * t * t) as u8 / 2 + 60];
+        let (u, v) = to_px(p[0], p[1]);
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                img.put(u + dx, v + dy, c);
+            }
+        }
+    }
+    for (r, c) in cands.iter().take(k).enumerate().rev() {
+        let pose = action_pose(&c.action);
+        let x = pose.rotation * Vector3::x();
+        let t = pose.translation.vector;
+        let h = c.action.width / 2.0;
+        let colour = [255, (200.0 * r as f32 / k.max(1) as f32) as u8, 0];
+        let (a, b) = (to_px(t.x - x.x * h, t.y - x.y * h), to_px(t.x + x.x * h, t.y + x.y * h));
+        line(&mut img, a, b, colour);
+        line(&mut img, (a.0, a.1 + 1), (b.0, b.1 + 1), colour);
+        let (u, v) = to_px(t.x, t.y);
+        for dy in -2..=2 {
+            for dx in -2..=2 {
+                img.put(u + dx, v + dy, [255, 0, 255]);
+            }
+        }
+    }
+    img
+}
+
+/// Bresenham line.
+fn line(img: &mut RgbImage, (mut x0, mut y0): (i64, i64), (x1, y1): (i64, i64), c: [u8; 3]) {
+    let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
+    let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
+    let mut err = dx + dy;
+    loop {
+        img.put(x0, y0, c);
+        if x0 == x1 && y0 == y1 {
+            break;
+        }
+        let e2 = 2 * err;
+        if e2 >= dy {
+            err += dy;
+            x0 += sx;
+        }
+        if e2 <= dx {
+            err += dx;
+            y0 += sy;
+        }
+    }
+}
