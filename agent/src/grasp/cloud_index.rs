@@ -19,6 +19,8 @@ pub struct CloudIndex {
     pub normals: Vec<Vector3<f32>>,
     /// Smallest PCA eigenvalue over the sum: 0 on a plane, 1/3 for isotropic scatter.
     pub curvature: Vec<f32>,
+    /// The up to `k` nearest neighbours of each point within 3 cm (itself first), nearest first.
+    pub neighbours: Vec<Vec<u32>>,
     grid: HashMap<(i32, i32, i32), Vec<u32>>,
 }
 
@@ -35,17 +37,19 @@ impl CloudIndex {
         for (i, p) in points.iter().enumerate() {
             grid.entry(cell_of(p)).or_default().push(i as u32);
         }
-        let mut index = CloudIndex { points, normals: Vec::new(), curvature: Vec::new(), grid };
+        let mut index = CloudIndex { points, normals: Vec::new(), curvature: Vec::new(), neighbours: Vec::new(), grid };
         let mut nb = Vec::new();
-        let (mut normals, mut curv) = (Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()));
+        let (mut normals, mut curv, mut neighbours) = (Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()));
         for i in 0..index.points.len() {
             index.knn(i, k, 0.03, &mut nb);
             let (n, c) = pca_normal(&index.points, &nb, index.points[i], viewpoint);
             normals.push(n);
             curv.push(c);
+            neighbours.push(nb.clone());
         }
         index.normals = normals;
         index.curvature = curv;
+        index.neighbours = neighbours;
         index
     }
 

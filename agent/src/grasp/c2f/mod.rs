@@ -4,7 +4,7 @@
 //!
 //! * **Input**: the observation's 2,048-point world-frame cloud, each point
 //!   with its position (×10, so the tray spans about ±1.7) and its PCA normal
-//!   ([`CloudIndex`](super::CloudIndex)); the kNN graph (k = 16) is built once
+//!   ([`CloudIndex`](super::CloudIndex)); the kNN graph (k = 12 within 3 cm, shared with the normals) is built once
 //!   per cloud outside the tensor graph.
 //! * **Backbone** (EdgeConv, DGCNN-like, [`C2fConfig`]): two EdgeConv layers
 //!   (`[f_i, f_j − f_i]` → 2-layer MLP → max over the k neighbours), a

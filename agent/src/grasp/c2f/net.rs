@@ -13,19 +13,20 @@ use crate::error::{AgentError, Result};
 /// Sizes of the C2F network.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct C2fConfig {
-    /// Neighbours of each point in the EdgeConv graph. `16` by default.
+    /// Neighbours of each point in the EdgeConv graph, at most the
+    /// [`CloudIndex`](crate::grasp::CloudIndex)'s (12 within 3 cm). `12` by default.
     pub k: usize,
-    /// Widths of the two EdgeConv layers. `[32, 64]` by default.
+    /// Widths of the two EdgeConv layers. `[24, 48]` by default.
     pub edge: [usize; 2],
-    /// Width of the point-wise and global features. `128` by default.
+    /// Width of the point-wise and global features. `96` by default.
     pub point: usize,
-    /// Width of the head MLP. `128` by default.
+    /// Width of the head MLP. `96` by default.
     pub head: usize,
 }
 
 impl Default for C2fConfig {
     fn default() -> Self {
-        C2fConfig { k: 16, edge: [32, 64], point: 128, head: 128 }
+        C2fConfig { k: 12, edge: [24, 48], point: 96, head: 96 }
     }
 }
 
@@ -175,11 +176,9 @@ impl C2fModel {
         }
         let k = self.config.k;
         let mut idx = Vec::with_capacity(n * k);
-        let mut nb = Vec::new();
-        for i in 0..n {
-            index.knn(i, k, 0.05, &mut nb);
+        for (i, nb) in index.neighbours.iter().enumerate() {
             for t in 0..k {
-                // too few neighbours within 5 cm: repeat the point itself
+                // fewer neighbours within 3 cm than k: repeat the point itself
                 idx.push((row0 + nb.get(t).map_or(i, |&j| j as usize)) as u32);
             }
         }

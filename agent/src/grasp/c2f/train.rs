@@ -91,7 +91,7 @@ pub struct TrainGraspConfig {
     pub steps: usize,
     /// Stop early after this many seconds. `420` by default.
     pub max_seconds: f64,
-    /// Clouds a step. `2` by default.
+    /// Clouds a step. `1` by default.
     pub batch: usize,
     /// Adam learning rate (no weight decay). `1e-3` by default, as the original.
     pub lr: f64,
@@ -106,7 +106,7 @@ pub struct TrainGraspConfig {
 
 impl Default for TrainGraspConfig {
     fn default() -> Self {
-        TrainGraspConfig { model: C2fConfig::default(), steps: 3000, max_seconds: 420.0, batch: 2, lr: 1e-3, unlabelled_weight: 0.05, label_radius: 0.025, val_fraction: 0.1, seed: 0 }
+        TrainGraspConfig { model: C2fConfig::default(), steps: 3000, max_seconds: 420.0, batch: 1, lr: 1e-3, unlabelled_weight: 0.05, label_radius: 0.025, val_fraction: 0.1, seed: 0 }
     }
 }
 
