@@ -1,7 +1,8 @@
 //! [`AntipodalPolicy`]: antipodal point pairs from the cloud, checked for collision.
 //!
 //! 1. Normals by local PCA over the 12 nearest neighbours ([`CloudIndex`]),
-//!    oriented towards the N-table camera.
+//!    oriented towards the N-table camera, tilted outwards at the rims of
+//!    flat faces (whose sides an overhead view rarely sees).
 //! 2. Seeds drawn (seeded) among the points above the table; for each, the
 //!    partners within the opening whose normals face away from each other
 //!    along the line joining them (antipodality: the mean of `-n_i·d` and
@@ -81,8 +82,40 @@ impl AntipodalPolicy {
         }
     }
 
-    /// The antipodal pairs of a cloud, best first (also the learned model's label proposer).
+    /// Contact normals: the PCA normal tilted outwards at the rim of a flat
+    /// face. An overhead view rarely sees the sides of a box, so the rim's
+    /// PCA normals stay vertical; the neighbours at the same height then all
+    /// lie inwards, and their mean offset `m` says where outwards is:
+    /// `normalize(n − m̂ · min(|m| / 5 mm, 1))`.
+    fn contact_normals(&self, index: &CloudIndex) -> Vec<Vector3<f32>> {
+        (0..index.points.len())
+            .map(|i| {
+                let p = index.points[i];
+                let (mut m, mut c) = (Vector3::zeros(), 0);
+                for &j in &index.neighbours[i] {
+                    let d = index.points[j as usize] - p;
+                    if d.z.abs() < 0.004 {
+                        m += Vector3::new(d.x, d.y, 0.0);
+                        c += 1;
+                    }
+                }
+                let n = index.normals[i];
+                if c < 3 {
+                    return n;
+                }
+                let m = m / c as f32;
+                let len = m.norm();
+                if len < 1e-4 {
+                    return n;
+                }
+                (n - m / len * (len / 0.005).min(1.0)).normalize()
+            })
+            .collect()
+    }
+
+    /// The antipodal pairs of a cloud, best first.
     fn sample_pairs(&self, index: &CloudIndex, rng: &mut ChaCha8Rng) -> Vec<Pair> {
+        let normals = self.contact_normals(index);
         let max_w = self.shape.params().max_opening;
         let mut seeds: Vec<usize> = (0..index.points.len()).filter(|&i| index.points[i].z > self.table_z + 0.004).collect();
         seeds.shuffle(rng);
@@ -105,7 +138,7 @@ impl AntipodalPolicy {
                     continue;
                 }
                 let d = d / len;
-                let (ca, cb) = (-index.normals[a].dot(&d), index.normals[b].dot(&d));
+                let (ca, cb) = (-normals[a].dot(&d), normals[b].dot(&d));
                 let anti = 0.5 * (ca + cb);
                 if ca.min(cb) < 0.15 || anti < self.min_antipodality {
                     continue;

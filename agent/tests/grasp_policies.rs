@@ -1,0 +1,92 @@
+//! Grasp policies in the cell: the trait end to end with a policy of our own,
+//! the antipodal sampler on one isolated object of each category, and clear
+//! errors for clouds no policy can use.
+
+use odip_agent::grasp::{C2fConfig, C2fModel};
+use odip_agent::{AgentError, AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, TopDownPolicy};
+use odip_env::cell::ReachEnvelope;
+use odip_env::{Category, Cell, CellConfig, GorAction, Observation, ResetOptions};
+
+fn small_cell() -> Cell {
+    Cell::new(CellConfig { image_size: 128, support_views: 1, support_size: 32, base_objects: (0, 0), ..Default::default() }).expect("cell")
+}
+
+/// Grasps the highest cloud point straight down: a policy written outside the crate.
+struct Highest;
+
+impl GraspPolicy for Highest {
+    fn name(&self) -> &str {
+        "highest"
+    }
+    fn propose(&mut self, obs: &Observation, envelope: &ReachEnvelope) -> odip_agent::Result<Vec<GraspCandidate>> {
+        // 1 cm in from the tray walls, whose inner faces are in the cloud too
+        let lim = envelope.xy_half - 0.01;
+        let p = obs.cloud.iter().copied().filter(|p| p[0].abs() < lim && p[1].abs() < lim).max_by(|a, b| a[2].total_cmp(&b[2]));
+        Ok(p.map(|p| GraspCandidate { action: GorAction::top_down(p[0], p[1], (p[2] - 0.015).max(0.014), 0.0, 0.085), score: p[2] }).into_iter().collect())
+    }
+}
+
+#[test]
+fn a_custom_policy_drives_the_cell() {
+    let mut cell = small_cell();
+    let (obs, _) = cell.reset(3, &ResetOptions { category: Some(Category::Cube), pile_size: Some(1) }).unwrap();
+    let mut policy: Box<dyn GraspPolicy> = Box::new(Highest);
+    let cands = policy.propose(&obs, cell.envelope()).unwrap();
+    assert_eq!(cands.len(), 1);
+    let out = cell.step(&cands[0].action).unwrap();
+    assert_eq!(out.info.step, 1);
+    // one cube lying flat, grasped across its top from straight above: held
+    assert!(out.info.grasp_success, "finger gap {}", out.info.finger_gap);
+}
+
+#[test]
+fn antipodal_grasps_an_isolated_object_of_each_category() {
+    let mut cell = small_cell();
+    let mut policy = AntipodalPolicy::default();
+    for (i, cat) in Category::NOVEL.into_iter().enumerate() {
+        let (mut obs, _) = cell.reset(10 + i as u64, &ResetOptions { category: Some(cat), pile_size: Some(1) }).unwrap();
+        let mut ok = false;
+        // the top three candidates, one after another (the object may move after a miss)
+        for k in 0..3 {
+            let cands = policy.propose(&obs, cell.envelope()).unwrap();
+            assert!(!cands.is_empty(), "{cat:?}: no antipodal candidate");
+            for c in &cands {
+                c.action.validate(cell.envelope(), 0.085).expect("candidates lie within the reach envelope");
+            }
+            let out = cell.step(&cands[k.min(cands.len() - 1)].action).unwrap();
+            if out.info.grasp_success {
+                ok = true;
+                break;
+            }
+            obs = out.observation;
+        }
+        assert!(ok, "{cat:?}: none of the top 3 antipodal grasps held the object");
+    }
+}
+
+#[test]
+fn invalid_clouds_are_rejected_with_clear_errors() {
+    let mut cell = small_cell();
+    let (obs, _) = cell.reset(1, &ResetOptions { category: Some(Category::Can), pile_size: Some(1) }).unwrap();
+    let model = C2fModel::new(&C2fConfig { edge: [8, 8], point: 8, head: 8, ..Default::default() }, 0).unwrap();
+    let mut policies: Vec<Box<dyn GraspPolicy>> = vec![
+        Box::new(RandomPolicy::new(0)),
+        Box::new(TopDownPolicy::default()),
+        Box::new(AntipodalPolicy::default()),
+        Box::new(C2fPolicy::new(model, Default::default())),
+    ];
+    let mut nan = obs.clone();
+    nan.cloud[5][1] = f32::NAN;
+    let mut few = obs.clone();
+    few.cloud.truncate(10);
+    let mut empty = obs.clone();
+    empty.cloud.clear();
+    for p in policies.iter_mut() {
+        for (bad, needle) in [(&empty, "empty"), (&nan, "point 5"), (&few, "10 points")] {
+            match p.propose(bad, cell.envelope()) {
+                Err(AgentError::InvalidCloud(msg)) => assert!(msg.contains(needle), "{}: {msg:?} should mention {needle:?}", p.name()),
+                other => panic!("{}: expected InvalidCloud, got {other:?}", p.name()),
+            }
+        }
+    }
+}
