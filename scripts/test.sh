@@ -9,5 +9,6 @@ cargo build --release --quiet   # the binary the Python parity test compares wit
 for ex in gor_episode custom_policy export_dataset; do
   cargo run --release --quiet --example "$ex"
 done
-python3 -m pip install --quiet --root-user-action=ignore ".[test]"
+# build the extension in this checkout's target dir, reusing the release build above
+CARGO_TARGET_DIR="$PWD/target" python3 -m pip install --quiet --root-user-action=ignore ".[test]"
 ODIP_BIN="$PWD/target/release/odip" python3 -m pytest -q tests/python

@@ -3,3 +3,4 @@ pub mod dataset;
 pub mod demo;
 pub mod detector;
 pub mod sheet;
+pub mod grasp;
