@@ -18,19 +18,16 @@ enum Command {
     Dataset(cli::dataset::DatasetArgs),
     /// Measure physics, rendering and GOR throughput.
     Bench(cli::bench::BenchArgs),
-<<<<<<< HEAD
     /// Train a detector (fsod or conventional) on a dataset folder and write a checkpoint.
     TrainDetector(cli::detector::TrainArgs),
     /// Score a detector checkpoint on a dataset folder (COCO AP), write detections and drawings.
     Eval(cli::detector::EvalArgs),
-=======
     /// Record executed grasp trials (cloud, grasp, success) on dense piles.
     GraspData(cli::grasp::GraspDataArgs),
     /// Train the learned coarse-to-fine grasp detector on recorded trials.
     TrainGrasp(cli::grasp::TrainGraspArgs),
     /// Measure grasp policies on dense piles, per category, with proposal pictures.
     GraspEval(cli::grasp::GraspEvalArgs),
->>>>>>> grasp
 }
 
 fn main() -> anyhow::Result<()> {
@@ -39,13 +36,10 @@ fn main() -> anyhow::Result<()> {
         Command::Demo(a) => cli::demo::run(a),
         Command::Dataset(a) => cli::dataset::run(a),
         Command::Bench(a) => cli::bench::run(a),
-<<<<<<< HEAD
         Command::TrainDetector(a) => cli::detector::train(a),
         Command::Eval(a) => cli::detector::eval(a),
-=======
         Command::GraspData(a) => cli::grasp::data(a),
         Command::TrainGrasp(a) => cli::grasp::train(a),
         Command::GraspEval(a) => cli::grasp::eval(a),
->>>>>>> grasp
     }
 }
