@@ -57,7 +57,7 @@ def single(reps: int) -> dict:
 
 
 def vector(reps: int) -> dict:
-    episodes = 3
+    episodes = 4
     envs = {
         "native1": odip.GorCellVectorEnv(num_envs=1, max_episode_steps=PICKS, **CFG),
         "native2": odip.GorCellVectorEnv(num_envs=2, max_episode_steps=PICKS, **CFG),
@@ -68,14 +68,16 @@ def vector(reps: int) -> dict:
         for name, ve in envs.items():
             n = ve.num_envs
             rng = np.random.default_rng(rep)
-            ve.reset(seed=[rep * 1000 + i for i in range(n)])
+            # paired: every sub-env replays the same seeded piles and actions, so
+            # n cells do exactly n times the work of one (piles differ 2x in cost)
+            ve.reset(seed=[rep * 1000] * n)
             space = ve.single_action_space
             # NEXT_STEP spends one vector step on each reset; SAME_STEP resets inside the last pick
             n_steps = episodes * (PICKS + 1) - 1 if name.startswith("native") else episodes * PICKS
             picks = 0
             t0 = time.perf_counter()
             for _ in range(n_steps):
-                a = rng.uniform(space.low, space.high, (n, *space.shape)).astype(np.float32)
+                a = np.repeat(rng.uniform(space.low, space.high, (1, *space.shape)).astype(np.float32), n, axis=0)
                 _, _, _, _, info = ve.step(a)
                 picks += int(np.sum(info.get("_step", 0))) if name.startswith("native") else n
             rates[name].append(picks / (time.perf_counter() - t0))
