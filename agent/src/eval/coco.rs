@@ -399,6 +399,7 @@ mod tests {
             images: vec![CocoImage { id: 1, file_name: "a.png".into(), width: 256, height: 256 }],
             annotations: anns,
             categories: vec![CocoCategory { id: 1, name: "cube".into(), supercategory: "novel".into() }],
+            info: None,
         }
     }
 

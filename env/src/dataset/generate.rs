@@ -140,12 +140,12 @@ pub fn generate(kind: DatasetKind, n: usize, seed: u64, image_size: u32, threads
                 id: ds.annotations.len() as u64 + 1,
                 image_id: i,
                 category_id: inst.category.coco_id(),
-                bbox: b.to_xywh(),
-                area: inst.visible_pixels as f32,
+                bbox: b.to_xywh().map(f64::from),
+                area: Some(inst.visible_pixels as f64),
                 iscrowd: crowd,
                 ignore: crowd,
-                visibility: inst.visibility,
-                amodal_bbox: Some(inst.amodal_box.to_xywh()),
+                visibility: Some(inst.visibility as f64),
+                amodal_bbox: Some(inst.amodal_box.to_xywh().map(f64::from)),
             });
         }
     }
