@@ -12,6 +12,8 @@ struct Args {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The main job: ODIP's staged self-training with baselines, ablation and report (resumable).
+    Run(cli::run::RunArgs),
     /// Run one episode with the top-down policy and write a contact sheet PNG.
     Demo(cli::demo::DemoArgs),
     /// Generate a COCO dataset (annotations.json + images/).
@@ -33,6 +35,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     match args.command {
+        Command::Run(a) => cli::run::run(a),
         Command::Demo(a) => cli::demo::run(a),
         Command::Dataset(a) => cli::dataset::run(a),
         Command::Bench(a) => cli::bench::run(a),

@@ -189,7 +189,7 @@ fn row(policy: &str, category: &str, t: &Tally) -> Row {
     }
 }
 
-fn make_policy(name: &str, model: &Path, cfg: &CellConfig, seed: u64) -> anyhow::Result<Box<dyn GraspPolicy>> {
+pub fn make_policy(name: &str, model: &Path, cfg: &CellConfig, seed: u64) -> anyhow::Result<Box<dyn GraspPolicy>> {
     Ok(match name {
         "random" => Box::new(RandomPolicy::new(seed)),
         "top-down" => Box::new(TopDownPolicy::default()),

@@ -4,3 +4,4 @@ pub mod demo;
 pub mod detector;
 pub mod sheet;
 pub mod grasp;
+pub mod run;

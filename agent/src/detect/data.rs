@@ -17,22 +17,27 @@ pub struct ImageSet {
     pub dir: PathBuf,
 }
 
-/// Decodes a PNG (RGB8, RGBA8, grey 8) into RGB8.
+/// Decodes a PNG file (RGB8, RGBA8, grey 8) into RGB8.
 pub fn read_png(path: &Path) -> Result<RgbImage> {
-    let io = |e: String| AgentError::Io(format!("{}: {e}", path.display()));
-    let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
-    let mut dec = png::Decoder::new(std::io::BufReader::new(file));
+    let bytes = std::fs::read(path).map_err(|e| AgentError::Io(format!("{}: {e}", path.display())))?;
+    decode_png(&bytes).map_err(|e| AgentError::Io(format!("{}: {e}", path.display())))
+}
+
+/// Decodes PNG bytes (RGB8, RGBA8, grey 8, grey+alpha 8; 16-bit stripped) into RGB8.
+pub fn decode_png(bytes: &[u8]) -> Result<RgbImage> {
+    let bad = |e: String| AgentError::Data(format!("PNG: {e}"));
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
     dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-    let mut reader = dec.read_info().map_err(|e| io(e.to_string()))?;
+    let mut reader = dec.read_info().map_err(|e| bad(e.to_string()))?;
     let mut buf = vec![0; reader.output_buffer_size()];
-    let info = reader.next_frame(&mut buf).map_err(|e| io(e.to_string()))?;
+    let info = reader.next_frame(&mut buf).map_err(|e| bad(e.to_string()))?;
     let px = (info.width * info.height) as usize;
     let data: Vec<u8> = match info.color_type {
         png::ColorType::Rgb => buf[..px * 3].to_vec(),
         png::ColorType::Rgba => buf[..px * 4].chunks(4).flat_map(|c| [c[0], c[1], c[2]]).collect(),
         png::ColorType::Grayscale => buf[..px].iter().flat_map(|&g| [g, g, g]).collect(),
         png::ColorType::GrayscaleAlpha => buf[..px * 2].chunks(2).flat_map(|c| [c[0], c[0], c[0]]).collect(),
-        other => return Err(io(format!("unsupported PNG colour type {other:?}"))),
+        other => return Err(bad(format!("unsupported PNG colour type {other:?}"))),
     };
     Ok(RgbImage { width: info.width, height: info.height, data })
 }

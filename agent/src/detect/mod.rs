@@ -96,7 +96,7 @@ pub use head::{LossParts, TargetBox};
 pub use infer::{draw_detections, draw_report, evaluate, evaluate_on, BoxPredictor, EvalReport, SupportSet};
 pub use model::{AnyModel, CheckpointMeta, ConventionalModel, FewShotModel};
 pub use train::{
-    continue_fsod, continue_fsod_with, train_conventional, train_conventional_on, train_conventional_with, train_fsod, train_fsod_on, LossPartsSer, Progress,
+    continue_fsod, continue_fsod_with, fine_tune_conventional, fine_tune_fsod, train_conventional, train_conventional_on, train_conventional_with, train_fsod, train_fsod_on, LossPartsSer, Progress,
     TrainConfig, TrainReport,
 };
 

@@ -58,6 +58,51 @@ fn load_vars(map: &mut VarMap, path: &Path) -> Result<()> {
     map.load(&st).map_err(|e| AgentError::Data(format!("{}: {e}", st.display())))
 }
 
+/// Copies every variable of `from` whose name passes `keep` into `to` (same shapes
+/// required); returns how many were copied.
+fn copy_vars(from: &VarMap, to: &VarMap, keep: impl Fn(&str) -> bool) -> Result<usize> {
+    let src = from.data().lock().map_err(|_| AgentError::Detector("poisoned variable map".into()))?;
+    let dst = to.data().lock().map_err(|_| AgentError::Detector("poisoned variable map".into()))?;
+    let mut n = 0;
+    for (name, var) in src.iter().filter(|(n, _)| keep(n)) {
+        if let Some(d) = dst.get(name) {
+            if d.shape() != var.shape() {
+                return Err(AgentError::Detector(format!("tensor {name}: shape {:?} vs {:?}", var.shape(), d.shape())));
+            }
+            d.set(var.as_tensor())?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+fn to_bytes(map: &VarMap) -> Result<Vec<u8>> {
+    let data = map.data().lock().map_err(|_| AgentError::Detector("poisoned variable map".into()))?;
+    let tensors: Vec<(String, candle_core::Tensor)> = data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
+    let mut sorted = tensors;
+    sorted.sort_by(|a, b| a.0.cmp(&b.0));
+    let dir = std::env::temp_dir().join(format!("odip-ckpt-{}-{:?}", std::process::id(), std::thread::current().id()));
+    std::fs::create_dir_all(&dir).map_err(|e| AgentError::Io(format!("{}: {e}", dir.display())))?;
+    let p = dir.join("w.safetensors");
+    candle_core::safetensors::save(&sorted.into_iter().collect::<std::collections::HashMap<_, _>>(), &p)?;
+    let b = std::fs::read(&p).map_err(|e| AgentError::Io(format!("{}: {e}", p.display())))?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(b)
+}
+
+fn from_bytes(map: &VarMap, bytes: &[u8]) -> Result<()> {
+    let file = candle_core::safetensors::load_buffer(bytes, &candle_core::Device::Cpu)?;
+    let data = map.data().lock().map_err(|_| AgentError::Detector("poisoned variable map".into()))?;
+    for (name, var) in data.iter() {
+        let t = file.get(name).ok_or_else(|| AgentError::Data(format!("checkpoint bytes lack tensor {name}")))?;
+        if t.shape() != var.shape() {
+            return Err(AgentError::Data(format!("tensor {name}: shape {:?} in the checkpoint, model has {:?}", t.shape(), var.shape())));
+        }
+        var.set(t)?;
+    }
+    Ok(())
+}
+
 /// A [`FewShotDetector`] with its variables.
 pub struct FewShotModel {
     pub varmap: VarMap,
@@ -75,6 +120,22 @@ impl FewShotModel {
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
         let meta = CheckpointMeta { kind: "fsod".into(), config: self.net.config().clone(), category_ids: vec![] };
         save(&self.varmap, &meta, path.as_ref())
+    }
+    /// An independent copy (same config, same weights, its own variables).
+    pub fn try_clone(&self) -> Result<Self> {
+        let m = Self::new(self.net.config(), 0)?;
+        copy_vars(&self.varmap, &m.varmap, |_| true)?;
+        Ok(m)
+    }
+    /// The weights as safetensors bytes (what [`Self::save`] writes to `.safetensors`).
+    pub fn to_safetensors(&self) -> Result<Vec<u8>> {
+        to_bytes(&self.varmap)
+    }
+    /// A model of `cfg` with the weights of [`Self::to_safetensors`] bytes.
+    pub fn from_safetensors(cfg: &DetectorConfig, bytes: &[u8]) -> Result<Self> {
+        let m = Self::new(cfg, 0)?;
+        from_bytes(&m.varmap, bytes)?;
+        Ok(m)
     }
     /// Reads a checkpoint written by [`Self::save`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
@@ -104,6 +165,14 @@ impl ConventionalModel {
             category_ids: self.net.category_ids().to_vec(),
         };
         save(&self.varmap, &meta, path.as_ref())
+    }
+    /// Copies the shared trunk (`trunk.*`) from a few-shot model of the same widths, so
+    /// the baseline starts from the same pretrained features as ODIP's `f_0`.
+    pub fn init_trunk_from(&self, fsod: &FewShotModel) -> Result<usize> {
+        copy_vars(&fsod.varmap, &self.varmap, |n| n.starts_with("trunk."))
+    }
+    pub fn to_safetensors(&self) -> Result<Vec<u8>> {
+        to_bytes(&self.varmap)
     }
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let meta = read_meta(path.as_ref(), "conventional")?;

@@ -13,6 +13,7 @@ use std::time::Instant;
 use super::config::DetectorConfig;
 use super::data::{color_jitter, crop_support, flip_horizontal, images_to_tensor, ImageSet};
 use super::head::{build_targets, center_loss, LossParts, TargetBox};
+use super::infer::SupportSet;
 use super::model::{ConventionalModel, FewShotModel};
 use crate::error::{AgentError, Result};
 
@@ -42,6 +43,14 @@ pub struct TrainConfig {
     /// Support crops come only from non-ignored GT boxes at least this many pixels on
     /// their short side. `6`.
     pub min_support_px: f64,
+    /// Cosine decay after the warm-up (to 5 % of `lr` at `steps`); `false` keeps `lr`
+    /// constant (the paper's `L` MOA steps at `η`). `true`.
+    #[serde(default = "yes")]
+    pub cosine: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for TrainConfig {
@@ -59,6 +68,7 @@ impl Default for TrainConfig {
             jitter: 0.2,
             negative_episodes: true,
             min_support_px: 6.0,
+            cosine: true,
         }
     }
 }
@@ -112,6 +122,8 @@ impl Opt {
         let c = &self.cfg;
         let lr = if step < c.warmup {
             c.lr * (step + 1) as f64 / c.warmup as f64
+        } else if !c.cosine {
+            c.lr
         } else {
             let t = (step - c.warmup) as f64 / (c.steps - c.warmup).max(1) as f64;
             c.lr * (0.05 + 0.95 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
@@ -208,8 +220,37 @@ pub type Progress<'a> = &'a mut dyn FnMut(usize, f32);
 
 /// [`continue_fsod`] calling `progress(step, loss)` after every step (for progress bars).
 pub fn continue_fsod_with(model: &FewShotModel, cfg: &TrainConfig, set: &ImageSet, progress: Progress<'_>) -> Result<TrainReport> {
+    fine_tune_fsod(model, cfg, set, None, &mut |s, l| {
+        progress(s, l);
+        true
+    })
+}
+
+/// The general episodic fine-tuning loop behind [`continue_fsod`].
+///
+/// `supports`: where the episodes' support crops come from. `None` crops them from the
+/// GT boxes of *other* images of `set` (DAnA's episodes); `Some` uses these crops (the
+/// robot's close-ups in ODIP's self-training), so a category needs no box in a second
+/// image. `keep_going(step, loss)` runs after every step; returning `false` stops the
+/// run early (convergence tests), and the report holds the steps actually taken.
+pub fn fine_tune_fsod(
+    model: &FewShotModel,
+    cfg: &TrainConfig,
+    set: &ImageSet,
+    supports: Option<&SupportSet>,
+    keep_going: &mut dyn FnMut(usize, f32) -> bool,
+) -> Result<TrainReport> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_f50d);
-    let pool = support_pool(set, cfg);
+    let pool = match supports {
+        None => support_pool(set, cfg),
+        // usize::MAX: no image of `set` is the source of a robot close-up
+        Some(s) => s
+            .by_category
+            .iter()
+            .filter(|(_, v)| !v.is_empty())
+            .map(|(&c, v)| (c, v.iter().map(|im| (usize::MAX, im.resized(cfg.model.support_size as u32, cfg.model.support_size as u32))).collect()))
+            .collect(),
+    };
     let has_other = |c: u32, i: usize| pool.get(&c).is_some_and(|p| p.iter().any(|(j, _)| *j != i));
     let usable: Vec<(usize, Vec<u32>)> = (0..set.images.len())
         .filter_map(|i| {
@@ -253,10 +294,12 @@ pub fn continue_fsod_with(model: &FewShotModel, cfg: &TrainConfig, set: &ImageSe
         let l: f32 = loss.to_scalar()?;
         report.losses.push(l);
         report.last = parts.into();
-        progress(step, l);
+        if !keep_going(step, l) {
+            break;
+        }
     }
     report.seconds = t0.elapsed().as_secs_f64();
-    report.images_per_second = cfg.steps as f64 / report.seconds.max(1e-9);
+    report.images_per_second = report.losses.len() as f64 / report.seconds.max(1e-9);
     Ok(report)
 }
 
@@ -273,8 +316,15 @@ pub fn train_conventional_on(cfg: &TrainConfig, set: &ImageSet) -> Result<(Conve
 
 /// [`train_conventional_on`] calling `progress(step, loss)` after every step.
 pub fn train_conventional_with(cfg: &TrainConfig, set: &ImageSet, progress: Progress<'_>) -> Result<(ConventionalModel, TrainReport)> {
-    let cats = set.category_ids();
-    let model = ConventionalModel::new(&cfg.model, &cats, cfg.seed)?;
+    let model = ConventionalModel::new(&cfg.model, &set.category_ids(), cfg.seed)?;
+    let report = fine_tune_conventional(&model, cfg, set, progress)?;
+    Ok((model, report))
+}
+
+/// Trains an existing conventional model (e.g. with a pretrained trunk) on `set`; boxes
+/// of categories the model has no channel for are left out.
+pub fn fine_tune_conventional(model: &ConventionalModel, cfg: &TrainConfig, set: &ImageSet, progress: Progress<'_>) -> Result<TrainReport> {
+    let cats = model.net.category_ids().to_vec();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xc0_17e7);
     let mut opt = Opt::new(model.varmap.all_vars(), cfg)?;
     let mut report = TrainReport::default();
@@ -307,7 +357,7 @@ pub fn train_conventional_with(cfg: &TrainConfig, set: &ImageSet, progress: Prog
     }
     report.seconds = t0.elapsed().as_secs_f64();
     report.images_per_second = (cfg.steps * cfg.batch_size) as f64 / report.seconds.max(1e-9);
-    Ok(report).map(|r| (model, r))
+    Ok(report)
 }
 
 /// Trains the conventional detector on `data_dir`.

@@ -36,6 +36,33 @@ struct Episode {
     moa_truth: Option<GroundTruth>,
 }
 
+/// The grasp height of a top-down grasp at `(x, y)` on the N-table, from the robot's own
+/// depth image: 1.5 cm below the highest surface within 1.5 cm of `(x, y)`, at least
+/// 1.4 cm above the table, at most the envelope's `z_max`. What [`Cell::top_down_action`]
+/// uses; exposed for policies that propose `(x, y, yaw, width)` only.
+pub fn top_down_height(depth: &DepthImage, cam: &Camera, envelope: &ReachEnvelope, x: f32, y: f32) -> f32 {
+    let mut top = N_TABLE.z;
+    if let Some((uv, _)) = cam.project(&Point3::new(x, y, N_TABLE.z)) {
+        let r = (0.015 * cam.intrinsics.fx / layout::CAMERA_HEIGHT).ceil() as i64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (u, v) = (uv.x as i64 + dx, uv.y as i64 + dy);
+                if u < 0 || v < 0 || u >= depth.width as i64 || v >= depth.height as i64 {
+                    continue;
+                }
+                let z = depth.get(u as u32, v as u32);
+                if z > 0.0 {
+                    let p = cam.unproject_world(u as f32, v as f32, z);
+                    if (p.x - x).hypot(p.y - y) <= 0.015 {
+                        top = top.max(p.z);
+                    }
+                }
+            }
+        }
+    }
+    (top - 0.015).max(N_TABLE.z + 0.014).min(N_TABLE.z + envelope.z_max)
+}
+
 /// The simulated robot cell.
 ///
 /// ```no_run
@@ -187,28 +214,9 @@ impl Cell {
             crate::error::ensure_finite(f, v)?;
         }
         let ep = self.episode.as_ref().ok_or_else(|| EnvError::State("no episode: call reset first".into()))?;
-        let cam = &self.scene.cameras[0];
         let f = &ep.n_frame;
-        let mut top = N_TABLE.z;
-        if let Some((uv, _)) = cam.project(&Point3::new(x, y, N_TABLE.z)) {
-            let r = (0.015 * cam.intrinsics.fx / layout::CAMERA_HEIGHT).ceil() as i64;
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    let (u, v) = (uv.x as i64 + dx, uv.y as i64 + dy);
-                    if u < 0 || v < 0 || u >= f.width as i64 || v >= f.height as i64 {
-                        continue;
-                    }
-                    let z = f.depth[(v as u32 * f.width + u as u32) as usize];
-                    if z > 0.0 {
-                        let p = cam.unproject_world(u as f32, v as f32, z);
-                        if (p.x - x).hypot(p.y - y) <= 0.015 {
-                            top = top.max(p.z);
-                        }
-                    }
-                }
-            }
-        }
-        let z = (top - 0.015).max(N_TABLE.z + 0.014).min(N_TABLE.z + self.envelope.z_max);
+        let depth = DepthImage { width: f.width, height: f.height, data: f.depth.clone() };
+        let z = top_down_height(&depth, &self.scene.cameras[0], &self.envelope, x, y);
         Ok(GorAction::top_down(x, y, z, yaw, width))
     }
 

@@ -1,0 +1,436 @@
+//! The run's database: SQLite (bundled), WAL mode, one transaction per GOR.
+//!
+//! Algorithm 1's three databases (`D_UDO`, `D_MOA`, `D_Support`) are the tables `gor`
+//! (the UDO and MOA images as PNG, the one-shot box) and `support` (the close-ups as
+//! PNG). Besides them: `meta` (the preset, so a resumed run checks it is the same
+//! protocol), `model` (the safetensors of `f_0` and of each round's model, so a resumed
+//! run can pseudo-label with the previous model), `result` (each finished round and
+//! baseline, as JSON), `pseudo` (the pseudo-labels each round inferred) and `truth`
+//! (the simulator's ground truth of each UDO image and the one-shot box's IoU:
+//! **evaluation only**, read by [`Database::udo_truth`] for pseudo-label precision and
+//! recall, never by the training loop).
+//!
+//! Every write is one transaction: a process killed at any moment leaves the database
+//! at the last finished GOR, round or baseline, and the same command resumes from there.
+use odip_env::image::{PixelBox, RgbImage};
+use odip_env::Category;
+use rusqlite::{params, Connection, OptionalExtension};
+use serde::{de::DeserializeOwned, Serialize};
+use std::path::{Path, PathBuf};
+
+use crate::detect::data::decode_png;
+use crate::error::{AgentError, Result};
+
+/// `PRAGMA application_id` of an odip run database: "ODIP" in ASCII.
+pub const APPLICATION_ID: i32 = 0x4F44_4950;
+/// `PRAGMA user_version`: the schema version.
+pub const SCHEMA_VERSION: i32 = 1;
+
+const SCHEMA: &str = "
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE gor (
+    id INTEGER PRIMARY KEY,
+    stage INTEGER NOT NULL, category TEXT NOT NULL, idx INTEGER NOT NULL,
+    seed INTEGER NOT NULL, attempts INTEGER NOT NULL, resets INTEGER NOT NULL,
+    udo_png BLOB NOT NULL, moa_png BLOB NOT NULL,
+    box_x0 REAL NOT NULL, box_y0 REAL NOT NULL, box_x1 REAL NOT NULL, box_y1 REAL NOT NULL,
+    UNIQUE (stage, category, idx)
+);
+CREATE TABLE support (gor_id INTEGER NOT NULL REFERENCES gor(id), view INTEGER NOT NULL, png BLOB NOT NULL,
+    PRIMARY KEY (gor_id, view));
+CREATE TABLE truth (gor_id INTEGER PRIMARY KEY REFERENCES gor(id), udo_json TEXT NOT NULL, one_shot_iou REAL);
+CREATE TABLE model (name TEXT PRIMARY KEY, weights BLOB NOT NULL);
+CREATE TABLE result (name TEXT PRIMARY KEY, json TEXT NOT NULL);
+CREATE TABLE pseudo (name TEXT NOT NULL, gor_id INTEGER NOT NULL, json TEXT NOT NULL, PRIMARY KEY (name, gor_id));
+";
+
+/// One GOR as the databases hold it.
+#[derive(Clone, Debug)]
+pub struct GorEntry {
+    pub id: i64,
+    pub stage: usize,
+    pub category: Category,
+    /// Index among the GORs of this stage and category.
+    pub idx: usize,
+    /// Seed of the pile reset that gave it, and how many grasps and resets it took.
+    pub seed: u64,
+    pub attempts: usize,
+    pub resets: usize,
+    pub udo: RgbImage,
+    pub moa: RgbImage,
+    /// The one-shot box in the MOA image (pixels).
+    pub one_shot: PixelBox,
+    pub supports: Vec<RgbImage>,
+}
+
+/// A new GOR to store (what the cell returned, with its bookkeeping).
+pub struct NewGor<'a> {
+    pub stage: usize,
+    pub category: Category,
+    pub idx: usize,
+    pub seed: u64,
+    pub attempts: usize,
+    pub resets: usize,
+    pub udo: &'a RgbImage,
+    pub moa: &'a RgbImage,
+    pub one_shot: PixelBox,
+    pub supports: &'a [RgbImage],
+    /// Evaluation only: the UDO image's ground truth (JSON) and the one-shot IoU.
+    pub truth_json: Option<String>,
+    pub one_shot_iou: Option<f32>,
+}
+
+/// The run database (see the module docs).
+pub struct Database {
+    conn: Connection,
+    path: PathBuf,
+}
+
+fn sql(path: &Path) -> impl Fn(rusqlite::Error) -> AgentError + '_ {
+    move |e| AgentError::Io(format!("{}: {e}", path.display()))
+}
+
+impl Database {
+    /// Opens (or creates) the database at `path` for the protocol `preset_json`.
+    ///
+    /// Errors, leaving the file as it was: a file that is not SQLite (corrupt), an
+    /// SQLite file of another application or schema version, or a run of another
+    /// protocol (`preset_json` differs from the stored one).
+    pub fn open(path: impl AsRef<Path>, preset_json: &str) -> Result<Database> {
+        let path = path.as_ref().to_path_buf();
+        let existed = path.exists() && std::fs::metadata(&path).map(|m| m.len() > 0).unwrap_or(false);
+        let conn = Connection::open(&path).map_err(sql(&path))?;
+        let p2 = path.clone();
+        let e = sql(&p2);
+        let app: i32 = conn
+            .query_row("PRAGMA application_id", [], |r| r.get(0))
+            .map_err(|err| AgentError::Data(format!("{} is not an odip run database (not SQLite, or corrupt): {err}", path.display())))?;
+        let tables: i64 = conn.query_row("SELECT count(*) FROM sqlite_master", [], |r| r.get(0)).map_err(&e)?;
+        if existed && (app != APPLICATION_ID || tables == 0) {
+            return Err(AgentError::Data(format!(
+                "{} is not an odip run database (application_id {app:#x}, {tables} tables); refusing to touch it",
+                path.display()
+            )));
+        }
+        if existed {
+            let version: i32 = conn.query_row("PRAGMA user_version", [], |r| r.get(0)).map_err(&e)?;
+            if version != SCHEMA_VERSION {
+                return Err(AgentError::Data(format!("{}: schema version {version}, this odip reads {SCHEMA_VERSION}", path.display())));
+            }
+            let stored: Option<String> =
+                conn.query_row("SELECT value FROM meta WHERE key = 'preset'", [], |r| r.get(0)).optional().map_err(&e)?;
+            match stored {
+                Some(s) if s == preset_json => {}
+                Some(s) => {
+                    let name = serde_json::from_str::<serde_json::Value>(&s).ok().and_then(|v| v["name"].as_str().map(String::from));
+                    return Err(AgentError::Data(format!(
+                        "{} holds a run of another protocol (preset {:?} with other settings); use another --out to start a new run",
+                        path.display(),
+                        name.unwrap_or_default()
+                    )));
+                }
+                None => return Err(AgentError::Data(format!("{}: the run database has no preset row (corrupt)", path.display()))),
+            }
+        }
+        conn.pragma_update(None, "journal_mode", "WAL").map_err(&e)?;
+        conn.pragma_update(None, "synchronous", "NORMAL").map_err(&e)?;
+        conn.pragma_update(None, "foreign_keys", "ON").map_err(&e)?;
+        conn.busy_timeout(std::time::Duration::from_secs(10)).map_err(&e)?;
+        let mut db = Database { conn, path };
+        if !existed {
+            let tx = db.conn.transaction().map_err(sql(&db.path))?;
+            tx.execute_batch(SCHEMA).map_err(sql(&db.path))?;
+            tx.pragma_update(None, "application_id", APPLICATION_ID).map_err(sql(&db.path))?;
+            tx.pragma_update(None, "user_version", SCHEMA_VERSION).map_err(sql(&db.path))?;
+            tx.execute("INSERT INTO meta (key, value) VALUES ('preset', ?1)", [preset_json]).map_err(sql(&db.path))?;
+            tx.commit().map_err(sql(&db.path))?;
+        }
+        Ok(db)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn err(&self) -> impl Fn(rusqlite::Error) -> AgentError + '_ {
+        sql(&self.path)
+    }
+
+    /// Stores one GOR (images, box, supports, evaluation truth) in one transaction;
+    /// returns its id. A GOR already stored for `(stage, category, idx)` is an error.
+    pub fn insert_gor(&mut self, g: &NewGor<'_>) -> Result<i64> {
+        let udo = g.udo.to_png()?;
+        let moa = g.moa.to_png()?;
+        let supports = g.supports.iter().map(|s| s.to_png()).collect::<odip_env::Result<Vec<_>>>()?;
+        let path = self.path.clone();
+        let e = sql(&path);
+        let tx = self.conn.transaction().map_err(&e)?;
+        let b = g.one_shot;
+        tx.execute(
+            "INSERT INTO gor (stage, category, idx, seed, attempts, resets, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
+            params![
+                g.stage as i64,
+                g.category.name(),
+                g.idx as i64,
+                g.seed as i64,
+                g.attempts as i64,
+                g.resets as i64,
+                udo,
+                moa,
+                b.x0 as f64,
+                b.y0 as f64,
+                b.x1 as f64,
+                b.y1 as f64
+            ],
+        )
+        .map_err(&e)?;
+        let id = tx.last_insert_rowid();
+        for (v, png) in supports.iter().enumerate() {
+            tx.execute("INSERT INTO support (gor_id, view, png) VALUES (?1, ?2, ?3)", params![id, v as i64, png]).map_err(&e)?;
+        }
+        if let Some(t) = &g.truth_json {
+            tx.execute("INSERT INTO truth (gor_id, udo_json, one_shot_iou) VALUES (?1, ?2, ?3)", params![id, t, g.one_shot_iou.map(|v| v as f64)])
+                .map_err(&e)?;
+        }
+        tx.commit().map_err(&e)?;
+        Ok(id)
+    }
+
+    /// How many GORs are stored for `stage` and `category`.
+    pub fn gor_count(&self, stage: usize, category: Category) -> Result<usize> {
+        let n: i64 = self
+            .conn
+            .query_row("SELECT count(*) FROM gor WHERE stage = ?1 AND category = ?2", params![stage as i64, category.name()], |r| r.get(0))
+            .map_err(self.err())?;
+        Ok(n as usize)
+    }
+
+    /// Row counts of the `gor`, `support`, `truth`, `model`, `result` and `pseudo` tables.
+    pub fn row_counts(&self) -> Result<[usize; 6]> {
+        let mut out = [0; 6];
+        for (i, t) in ["gor", "support", "truth", "model", "result", "pseudo"].iter().enumerate() {
+            let n: i64 = self.conn.query_row(&format!("SELECT count(*) FROM {t}"), [], |r| r.get(0)).map_err(self.err())?;
+            out[i] = n as usize;
+        }
+        Ok(out)
+    }
+
+    /// Every GOR with `stage <= max_stage` of the given categories, in id order, decoded.
+    pub fn gors(&self, max_stage: usize, categories: &[Category]) -> Result<Vec<GorEntry>> {
+        let mut st = self
+            .conn
+            .prepare(
+                "SELECT id, stage, category, idx, seed, attempts, resets, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1
+                 FROM gor WHERE stage <= ?1 ORDER BY id",
+            )
+            .map_err(self.err())?;
+        let rows = st
+            .query_map([max_stage as i64], |r| {
+                Ok((
+                    r.get::<_, i64>(0)?,
+                    r.get::<_, i64>(1)?,
+                    r.get::<_, String>(2)?,
+                    r.get::<_, i64>(3)?,
+                    r.get::<_, i64>(4)?,
+                    r.get::<_, i64>(5)?,
+                    r.get::<_, i64>(6)?,
+                    r.get::<_, Vec<u8>>(7)?,
+                    r.get::<_, Vec<u8>>(8)?,
+                    [r.get::<_, f64>(9)?, r.get::<_, f64>(10)?, r.get::<_, f64>(11)?, r.get::<_, f64>(12)?],
+                ))
+            })
+            .map_err(self.err())?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (id, stage, cat, idx, seed, attempts, resets, udo, moa, b) = row.map_err(self.err())?;
+            let category = Category::from_name(&cat)?;
+            if !categories.contains(&category) {
+                continue;
+            }
+            out.push(GorEntry {
+                id,
+                stage: stage as usize,
+                category,
+                idx: idx as usize,
+                seed: seed as u64,
+                attempts: attempts as usize,
+                resets: resets as usize,
+                udo: decode_png(&udo)?,
+                moa: decode_png(&moa)?,
+                one_shot: PixelBox { x0: b[0] as f32, y0: b[1] as f32, x1: b[2] as f32, y1: b[3] as f32 },
+                supports: self.supports_of(id)?,
+            });
+        }
+        Ok(out)
+    }
+
+    fn supports_of(&self, gor_id: i64) -> Result<Vec<RgbImage>> {
+        let mut st = self.conn.prepare_cached("SELECT png FROM support WHERE gor_id = ?1 ORDER BY view").map_err(self.err())?;
+        let pngs: Vec<Vec<u8>> = st.query_map([gor_id], |r| r.get(0)).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
+        pngs.iter().map(|p| decode_png(p)).collect()
+    }
+
+    /// Evaluation only: the stored ground truth (JSON) of a GOR's UDO image.
+    pub fn udo_truth(&self, gor_id: i64) -> Result<Option<String>> {
+        self.conn.query_row("SELECT udo_json FROM truth WHERE gor_id = ?1", [gor_id], |r| r.get(0)).optional().map_err(self.err())
+    }
+
+    /// Evaluation only: the one-shot boxes' IoUs against the ground truth.
+    pub fn one_shot_ious(&self) -> Result<Vec<f32>> {
+        let mut st = self.conn.prepare("SELECT one_shot_iou FROM truth WHERE one_shot_iou IS NOT NULL ORDER BY gor_id").map_err(self.err())?;
+        let v: Vec<f64> = st.query_map([], |r| r.get(0)).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
+        Ok(v.into_iter().map(|x| x as f32).collect())
+    }
+
+    /// The weights stored under `name`.
+    pub fn model(&self, name: &str) -> Result<Option<Vec<u8>>> {
+        self.conn.query_row("SELECT weights FROM model WHERE name = ?1", [name], |r| r.get(0)).optional().map_err(self.err())
+    }
+
+    pub fn put_model(&mut self, name: &str, weights: &[u8]) -> Result<()> {
+        self.conn.execute("INSERT OR REPLACE INTO model (name, weights) VALUES (?1, ?2)", params![name, weights]).map_err(self.err())?;
+        Ok(())
+    }
+
+    /// A finished result (round or baseline) stored under `name`.
+    pub fn result<T: DeserializeOwned>(&self, name: &str) -> Result<Option<T>> {
+        let s: Option<String> =
+            self.conn.query_row("SELECT json FROM result WHERE name = ?1", [name], |r| r.get(0)).optional().map_err(self.err())?;
+        s.map(|s| serde_json::from_str(&s).map_err(|e| AgentError::Data(format!("{}: result {name}: {e}", self.path.display())))).transpose()
+    }
+
+    /// Every stored result whose name starts with `prefix`, in name order.
+    pub fn results_with_prefix(&self, prefix: &str) -> Result<Vec<(String, serde_json::Value)>> {
+        let mut st = self.conn.prepare("SELECT name, json FROM result WHERE substr(name, 1, ?2) = ?1 ORDER BY name").map_err(self.err())?;
+        let rows: Vec<(String, String)> = st
+            .query_map(params![prefix, prefix.len() as i64], |r| Ok((r.get(0)?, r.get(1)?)))
+            .map_err(self.err())?
+            .collect::<std::result::Result<_, _>>()
+            .map_err(self.err())?;
+        rows.into_iter()
+            .map(|(n, j)| serde_json::from_str(&j).map(|v| (n.clone(), v)).map_err(|e| AgentError::Data(format!("result {n}: {e}"))))
+            .collect()
+    }
+
+    /// Stores a finished round in one transaction: its model, its pseudo-labels
+    /// (`(gor id, JSON)`) and its result, so a resume never sees half a round.
+    pub fn finish_round<T: Serialize>(&mut self, name: &str, weights: &[u8], pseudo: &[(i64, String)], result: &T) -> Result<()> {
+        let json = serde_json::to_string(result).map_err(|e| AgentError::Data(e.to_string()))?;
+        let path = self.path.clone();
+        let e = sql(&path);
+        let tx = self.conn.transaction().map_err(&e)?;
+        tx.execute("INSERT OR REPLACE INTO model (name, weights) VALUES (?1, ?2)", params![name, weights]).map_err(&e)?;
+        tx.execute("DELETE FROM pseudo WHERE name = ?1", [name]).map_err(&e)?;
+        for (id, p) in pseudo {
+            tx.execute("INSERT INTO pseudo (name, gor_id, json) VALUES (?1, ?2, ?3)", params![name, id, p]).map_err(&e)?;
+        }
+        tx.execute("INSERT OR REPLACE INTO result (name, json) VALUES (?1, ?2)", params![name, json]).map_err(&e)?;
+        tx.commit().map_err(&e)?;
+        Ok(())
+    }
+
+    /// Stores a result without a model (baselines).
+    pub fn put_result<T: Serialize>(&mut self, name: &str, result: &T) -> Result<()> {
+        let json = serde_json::to_string(result).map_err(|e| AgentError::Data(e.to_string()))?;
+        self.conn.execute("INSERT OR REPLACE INTO result (name, json) VALUES (?1, ?2)", params![name, json]).map_err(self.err())?;
+        Ok(())
+    }
+
+    /// The pseudo-labels stored by round `name`, by GOR id.
+    pub fn pseudo(&self, name: &str) -> Result<Vec<(i64, String)>> {
+        let mut st = self.conn.prepare("SELECT gor_id, json FROM pseudo WHERE name = ?1 ORDER BY gor_id").map_err(self.err())?;
+        let v = st.query_map([name], |r| Ok((r.get(0)?, r.get(1)?))).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
+        Ok(v)
+    }
+
+    /// A SHA-256 over the collected data (GOR rows with their images and boxes, and the
+    /// supports), in id order: equal hashes mean equal databases `D_UDO`, `D_MOA`, `D_Support`.
+    pub fn content_hash(&self) -> Result<String> {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        let mut st = self
+            .conn
+            .prepare("SELECT id, stage, category, idx, seed, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1 FROM gor ORDER BY id")
+            .map_err(self.err())?;
+        let mut rows = st.query([]).map_err(self.err())?;
+        while let Some(r) = rows.next().map_err(self.err())? {
+            for i in [0usize, 1, 3, 4] {
+                h.update(r.get::<_, i64>(i).map_err(self.err())?.to_le_bytes());
+            }
+            h.update(r.get::<_, String>(2).map_err(self.err())?.as_bytes());
+            h.update(r.get::<_, Vec<u8>>(5).map_err(self.err())?);
+            h.update(r.get::<_, Vec<u8>>(6).map_err(self.err())?);
+            for i in 7..11 {
+                h.update(r.get::<_, f64>(i).map_err(self.err())?.to_le_bytes());
+            }
+        }
+        let mut st = self.conn.prepare("SELECT gor_id, view, png FROM support ORDER BY gor_id, view").map_err(self.err())?;
+        let mut rows = st.query([]).map_err(self.err())?;
+        while let Some(r) = rows.next().map_err(self.err())? {
+            h.update(r.get::<_, i64>(0).map_err(self.err())?.to_le_bytes());
+            h.update(r.get::<_, i64>(1).map_err(self.err())?.to_le_bytes());
+            h.update(r.get::<_, Vec<u8>>(2).map_err(self.err())?);
+        }
+        Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn new_gor<'a>(img: &'a RgbImage, sup: &'a [RgbImage], idx: usize) -> NewGor<'a> {
+        NewGor {
+            stage: 1,
+            category: Category::Cube,
+            idx,
+            seed: 9,
+            attempts: 1,
+            resets: 0,
+            udo: img,
+            moa: img,
+            one_shot: PixelBox { x0: 1.0, y0: 2.0, x1: 5.0, y1: 6.0 },
+            supports: sup,
+            truth_json: Some("[]".into()),
+            one_shot_iou: Some(0.9),
+        }
+    }
+
+    #[test]
+    fn round_trip_resume_and_refusals() {
+        let dir = std::env::temp_dir().join(format!("odip-db-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("run.db");
+        let img = RgbImage::filled(8, 6, [10, 20, 30]);
+        let sup = vec![RgbImage::filled(4, 4, [1, 2, 3]); 2];
+        {
+            let mut db = Database::open(&p, "{\"name\":\"a\"}").unwrap();
+            db.insert_gor(&new_gor(&img, &sup, 0)).unwrap();
+            // the same (stage, category, idx) twice is refused, and nothing half-written stays
+            assert!(db.insert_gor(&new_gor(&img, &sup, 0)).is_err());
+            assert_eq!(db.row_counts().unwrap()[..3], [1, 2, 1]);
+        }
+        let db = Database::open(&p, "{\"name\":\"a\"}").unwrap();
+        assert_eq!(db.gor_count(1, Category::Cube).unwrap(), 1);
+        let g = &db.gors(1, &[Category::Cube]).unwrap()[0];
+        assert_eq!((g.udo.data.clone(), g.supports.len(), g.one_shot.x1), (img.data.clone(), 2, 5.0));
+        let h = db.content_hash().unwrap();
+        assert_eq!(h.len(), 64);
+        drop(db);
+        // another protocol
+        let e = Database::open(&p, "{\"name\":\"b\"}").err().unwrap().to_string();
+        assert!(e.contains("another protocol") && e.contains("\"a\""), "{e}");
+        // a corrupt file, and a foreign SQLite file
+        let bad = dir.join("bad.db");
+        std::fs::write(&bad, b"this is not a database at all, just text that is long enough to look like a header").unwrap();
+        let e = Database::open(&bad, "{}").err().unwrap().to_string();
+        assert!(e.contains("bad.db") && e.contains("not an odip run database"), "{e}");
+        let foreign = dir.join("foreign.db");
+        Connection::open(&foreign).unwrap().execute_batch("CREATE TABLE t (x INTEGER);").unwrap();
+        let e = Database::open(&foreign, "{}").err().unwrap().to_string();
+        assert!(e.contains("not an odip run database"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

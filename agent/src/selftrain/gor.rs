@@ -1,0 +1,83 @@
+//! One GOR of Algorithm 1: reset the cell, grasp with the policy until a GOR completes.
+use odip_env::cell::{GroundTruth, Table};
+use odip_env::{Category, Cell, GorRecord, ResetOptions};
+
+use crate::error::{AgentError, Result};
+use crate::grasp::GraspPolicy;
+
+/// A 64-bit mix of seed parts (splitmix64 on each), so that every GOR, round and test
+/// set draws from its own stream and a resumed run draws exactly what a fresh one would.
+pub fn mix(parts: &[u64]) -> u64 {
+    let mut h: u64 = 0x9e37_79b9_7f4a_7c15;
+    for &p in parts {
+        let mut z = h ^ p.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        h = z ^ (z >> 31);
+    }
+    h
+}
+
+/// A completed GOR with its bookkeeping.
+pub struct CollectedGor {
+    pub record: GorRecord,
+    /// Seed of the pile reset that produced it.
+    pub seed: u64,
+    /// Grasps tried on that pile, and resets before it.
+    pub attempts: usize,
+    pub resets: usize,
+    /// Evaluation only: the truth of the UDO image the object was picked from, and the
+    /// one-shot box's IoU against the released object's tight box.
+    pub udo_truth: GroundTruth,
+    pub one_shot_iou: Option<f32>,
+}
+
+/// Runs GOR attempts on fresh piles of `category` until one completes: each pile is
+/// reset with `mix(seed_parts ++ [reset])`; on a pile, after a miss the policy's next
+/// candidate is tried (the pile is often unchanged), up to `max_attempts` grasps.
+/// Fails (naming the category and policy) after `max_resets` piles without a GOR.
+pub fn collect_gor(
+    cell: &mut Cell,
+    policy: &mut dyn GraspPolicy,
+    category: Category,
+    seed_parts: &[u64],
+    max_attempts: usize,
+    max_resets: usize,
+) -> Result<CollectedGor> {
+    let mut total_attempts = 0;
+    for reset in 0..max_resets {
+        let mut parts = seed_parts.to_vec();
+        parts.push(reset as u64);
+        let seed = mix(&parts);
+        let (mut obs, _) = cell.reset(seed, &ResetOptions { category: Some(category), pile_size: None })?;
+        let mut misses = 0;
+        for attempt in 0..max_attempts {
+            // evaluation only: the truth of the image the robot picks from now
+            let truth = cell.privileged_ground_truth(Table::N)?;
+            let cands = policy.propose(&obs, cell.envelope())?;
+            let Some(c) = cands.get(misses % cands.len().max(1)) else { break };
+            let out = cell.step(&c.action)?;
+            total_attempts += 1;
+            if let Some(record) = out.record {
+                return Ok(CollectedGor {
+                    record,
+                    seed,
+                    attempts: attempt + 1,
+                    resets: reset,
+                    udo_truth: truth,
+                    one_shot_iou: out.info.one_shot_iou,
+                });
+            }
+            misses = if out.info.grasp_success { 0 } else { misses + 1 };
+            obs = out.observation;
+            if out.terminated || out.truncated {
+                break;
+            }
+        }
+    }
+    Err(AgentError::Data(format!(
+        "the {} policy completed no GOR on {max_resets} piles of {} ({total_attempts} grasps)",
+        policy.name(),
+        category.name()
+    )))
+}

@@ -1,0 +1,33 @@
+//! Staged self-training: Algorithm 1 of the ODIP paper, end to end on the cell.
+//!
+//! For stage `t = 1..T`: `N` GORs per category (a pile reset before each; categories in
+//! the preset's order, one after another), stored in the run [`db`]; `k` supports
+//! sampled from the robot's close-ups; the previous stage's model `f_{t-1}`
+//! pseudo-labels **all** UDO images so far ([`pseudo_label`]: one pass per shot, NMS
+//! at IoU 0.3, score ≥ 0.5); the model is reset to the pretrained `f_0` and fine-tuned
+//! on pseudo-UDO ⊕ MOA until the windowed loss stops falling
+//! ([`Convergence`]); then `L` steps on MOA only at `η`; then it is evaluated on the
+//! held-out `ycb2d` and `dense-ycb2d` sets with the robot's supports.
+//!
+//! No ground truth is read in the loop: the GOR's one-shot box comes from the cell's
+//! release pose and depth images, pseudo-labels from the model. The simulator's truth
+//! of each UDO image is stored in an evaluation-only table and read only to report
+//! the pseudo-labels' precision and recall ([`PseudoQuality`]).
+//!
+//! * [`preset`]: the named protocols (`smoke`, `quick`, `paper`).
+//! * [`db`]: SQLite in WAL mode, one transaction per GOR, resumable.
+//! * [`SelfTrainer`]: runs rounds, the UDO-only / MOA-only ablation and the baselines.
+//! * [`report`]: `results.md`, `results.json`, the AP-by-stage plot, contact sheets.
+pub mod db;
+mod gor;
+pub mod preset;
+mod pseudo;
+pub mod report;
+pub mod testsets;
+mod trainer;
+
+pub use db::{Database, GorEntry};
+pub use gor::{collect_gor, mix, CollectedGor};
+pub use preset::{Baselines, Convergence, Preset, Pretrained, PseudoLabelConfig, Round, TestSets};
+pub use pseudo::{pseudo_label, PseudoQuality};
+pub use trainer::{det_rows, training_set, BaselineResult, Observer, Quiet, RoundResult, SelfTrainer, TrainSummary, Variant, DB_FILE};

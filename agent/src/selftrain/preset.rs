@@ -1,0 +1,312 @@
+//! Named configurations of the self-training run: `smoke`, `quick` and `paper`.
+//!
+//! A [`Preset`] is the whole protocol: Algorithm 1's `T`, `N`, `k`, `L`, `η`, how the
+//! joint fine-tuning decides it has converged, the pseudo-label filter, the detector,
+//! where `f_0` comes from, the held-out test sets, the baselines and the ablation. It
+//! is stored in the run's database, so a resumed run checks it is the same protocol.
+use odip_env::Category;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+use crate::detect::DetectorConfig;
+use crate::error::{AgentError, Result};
+
+/// When the joint fine-tuning on pseudo-UDO ⊕ MOA counts as converged.
+///
+/// The loss is averaged over consecutive windows of `window` steps; training stops at
+/// the first window (after `min_steps`) whose mean is less than `min_rel_drop` below
+/// the previous window's mean, or at `max_steps`. The learning rate follows a warm-up
+/// and a cosine over `max_steps`, so an early stop ends at a higher rate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Convergence {
+    pub lr: f64,
+    pub warmup: usize,
+    pub min_steps: usize,
+    pub max_steps: usize,
+    pub window: usize,
+    pub min_rel_drop: f64,
+}
+
+/// The filter of pseudo-labels (the original: one detection pass per support shot,
+/// results concatenated, NMS at IoU 0.3, score cutoff about 0.5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PseudoLabelConfig {
+    pub nms_iou: f32,
+    pub min_score: f32,
+    /// At most this many boxes an image (the densest piles hold 22 objects).
+    pub max_per_image: usize,
+}
+
+/// Where the pretrained `f_0` comes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Pretrained {
+    /// A checkpoint written by `odip train-detector fsod` (path without extension;
+    /// relative paths are tried from the working directory, then from the repository).
+    Checkpoint(PathBuf),
+    /// Episodic training on a freshly generated `base` dataset (`images` images of the
+    /// base categories only, seed `seed`), `steps` steps: for the `smoke` preset.
+    Train { images: usize, steps: usize, seed: u64 },
+}
+
+/// Held-out test sets, generated from seeds disjoint from every training seed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TestSets {
+    pub ycb2d: usize,
+    pub dense_ycb2d: usize,
+    pub seed: u64,
+}
+
+/// Baselines fine-tuned on fully annotated `finetune` images (4–7 multi-class objects,
+/// ground-truth boxes from the simulator).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Baselines {
+    /// Fine-tune set sizes of the conventional detector (paper: 256/512/1024/2048).
+    pub conventional: Vec<usize>,
+    /// Fine-tune set sizes of the few-shot detector trained conventionally (40/200/400/800).
+    pub fsod: Vec<usize>,
+    /// Training steps: `max(min_steps, epochs · images / batch)` (capped at `max_steps`).
+    pub epochs: f64,
+    pub min_steps: usize,
+    pub max_steps: usize,
+    pub lr: f64,
+    /// Seed of the fine-tune images (disjoint from the test and GOR seeds).
+    pub seed: u64,
+}
+
+impl Baselines {
+    /// Steps for a set of `images` images at `batch` images a step.
+    pub fn steps_for(&self, images: usize, batch: usize) -> usize {
+        ((self.epochs * images as f64 / batch.max(1) as f64).ceil() as usize).clamp(self.min_steps, self.max_steps)
+    }
+}
+
+/// A complete protocol of the ODIP run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Preset {
+    pub name: String,
+    /// Root of every seed of the run (GOR piles, supports, training).
+    pub seed: u64,
+    /// `T`: stages.
+    pub stages: usize,
+    /// `N`: GORs per category per stage.
+    pub gors_per_category: usize,
+    /// `k`: support shots at pseudo-labelling, training and evaluation.
+    pub shots: usize,
+    /// `L`: extra fine-tuning steps on MOA only, at learning rate `moa_lr` (`η`).
+    pub moa_steps: usize,
+    pub moa_lr: f64,
+    /// Categories in the order they are presented to the robot.
+    pub categories: Vec<Category>,
+    /// In stage 1, train and evaluate after each category's GORs (the paper's
+    /// sequential-introduction table); later stages collect all categories first.
+    pub sequential_first_stage: bool,
+    pub convergence: Convergence,
+    pub pseudo: PseudoLabelConfig,
+    pub detector: DetectorConfig,
+    pub pretrained: Pretrained,
+    pub test: TestSets,
+    pub baselines: Baselines,
+    /// Stages of the UDO-only and MOA-only ablation runs (0: no ablation).
+    pub ablation_stages: usize,
+    /// Grasp attempts on one pile before it is reset with the next seed.
+    pub max_attempts: usize,
+    /// Pile resets before a GOR is given up (an error: the policy cannot grasp).
+    pub max_resets: usize,
+    /// Images of each kind drawn into the contact sheets.
+    pub sheet_images: usize,
+}
+
+impl Preset {
+    /// The preset called `name` (`smoke`, `quick` or `paper`).
+    pub fn named(name: &str) -> Result<Preset> {
+        match name {
+            "smoke" => Ok(Self::smoke()),
+            "quick" => Ok(Self::quick()),
+            "paper" => Ok(Self::paper()),
+            other => Err(AgentError::Data(format!("unknown preset {other:?} (expected smoke, quick or paper)"))),
+        }
+    }
+
+    /// The names [`Self::named`] accepts.
+    pub const NAMES: [&'static str; 3] = ["smoke", "quick", "paper"];
+
+    /// The paper's protocol: T = 16, N = 16, k = 3, L = 16, η = 1e-4, 2,048 images by
+    /// stage 16, the four baselines of each kind and the ablation to stage 8.
+    pub fn paper() -> Preset {
+        Preset {
+            name: "paper".into(),
+            seed: 0,
+            stages: 16,
+            gors_per_category: 16,
+            shots: 3,
+            moa_steps: 16,
+            moa_lr: 1e-4,
+            categories: Category::NOVEL.to_vec(),
+            sequential_first_stage: true,
+            convergence: Convergence { lr: 5e-4, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
+            pseudo: PseudoLabelConfig { nms_iou: 0.3, min_score: 0.5, max_per_image: 30 },
+            detector: DetectorConfig::default(),
+            pretrained: Pretrained::Checkpoint(PathBuf::from("models/detect/fsod_base")),
+            test: TestSets { ycb2d: 200, dense_ycb2d: 200, seed: 900_000 },
+            baselines: Baselines {
+                conventional: vec![256, 512, 1024, 2048],
+                fsod: vec![40, 200, 400, 800],
+                epochs: 2.0,
+                min_steps: 300,
+                max_steps: 3000,
+                lr: 5e-4,
+                seed: 800_000,
+            },
+            ablation_stages: 8,
+            max_attempts: 4,
+            max_resets: 5,
+            sheet_images: 6,
+        }
+    }
+
+    /// The README's main job: a reduced protocol (4 stages of 4 GORs a category, small
+    /// test sets, one baseline of each kind, the ablation to stage 2) that finishes in
+    /// minutes on a 2-core CPU and still shows the claims' direction.
+    pub fn quick() -> Preset {
+        Preset {
+            name: "quick".into(),
+            stages: 4,
+            gors_per_category: 4,
+            sequential_first_stage: false,
+            convergence: Convergence { lr: 5e-4, warmup: 10, min_steps: 80, max_steps: 200, window: 40, min_rel_drop: 0.02 },
+            test: TestSets { ycb2d: 24, dense_ycb2d: 24, seed: 900_000 },
+            baselines: Baselines { conventional: vec![256], fsod: vec![40], epochs: 1.0, min_steps: 100, max_steps: 200, lr: 5e-4, seed: 800_000 },
+            ablation_stages: 2,
+            sheet_images: 4,
+            ..Self::paper()
+        }
+    }
+
+    /// Seconds, for tests: the tiny detector pretrained in the run, 2 stages of 1 GOR
+    /// for two categories (sequential first stage), tiny test sets and baselines.
+    pub fn smoke() -> Preset {
+        Preset {
+            name: "smoke".into(),
+            stages: 2,
+            gors_per_category: 1,
+            moa_steps: 2,
+            categories: vec![Category::Cube, Category::Can],
+            sequential_first_stage: true,
+            convergence: Convergence { lr: 1e-3, warmup: 1, min_steps: 4, max_steps: 8, window: 2, min_rel_drop: 0.02 },
+            detector: DetectorConfig { query_size: 128, ..DetectorConfig::tiny() },
+            pretrained: Pretrained::Train { images: 6, steps: 6, seed: 700_000 },
+            test: TestSets { ycb2d: 3, dense_ycb2d: 3, seed: 900_000 },
+            baselines: Baselines { conventional: vec![4], fsod: vec![4], epochs: 1.0, min_steps: 3, max_steps: 3, lr: 1e-3, seed: 800_000 },
+            ablation_stages: 1,
+            sheet_images: 2,
+            ..Self::paper()
+        }
+    }
+
+    /// Checks the numbers make a protocol; the error names the bad field and value.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |f: &str, v: String| Err(AgentError::Data(format!("preset {:?}: {f} = {v} is invalid", self.name)));
+        if self.stages == 0 {
+            return bad("stages", self.stages.to_string());
+        }
+        if self.gors_per_category == 0 {
+            return bad("gors_per_category", self.gors_per_category.to_string());
+        }
+        if self.shots == 0 {
+            return bad("shots", self.shots.to_string());
+        }
+        if self.categories.is_empty() || self.categories.iter().any(|c| !c.is_novel()) {
+            return bad("categories", format!("{:?} (need one or more novel categories)", self.categories));
+        }
+        if !(self.moa_lr > 0.0 && self.convergence.lr > 0.0) {
+            return bad("learning rate", format!("{} / {}", self.moa_lr, self.convergence.lr));
+        }
+        let c = &self.convergence;
+        if c.window == 0 || c.min_steps > c.max_steps || c.max_steps == 0 {
+            return bad("convergence", format!("{c:?}"));
+        }
+        if self.ablation_stages > self.stages {
+            return bad("ablation_stages", format!("{} > stages {}", self.ablation_stages, self.stages));
+        }
+        if self.max_attempts == 0 || self.max_resets == 0 {
+            return bad("max_attempts/max_resets", format!("{}/{}", self.max_attempts, self.max_resets));
+        }
+        Ok(())
+    }
+
+    /// The training rounds in order: `(stage, categories introduced so far)`.
+    pub fn rounds(&self) -> Vec<Round> {
+        let mut r = Vec::new();
+        let n = self.categories.len();
+        for stage in 1..=self.stages {
+            if stage == 1 && self.sequential_first_stage {
+                for j in 1..=n {
+                    r.push(Round { stage, known: j, new: vec![j - 1] });
+                }
+            } else {
+                r.push(Round { stage, known: n, new: (0..n).collect() });
+            }
+        }
+        r
+    }
+}
+
+/// One pass of Algorithm 1's loop body: collect the GORs of `new` categories for
+/// `stage`, then pseudo-label, re-train and evaluate on the first `known` categories.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Round {
+    pub stage: usize,
+    /// How many of the preset's categories (in order) are known after this round.
+    pub known: usize,
+    /// Indices into the preset's categories whose GORs this round collects.
+    pub new: Vec<usize>,
+}
+
+impl Round {
+    /// `"3"` for a whole stage, `"1.2"` for the second category of a sequential stage 1.
+    pub fn label(&self, preset: &Preset) -> String {
+        if self.stage == 1 && preset.sequential_first_stage {
+            format!("1.{}", self.known)
+        } else {
+            self.stage.to_string()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_preset_has_the_papers_numbers() {
+        let p = Preset::paper();
+        assert_eq!((p.stages, p.gors_per_category, p.shots, p.moa_steps), (16, 16, 3, 16));
+        assert_eq!(p.moa_lr, 1e-4);
+        assert_eq!(p.categories, Category::NOVEL.to_vec());
+        // 2 images a GOR (UDO + MOA): 2,048 images by stage 16
+        assert_eq!(2 * p.stages * p.gors_per_category * p.categories.len(), 2048);
+        for name in Preset::NAMES {
+            Preset::named(name).unwrap().validate().unwrap();
+        }
+    }
+
+    #[test]
+    fn rounds_introduce_categories_one_after_another() {
+        let p = Preset::smoke();
+        let r = p.rounds();
+        assert_eq!(r.iter().map(|r| r.label(&p)).collect::<Vec<_>>(), ["1.1", "1.2", "2"]);
+        assert_eq!(r[1].new, vec![1]);
+        assert_eq!(r[2].new, vec![0, 1]);
+        assert_eq!(Preset::quick().rounds().len(), 4);
+    }
+
+    #[test]
+    fn bad_presets_name_the_field() {
+        let e = Preset::named("fast").unwrap_err().to_string();
+        assert!(e.contains("\"fast\""), "{e}");
+        let p = Preset { stages: 0, ..Preset::smoke() };
+        assert!(p.validate().unwrap_err().to_string().contains("stages = 0"));
+        let p = Preset { categories: vec![Category::Sphere], ..Preset::smoke() };
+        assert!(p.validate().unwrap_err().to_string().contains("Sphere"));
+    }
+}

@@ -1,0 +1,597 @@
+//! [`SelfTrainer`]: Algorithm 1 of the paper, with its baselines and ablation.
+use odip_env::cell::InstanceTruth;
+use odip_env::dataset::DatasetKind;
+use odip_env::image::RgbImage;
+use odip_env::{Category, Cell, CellConfig};
+use rand::seq::IndexedRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::db::{Database, GorEntry, NewGor};
+use super::gor::{collect_gor, mix};
+use super::preset::{Preset, Pretrained, Round};
+use super::pseudo::{pseudo_label, PseudoQuality};
+use super::testsets::{dataset, first, restrict, score, TestScore};
+use crate::detect::{
+    continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, FewShotModel, ImageSet, SupportSet, TrainConfig,
+};
+use crate::error::{AgentError, Result};
+use crate::eval::{CocoAnnotation, CocoCategory, CocoDataset, CocoImage};
+use crate::grasp::GraspPolicy;
+
+/// Which training data a chain of rounds uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Variant {
+    /// ODIP: pseudo-UDO ⊕ MOA, then `L` steps on MOA.
+    Joint,
+    /// Ablation: pseudo-labelled UDO images only (no MOA, no MOA steps).
+    UdoOnly,
+    /// Ablation: MOA images with their one-shot boxes only.
+    MoaOnly,
+}
+
+impl Variant {
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Joint => "odip",
+            Variant::UdoOnly => "udo-only",
+            Variant::MoaOnly => "moa-only",
+        }
+    }
+}
+
+/// How a run reports progress: phases with a known amount of work, and structured log
+/// records (the CLI draws progress bars and writes `log.jsonl`).
+pub trait Observer {
+    /// A phase of `total` units starts (`"gor 2"`, `"train odip/2"`, ...).
+    fn begin(&mut self, _phase: &str, _total: u64) {}
+    /// `done` units of the current phase are done; `msg` says e.g. the loss.
+    fn advance(&mut self, _done: u64, _msg: &str) {}
+    fn end(&mut self) {}
+    /// A structured record (one JSON object).
+    fn log(&mut self, _record: &serde_json::Value) {}
+}
+
+/// An [`Observer`] that ignores everything.
+pub struct Quiet;
+impl Observer for Quiet {}
+
+/// What the joint fine-tuning did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    pub steps: usize,
+    /// Stopped by the convergence rule (not by `max_steps`).
+    pub converged: bool,
+    pub first_loss: f32,
+    pub last_window_loss: f32,
+    pub moa_steps: usize,
+    pub seconds: f64,
+}
+
+/// One finished round of one variant.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoundResult {
+    pub variant: Variant,
+    /// `"3"`, or `"1.2"` within a sequential stage 1.
+    pub label: String,
+    pub stage: usize,
+    pub categories: Vec<Category>,
+    pub udo_images: usize,
+    pub moa_images: usize,
+    /// Pseudo-label quality against the evaluation-only truth.
+    pub pseudo: PseudoQuality,
+    pub pseudo_precision: f64,
+    pub pseudo_recall: f64,
+    pub train: TrainSummary,
+    pub ycb2d: TestScore,
+    pub dense: TestScore,
+    pub seconds: f64,
+}
+
+/// One baseline: a detector fine-tuned on `images` fully annotated images.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BaselineResult {
+    /// `"conventional"` or `"fsod"`.
+    pub kind: String,
+    pub images: usize,
+    pub steps: usize,
+    pub seconds: f64,
+    pub ycb2d: TestScore,
+    pub dense: TestScore,
+}
+
+/// Runs the ODIP protocol of a [`Preset`] in a folder holding its database.
+///
+/// `run` is resumable: every GOR, round and baseline is committed as it finishes, and
+/// on a restart with the same preset, whatever the database holds is skipped.
+pub struct SelfTrainer<'a> {
+    preset: Preset,
+    out: PathBuf,
+    db: Database,
+    policy: Box<dyn GraspPolicy + 'a>,
+    observer: Box<dyn Observer + 'a>,
+    cell: Option<Cell>,
+    f0: Option<FewShotModel>,
+    tests: Option<(ImageSet, ImageSet)>,
+    threads: usize,
+    /// Store the evaluation-only truth of UDO images (for pseudo-label precision/recall).
+    pub record_truth: bool,
+}
+
+/// The database file inside a run folder.
+pub const DB_FILE: &str = "odip.db";
+
+impl<'a> SelfTrainer<'a> {
+    /// Opens (or creates) the run in `out` (`out/odip.db`, test sets under `out/data/`).
+    pub fn new(preset: Preset, out: impl AsRef<Path>, policy: Box<dyn GraspPolicy + 'a>, observer: Box<dyn Observer + 'a>) -> Result<Self> {
+        preset.validate()?;
+        let out = out.as_ref().to_path_buf();
+        std::fs::create_dir_all(&out).map_err(|e| AgentError::Io(format!("{}: {e}", out.display())))?;
+        let json = serde_json::to_string(&preset).map_err(|e| AgentError::Data(e.to_string()))?;
+        let db = Database::open(out.join(DB_FILE), &json)?;
+        Ok(SelfTrainer { preset, out, db, policy, observer, cell: None, f0: None, tests: None, threads: 2, record_truth: true })
+    }
+
+    pub fn preset(&self) -> &Preset {
+        &self.preset
+    }
+    pub fn database(&self) -> &Database {
+        &self.db
+    }
+    pub fn out(&self) -> &Path {
+        &self.out
+    }
+    /// Worker threads for dataset generation (`2` by default).
+    pub fn set_threads(&mut self, n: usize) {
+        self.threads = n.max(1);
+    }
+
+    fn log(&mut self, v: serde_json::Value) {
+        self.observer.log(&v);
+    }
+
+    /// The whole protocol: `f_0`, test sets, every round of ODIP, the ablation, the
+    /// baselines. Returns the ODIP rounds' results.
+    pub fn run(&mut self) -> Result<Vec<RoundResult>> {
+        let t0 = Instant::now();
+        self.pretrained()?;
+        self.test_sets()?;
+        let mut results = Vec::new();
+        for round in self.preset.rounds() {
+            self.collect(&round)?;
+            results.push(self.train_round(Variant::Joint, &round)?);
+        }
+        let ablation = self.preset.ablation_stages;
+        for round in self.preset.rounds().into_iter().filter(|r| r.stage <= ablation) {
+            self.train_round(Variant::UdoOnly, &round)?;
+            self.train_round(Variant::MoaOnly, &round)?;
+        }
+        self.baselines()?;
+        self.log(serde_json::json!({"event": "run_done", "seconds": t0.elapsed().as_secs_f64()}));
+        Ok(results)
+    }
+
+    /// `f_0`: loaded from the database, or from the preset's checkpoint, or trained.
+    pub fn pretrained(&mut self) -> Result<&FewShotModel> {
+        if self.f0.is_none() {
+            let cfg = self.preset.detector.clone();
+            let m = match self.db.model("f0")? {
+                Some(bytes) => FewShotModel::from_safetensors(&cfg, &bytes)?,
+                None => {
+                    let m = match self.preset.pretrained.clone() {
+                        Pretrained::Checkpoint(p) => {
+                            let p = resolve(&p);
+                            let m = FewShotModel::load(&p).map_err(|e| AgentError::Data(format!("pretrained f_0 {}: {e}", p.display())))?;
+                            if m.net.config() != &cfg {
+                                return Err(AgentError::Data(format!(
+                                    "pretrained f_0 {}: its detector config {:?} is not the preset's {:?}",
+                                    p.display(),
+                                    m.net.config(),
+                                    cfg
+                                )));
+                            }
+                            m
+                        }
+                        Pretrained::Train { images, steps, seed } => {
+                            let dir = self.out.join("data").join("base");
+                            self.observer.begin("base images", images as u64);
+                            let set = dataset(&dir, DatasetKind::Base, images, seed, self.threads, &|_| {})?;
+                            self.observer.end();
+                            let tc = TrainConfig { model: cfg.clone(), steps, seed, shots: self.preset.shots, warmup: 1, ..Default::default() };
+                            let m = FewShotModel::new(&cfg, seed)?;
+                            self.observer.begin("pretrain f0", steps as u64);
+                            let obs = &mut self.observer;
+                            continue_fsod_with(&m, &tc, &set, &mut |s, l| obs.advance(s as u64 + 1, &format!("loss {l:.3}")))?;
+                            self.observer.end();
+                            m
+                        }
+                    };
+                    self.db.put_model("f0", &m.to_safetensors()?)?;
+                    m
+                }
+            };
+            self.f0 = Some(m);
+        }
+        Ok(self.f0.as_ref().expect("set above"))
+    }
+
+    fn test_sets(&mut self) -> Result<()> {
+        if self.tests.is_none() {
+            let t = self.preset.test.clone();
+            let d = self.out.join("data");
+            self.observer.begin("test sets", (t.ycb2d + t.dense_ycb2d) as u64);
+            let y = dataset(&d.join("test-ycb2d"), DatasetKind::Ycb2d, t.ycb2d, t.seed, self.threads, &|_| {})?;
+            let n = dataset(&d.join("test-dense-ycb2d"), DatasetKind::DenseYcb2d, t.dense_ycb2d, t.seed + 1, self.threads, &|_| {})?;
+            self.observer.end();
+            self.tests = Some((y, n));
+        }
+        Ok(())
+    }
+
+    /// The GORs of `round`'s new categories at its stage, `N` each (those the
+    /// database already holds are kept, the rest collected; one transaction a GOR).
+    pub fn collect(&mut self, round: &Round) -> Result<()> {
+        let n = self.preset.gors_per_category;
+        let todo: Vec<(usize, Category, usize)> = round
+            .new
+            .iter()
+            .map(|&ci| (ci, self.preset.categories[ci]))
+            .map(|(ci, c)| Ok((ci, c, self.db.gor_count(round.stage, c)?)))
+            .collect::<Result<Vec<_>>>()?;
+        let missing: usize = todo.iter().map(|(_, _, have)| n.saturating_sub(*have)).sum();
+        if missing == 0 {
+            return Ok(());
+        }
+        if self.cell.is_none() {
+            self.cell = Some(Cell::new(CellConfig::default())?);
+        }
+        let phase = format!("gor stage {}", round.stage);
+        self.observer.begin(&phase, missing as u64);
+        let mut done = 0;
+        for (ci, category, have) in todo {
+            for idx in have..n {
+                let parts = [self.preset.seed, 0x60e, round.stage as u64, ci as u64, idx as u64];
+                let cell = self.cell.as_mut().expect("opened above");
+                let g = collect_gor(cell, self.policy.as_mut(), category, &parts, self.preset.max_attempts, self.preset.max_resets)?;
+                let truth_json = if self.record_truth {
+                    Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?)
+                } else {
+                    None
+                };
+                let r = &g.record;
+                let id = self.db.insert_gor(&NewGor {
+                    stage: round.stage,
+                    category,
+                    idx,
+                    seed: g.seed,
+                    attempts: g.attempts,
+                    resets: g.resets,
+                    udo: &r.udo_rgb,
+                    moa: &r.moa_rgb,
+                    one_shot: r.one_shot_box,
+                    supports: &r.supports,
+                    truth_json,
+                    one_shot_iou: g.one_shot_iou,
+                })?;
+                done += 1;
+                self.observer.advance(done, category.name());
+                let rec = serde_json::json!({"event": "gor", "id": id, "stage": round.stage, "category": category.name(), "idx": idx,
+                    "seed": g.seed, "attempts": g.attempts, "resets": g.resets, "policy": self.policy.name(), "one_shot_iou": g.one_shot_iou});
+                self.log(rec);
+            }
+        }
+        self.observer.end();
+        Ok(())
+    }
+
+    /// The database name of a round's model and result: `"odip/2"`, `"moa-only/1.3"`.
+    pub fn round_name(&self, variant: Variant, round: &Round) -> String {
+        format!("{}/{}", variant.name(), round.label(&self.preset))
+    }
+
+    fn previous_round(&self, round: &Round) -> Option<Round> {
+        let rounds = self.preset.rounds();
+        let i = rounds.iter().position(|r| r == round)?;
+        i.checked_sub(1).map(|j| rounds[j].clone())
+    }
+
+    /// `k` supports of `category` drawn from the robot's close-ups in `gors`.
+    fn sample_supports(gors: &[GorEntry], category: Category, k: usize, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
+        let views: Vec<&RgbImage> = gors.iter().filter(|g| g.category == category).flat_map(|g| g.supports.iter()).collect();
+        views.choose_multiple(rng, k.min(views.len())).map(|v| (*v).clone()).collect()
+    }
+
+    /// One round of one variant: pseudo-label, reset to `f_0`, joint fine-tuning until
+    /// convergence, `L` MOA steps, evaluation. Skipped (its stored result returned) when
+    /// the database already holds it.
+    pub fn train_round(&mut self, variant: Variant, round: &Round) -> Result<RoundResult> {
+        let name = self.round_name(variant, round);
+        if let Some(r) = self.db.result::<RoundResult>(&name)? {
+            return Ok(r);
+        }
+        let t0 = Instant::now();
+        let p = self.preset.clone();
+        let known: Vec<Category> = p.categories[..round.known].to_vec();
+        let gors = self.db.gors(round.stage, &known)?;
+        if gors.is_empty() {
+            return Err(AgentError::Data(format!("round {name}: no GOR in the database (collect first)")));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x5a, round.stage as u64, round.known as u64, variant as u64]));
+        // f_{t-1}: the previous round's model of this variant, or f_0
+        let prev = match self.previous_round(round) {
+            Some(pr) => {
+                let pn = self.round_name(variant, &pr);
+                let bytes = self.db.model(&pn)?.ok_or_else(|| AgentError::Data(format!("round {name}: the database lacks the model of {pn}")))?;
+                FewShotModel::from_safetensors(&p.detector, &bytes)?
+            }
+            None => self.pretrained()?.try_clone()?,
+        };
+        // pseudo-labels of every UDO image so far, k supports of its category each
+        let mut pseudo: Vec<(i64, Vec<Detection>)> = Vec::new();
+        if variant != Variant::MoaOnly {
+            self.observer.begin(&format!("pseudo-label {name}"), gors.len() as u64);
+            for (i, g) in gors.iter().enumerate() {
+                let shots = Self::sample_supports(&gors, g.category, p.shots, &mut rng);
+                pseudo.push((g.id, pseudo_label(&prev, &g.udo, &shots, g.category.coco_id(), &p.pseudo)?));
+                self.observer.advance(i as u64 + 1, "");
+            }
+            self.observer.end();
+        }
+        let mut quality = PseudoQuality::default();
+        for (id, labels) in &pseudo {
+            let g = gors.iter().find(|g| g.id == *id).expect("pseudo-labels are of these GORs");
+            if let Some(t) = self.db.udo_truth(*id)? {
+                let truth: Vec<InstanceTruth> = serde_json::from_str(&t).map_err(|e| AgentError::Data(format!("truth of GOR {id}: {e}")))?;
+                quality.add(PseudoQuality::of(labels, &truth, g.category));
+            }
+        }
+        // D_All = D_Pseudo ⊕ D_MOA (by variant); D_Support for the episodes
+        let with_udo = variant != Variant::MoaOnly;
+        let with_moa = variant != Variant::UdoOnly;
+        let set = training_set(&gors, &pseudo, with_udo, with_moa);
+        let support_pool = SupportSet {
+            by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
+        };
+        let model = self.pretrained()?.try_clone()?;
+        let c = p.convergence.clone();
+        let mut train = TrainSummary::default();
+        let t_train = Instant::now();
+        if set.coco.annotations.is_empty() {
+            self.log(serde_json::json!({"event": "no_training_data", "round": name}));
+        } else {
+            let tc = TrainConfig {
+                model: p.detector.clone(),
+                steps: c.max_steps,
+                lr: c.lr,
+                warmup: c.warmup,
+                shots: p.shots,
+                seed: mix(&[p.seed, 0x7a, round.stage as u64, round.known as u64, variant as u64]),
+                ..Default::default()
+            };
+            let (mut sum, mut n, mut prev_mean) = (0f64, 0usize, f64::INFINITY);
+            let mut converged = false;
+            self.observer.begin(&format!("train {name}"), c.max_steps as u64);
+            let obs = &mut self.observer;
+            let mut last_window = f32::NAN;
+            let r = fine_tune_fsod(&model, &tc, &set, Some(&support_pool), &mut |s, l| {
+                obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
+                sum += l as f64;
+                n += 1;
+                if n == c.window {
+                    let mean = sum / n as f64;
+                    last_window = mean as f32;
+                    let stop = s + 1 >= c.min_steps && mean > prev_mean * (1.0 - c.min_rel_drop);
+                    prev_mean = mean;
+                    (sum, n) = (0.0, 0);
+                    if stop {
+                        converged = true;
+                        return false;
+                    }
+                }
+                true
+            })?;
+            obs.end();
+            train.steps = r.losses.len();
+            train.converged = converged;
+            train.first_loss = r.losses.first().copied().unwrap_or(f32::NAN);
+            train.last_window_loss = last_window;
+            if with_moa && p.moa_steps > 0 {
+                let moa = training_set(&gors, &[], false, true);
+                let tm = TrainConfig {
+                    model: p.detector.clone(),
+                    steps: p.moa_steps,
+                    lr: p.moa_lr,
+                    warmup: 0,
+                    cosine: false,
+                    shots: p.shots,
+                    seed: tc.seed ^ 0x30a,
+                    ..Default::default()
+                };
+                let rm = fine_tune_fsod(&model, &tm, &moa, Some(&support_pool), &mut |_, _| true)?;
+                train.moa_steps = rm.losses.len();
+            }
+        }
+        train.seconds = t_train.elapsed().as_secs_f64();
+        // evaluation with k of the robot's supports a category
+        let eval_supports = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), Self::sample_supports(&gors, c, p.shots, &mut rng))).collect() };
+        self.test_sets()?;
+        let (ty, td) = self.tests.as_ref().expect("loaded above");
+        self.observer.begin(&format!("evaluate {name}"), 2);
+        let ycb2d = score(&model, ty, &known, Some(&eval_supports), p.sheet_images)?;
+        self.observer.advance(1, "");
+        let dense = score(&model, td, &known, Some(&eval_supports), p.sheet_images)?;
+        self.observer.end();
+        let result = RoundResult {
+            variant,
+            label: round.label(&p),
+            stage: round.stage,
+            categories: known,
+            udo_images: if with_udo { gors.len() } else { 0 },
+            moa_images: if with_moa { gors.len() } else { 0 },
+            pseudo: quality,
+            pseudo_precision: quality.precision(),
+            pseudo_recall: quality.recall(),
+            train,
+            ycb2d,
+            dense,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        let pseudo_json: Vec<(i64, String)> = pseudo.iter().map(|(id, d)| (*id, serde_json::to_string(&det_rows(d)).unwrap_or_default())).collect();
+        self.db.finish_round(&name, &model.to_safetensors()?, &pseudo_json, &result)?;
+        self.log(serde_json::json!({"event": "round", "name": name, "ycb2d_ap": result.ycb2d.summary.ap, "dense_ap": result.dense.summary.ap,
+            "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "pseudo_precision": result.pseudo_precision,
+            "pseudo_recall": result.pseudo_recall, "train_steps": result.train.steps, "converged": result.train.converged, "seconds": result.seconds}));
+        Ok(result)
+    }
+
+    /// The preset's baselines (conventional and few-shot detectors fine-tuned on fully
+    /// annotated images), each skipped when the database holds its result.
+    pub fn baselines(&mut self) -> Result<Vec<BaselineResult>> {
+        let p = self.preset.clone();
+        let b = p.baselines.clone();
+        let mut out = Vec::new();
+        let largest = b.conventional.iter().chain(&b.fsod).copied().max().unwrap_or(0);
+        if largest == 0 {
+            return Ok(out);
+        }
+        let todo: Vec<(&str, usize)> = b.conventional.iter().map(|&n| ("conventional", n)).chain(b.fsod.iter().map(|&n| ("fsod", n))).collect();
+        let mut finetune: Option<ImageSet> = None;
+        for (kind, n) in todo {
+            let name = format!("baseline/{kind}/{n:05}");
+            if let Some(r) = self.db.result::<BaselineResult>(&name)? {
+                out.push(r);
+                continue;
+            }
+            if finetune.is_none() {
+                self.observer.begin("fine-tune images", largest as u64);
+                let dir = self.out.join("data").join("finetune");
+                let set = dataset(&dir, DatasetKind::Finetune, largest, b.seed, self.threads, &|_| {})?;
+                self.observer.end();
+                finetune = Some(restrict(&set, &p.categories));
+            }
+            let set = first(finetune.as_ref().expect("generated above"), n);
+            let t0 = Instant::now();
+            let seed = mix(&[p.seed, 0xba5e, n as u64, (kind == "fsod") as u64]);
+            let batch = if kind == "fsod" { 1 } else { 2 };
+            let steps = b.steps_for(n, batch);
+            let tc = TrainConfig { model: p.detector.clone(), steps, lr: b.lr, shots: p.shots, seed, ..Default::default() };
+            self.observer.begin(&format!("train {name}"), steps as u64);
+            let f0 = self.pretrained()?.try_clone()?;
+            self.test_sets()?;
+            let obs = &mut self.observer;
+            let mut prog = |s: usize, l: f32| obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
+            let (ty, td) = self.tests.as_ref().expect("loaded above");
+            let (ycb2d, dense) = if kind == "conventional" {
+                let ids: Vec<u32> = p.categories.iter().map(|c| c.coco_id()).collect();
+                let m = ConventionalModel::new(&p.detector, &ids, seed)?;
+                m.init_trunk_from(&f0)?;
+                fine_tune_conventional(&m, &tc, &set, &mut prog)?;
+                (score(&m, ty, &p.categories, None, p.sheet_images)?, score(&m, td, &p.categories, None, p.sheet_images)?)
+            } else {
+                continue_fsod_with(&f0, &tc, &set, &mut prog)?;
+                let sup = SupportSet::sample(&set, p.shots, p.detector.support_size, tc.min_support_px, seed);
+                (score(&f0, ty, &p.categories, Some(&sup), p.sheet_images)?, score(&f0, td, &p.categories, Some(&sup), p.sheet_images)?)
+            };
+            self.observer.end();
+            let r = BaselineResult { kind: kind.into(), images: n, steps, seconds: t0.elapsed().as_secs_f64(), ycb2d, dense };
+            self.db.put_result(&name, &r)?;
+            self.log(serde_json::json!({"event": "baseline", "name": name, "ycb2d_ap": r.ycb2d.summary.ap, "dense_ap": r.dense.summary.ap, "seconds": r.seconds}));
+            out.push(r);
+        }
+        Ok(out)
+    }
+
+    /// Every stored round result of `variant`, in round order.
+    pub fn round_results(&self, variant: Variant) -> Result<Vec<RoundResult>> {
+        let mut v = Vec::new();
+        for r in self.preset.rounds() {
+            if let Some(x) = self.db.result::<RoundResult>(&self.round_name(variant, &r))? {
+                v.push(x);
+            }
+        }
+        Ok(v)
+    }
+
+    /// Every stored baseline result.
+    pub fn baseline_results(&self) -> Result<Vec<BaselineResult>> {
+        self.db
+            .results_with_prefix("baseline/")?
+            .into_iter()
+            .map(|(n, v)| serde_json::from_value(v).map_err(|e| AgentError::Data(format!("{n}: {e}"))))
+            .collect()
+    }
+
+    /// The held-out test sets `(ycb2d, dense-ycb2d)` (generated on first use).
+    pub fn tests(&mut self) -> Result<(&ImageSet, &ImageSet)> {
+        self.test_sets()?;
+        let (a, b) = self.tests.as_ref().expect("loaded above");
+        Ok((a, b))
+    }
+}
+
+/// A pseudo-label row as stored: `[x0, y0, x1, y1, score]`.
+pub fn det_rows(d: &[Detection]) -> Vec<[f32; 5]> {
+    d.iter().map(|d| [d.bbox[0], d.bbox[1], d.bbox[2], d.bbox[3], d.score]).collect()
+}
+
+/// `D_All` as an image set: UDO images with their pseudo-labels (`with_udo`) and MOA
+/// images with their one-shot boxes (`with_moa`). Image ids: `2·gor` (UDO), `2·gor + 1`
+/// (MOA). UDO images without a pseudo-label carry no annotation (and are not sampled).
+pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_udo: bool, with_moa: bool) -> ImageSet {
+    let by_id: BTreeMap<i64, &Vec<Detection>> = pseudo.iter().map(|(i, d)| (*i, d)).collect();
+    let mut coco = CocoDataset::default();
+    let mut images = Vec::new();
+    let mut cats: Vec<Category> = gors.iter().map(|g| g.category).collect();
+    cats.sort();
+    cats.dedup();
+    coco.categories = cats.iter().map(|c| CocoCategory { id: c.coco_id(), name: c.name().into(), supercategory: "novel".into() }).collect();
+    let ann = |coco: &mut CocoDataset, image_id: u64, category_id: u32, b: [f32; 4]| {
+        let id = coco.annotations.len() as u64 + 1;
+        let bbox = [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64];
+        coco.annotations.push(CocoAnnotation {
+            id,
+            image_id,
+            category_id,
+            bbox,
+            area: Some(bbox[2] * bbox[3]),
+            iscrowd: 0,
+            ignore: 0,
+            visibility: None,
+            amodal_bbox: None,
+        });
+    };
+    for g in gors {
+        if with_udo {
+            let id = 2 * g.id as u64;
+            coco.images.push(CocoImage { id, file_name: format!("udo/{}.png", g.id), width: g.udo.width, height: g.udo.height });
+            images.push(g.udo.clone());
+            for d in by_id.get(&g.id).map(|v| v.as_slice()).unwrap_or(&[]) {
+                ann(&mut coco, id, g.category.coco_id(), d.bbox);
+            }
+        }
+        if with_moa {
+            let id = 2 * g.id as u64 + 1;
+            coco.images.push(CocoImage { id, file_name: format!("moa/{}.png", g.id), width: g.moa.width, height: g.moa.height });
+            images.push(g.moa.clone());
+            ann(&mut coco, id, g.category.coco_id(), g.one_shot.to_xyxy());
+        }
+    }
+    ImageSet::from_parts(coco, images)
+}
+
+/// `p` as given when it exists (with `.json`), else relative to the repository.
+fn resolve(p: &Path) -> PathBuf {
+    if p.is_absolute() || p.with_extension("json").exists() {
+        return p.to_path_buf();
+    }
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p);
+    if repo.with_extension("json").exists() {
+        repo
+    } else {
+        p.to_path_buf()
+    }
+}

@@ -1,0 +1,128 @@
+//! `odip run`: the main job — ODIP's staged self-training (Algorithm 1) on the cell,
+//! with its baselines, ablation and report. Resumable: run the same command again.
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use odip_agent::selftrain::{report, Observer, Preset, SelfTrainer};
+use odip_env::CellConfig;
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Named protocol: smoke (seconds, tests), quick (the README's main job, minutes),
+    /// paper (T = 16, N = 16, k = 3, L = 16, η = 1e-4, 2,048 images; hours on a CPU).
+    #[arg(long, default_value = "quick")]
+    pub preset: String,
+    /// Run folder: odip.db (the resumable database), data/ (test and fine-tune sets),
+    /// results.md, results.json, plot.png, sheets/, log.jsonl.
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
+    /// Grasp policy of the GORs: top-down, antipodal, learned (C2F) or random.
+    #[arg(long, default_value = "top-down")]
+    pub grasp_policy: String,
+    /// C2F checkpoint for `--grasp-policy learned`.
+    #[arg(long, default_value = "models/grasp/c2f")]
+    pub grasp_model: PathBuf,
+    /// Override the preset's seed (a different seed is a different run: use another --out).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Worker threads for dataset generation.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Only (re)write the report from the run folder's database.
+    #[arg(long)]
+    pub report_only: bool,
+    /// Do not store the simulator's truth of UDO images (the evaluation-only table behind
+    /// the pseudo-label precision/recall); the run is otherwise identical.
+    #[arg(long)]
+    pub no_truth: bool,
+    /// No progress bars (the log still goes to DIR/log.jsonl).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Progress bars on stderr and one JSON object a line in `log.jsonl`.
+struct Cli {
+    bar: Option<ProgressBar>,
+    log: std::fs::File,
+    quiet: bool,
+    t0: std::time::Instant,
+}
+
+impl Observer for Cli {
+    fn begin(&mut self, phase: &str, total: u64) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+        if !self.quiet {
+            let b = ProgressBar::new(total);
+            if let Ok(s) = ProgressStyle::with_template("{prefix:>24} [{bar:30}] {pos}/{len} {msg} ETA {eta}") {
+                b.set_style(s.progress_chars("=> "));
+            }
+            b.set_prefix(phase.to_string());
+            self.bar = Some(b);
+        }
+        self.log(&serde_json::json!({"event": "phase", "phase": phase, "total": total}));
+    }
+    fn advance(&mut self, done: u64, msg: &str) {
+        if let Some(b) = &self.bar {
+            b.set_position(done);
+            b.set_message(msg.to_string());
+        }
+    }
+    fn end(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+    }
+    fn log(&mut self, record: &serde_json::Value) {
+        let mut r = record.clone();
+        if let Some(o) = r.as_object_mut() {
+            o.insert("t".into(), serde_json::json!((self.t0.elapsed().as_secs_f64() * 1000.0).round() / 1000.0));
+        }
+        let _ = writeln!(self.log, "{r}");
+        if !self.quiet && matches!(record["event"].as_str(), Some("round" | "baseline")) {
+            let line = format!(
+                "{} {}: YCB2D AP {:.1}, Dense AP {:.1}",
+                record["event"].as_str().unwrap_or(""),
+                record["name"].as_str().unwrap_or(""),
+                100.0 * record["ycb2d_ap"].as_f64().unwrap_or(f64::NAN),
+                100.0 * record["dense_ap"].as_f64().unwrap_or(f64::NAN)
+            );
+            match &self.bar {
+                Some(b) => b.println(line),
+                None => eprintln!("{line}"),
+            }
+        }
+    }
+}
+
+pub fn run(a: RunArgs) -> anyhow::Result<()> {
+    let mut preset = Preset::named(&a.preset)?;
+    if let Some(s) = a.seed {
+        preset.seed = s;
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let log = std::fs::OpenOptions::new().create(true).append(true).open(a.out.join("log.jsonl"))?;
+    let observer = Cli { bar: None, log, quiet: a.quiet, t0: std::time::Instant::now() };
+    let policy = super::grasp::make_policy(&a.grasp_policy, &a.grasp_model, &CellConfig::default(), preset.seed)?;
+    let policy_name = policy.name().to_string();
+    let mut trainer = SelfTrainer::new(preset, &a.out, policy, Box::new(observer)).with_context(|| format!("opening the run in {}", a.out.display()))?;
+    trainer.set_threads(a.threads);
+    trainer.record_truth = !a.no_truth;
+    let t0 = std::time::Instant::now();
+    if !a.report_only {
+        eprintln!(
+            "odip run --preset {} --out {} (grasp policy {policy_name}); stop any time, the same command resumes",
+            a.preset,
+            a.out.display()
+        );
+        trainer.run()?;
+    }
+    let meta = report::RunMeta::here(&format!("odip run --preset {} --grasp-policy {}", a.preset, a.grasp_policy), t0.elapsed().as_secs_f64());
+    let files = report::write(&mut trainer, &meta)?;
+    print!("{}", files.summary);
+    println!("report: {}", files.markdown.display());
+    Ok(())
+}
