@@ -6,7 +6,7 @@ cd "$(dirname "$0")/.."
 bash scripts/system-deps.sh
 cargo test --quiet
 cargo build --release --quiet   # the binary the Python parity test compares with
-for ex in gor_episode custom_policy export_dataset; do
+for ex in gor_episode custom_policy export_dataset self_train; do
   cargo run --release --quiet --example "$ex"
 done
 # build the extension in this checkout's target dir, reusing the release build above

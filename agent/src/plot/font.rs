@@ -302,7 +302,7 @@ mod tests {
             return;
         }
         let lines: Vec<String> = (32u8..=126).collect::<Vec<u8>>().chunks(24).map(|c| c.iter().map(|&b| b as char).collect()).collect();
-        let mut img = RgbImage::filled(340, 230, WHITE);
+        let mut img = RgbImage::filled(420, 160, WHITE);
         let mut y = 6;
         for line in &lines {
             draw_text(&mut img, 6, y, line, [0, 0, 0], 2);
@@ -310,7 +310,7 @@ mod tests {
         }
         draw_text(&mut img, 6, y, "AP50 = 0.734 (stage 3/5) [few-shot] +12.5% <ok?> #7 & 'x' \"y\"!", [30, 60, 160], 1);
         draw_text(&mut img, 6, y + 12, "The quick brown fox jumps over the lazy dog; unknown: \u{e9}\u{3bb}", [0, 0, 0], 1);
-        draw_text_up(&mut img, 320, 100, "rotated AP", [160, 30, 30], 1);
+        draw_text_up(&mut img, 404, 6, "rotated AP", [160, 30, 30], 1);
         img.save_png("/tmp/plot_check_font.png").unwrap();
     }
 }
