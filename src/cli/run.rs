@@ -27,6 +27,10 @@ pub struct RunArgs {
     /// Override the preset's seed (a different seed is a different run: use another --out).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Use this few-shot checkpoint (`odip train-detector fsod --out CKPT`) as the
+    /// pretrained f_0 instead of the preset's (it must have the preset's detector config).
+    #[arg(long)]
+    pub pretrained: Option<PathBuf>,
     /// Worker threads for dataset generation.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
@@ -102,6 +106,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let mut preset = Preset::named(&a.preset)?;
     if let Some(s) = a.seed {
         preset.seed = s;
+    }
+    if let Some(p) = &a.pretrained {
+        preset.pretrained = odip_agent::selftrain::Pretrained::Checkpoint(p.clone());
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let log = std::fs::OpenOptions::new().create(true).append(true).open(a.out.join("log.jsonl"))?;
