@@ -5,6 +5,8 @@
 
 Importing :mod:`odip` registers ``odip/GorCell-v0`` (see :class:`odip.envs.GorCellEnv`).
 The detectors trained by ``odip train-detector`` load with :func:`odip.detect.load`.
+The main job (``odip run``: staged self-training, ablation, baselines, report) runs with
+:func:`odip.run`, with a built-in or a Python grasp policy.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from odip import detect, envs
 from odip._core import __version__
 from odip.envs import GorCellEnv, GorCellVectorEnv
 from odip.errors import DetectorError, InvalidActionError, InvalidConfigError, OdipError, RenderError, StateError
+from odip.run import run
 
 __all__ = [
     "__version__",
@@ -20,6 +23,7 @@ __all__ = [
     "envs",
     "GorCellEnv",
     "GorCellVectorEnv",
+    "run",
     "OdipError",
     "InvalidActionError",
     "InvalidConfigError",

@@ -1,6 +1,7 @@
 """Type stubs of ``odip._core``, the Rust bindings (see ``python/src``)."""
 
-from typing import Any
+import os
+from typing import Any, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -13,6 +14,16 @@ def default_config_json() -> str: ...
 def observation_specs(config_json: str) -> list[dict[str, Any]]: ...
 def action_specs(config_json: str) -> dict[str, Any]: ...
 def category_names() -> dict[str, list[str]]: ...
+def run(
+    preset: str,
+    out: str | os.PathLike[str],
+    grasp_policy: str | Callable[[Obs], Any] | None = None,
+    seed: int | None = None,
+    threads: int = 2,
+    progress: bool = False,
+    record_truth: bool = True,
+    grasp_model: str | os.PathLike[str] | None = None,
+) -> str: ...
 
 class Cell:
     def __init__(self, config_json: str, proposer: int | None = None) -> None: ...

@@ -30,6 +30,10 @@ pub enum BindError {
     Detector(String, Option<&'static str>),
     /// An error of sub-environment `index` of a vector env.
     InEnv(usize, Box<BindError>),
+    /// A bad argument of a function (`odip.run`): its name and the message naming the value.
+    Argument(&'static str, String),
+    /// A self-training run (`odip.run`) that failed; the message.
+    Run(String),
 }
 
 impl From<EnvError> for BindError {
@@ -75,6 +79,8 @@ fn to_pyerr(py: Python<'_>, e: BindError, env_index: Option<usize>) -> PyErr {
         BindError::Env(e) => with_field(py, OdipError::new_err(format!("{prefix}{e}")), None, env_index),
         BindError::Agent(e) => with_field(py, OdipError::new_err(format!("{prefix}grasp proposer: {e}")), None, env_index),
         BindError::Detector(msg, field) => with_field(py, DetectorError::new_err(format!("{prefix}{msg}")), field, env_index),
+        BindError::Argument(field, msg) => with_field(py, InvalidConfigError::new_err(format!("{prefix}{msg}")), Some(field), env_index),
+        BindError::Run(msg) => with_field(py, OdipError::new_err(format!("{prefix}{msg}")), None, env_index),
         BindError::Config(msg) => with_field(py, InvalidConfigError::new_err(format!("{prefix}invalid config: {msg}")), Some("config"), env_index),
         BindError::Panic(msg) => with_field(py, OdipError::new_err(format!("{prefix}internal error (Rust panic): {msg}; this cell is now unusable, create a new environment")), None, env_index),
         BindError::Poisoned => with_field(py, OdipError::new_err(format!("{prefix}this cell hit an internal error earlier and is unusable; create a new environment")), None, env_index),

@@ -2,13 +2,16 @@
 //!
 //! This crate converts and nothing else: Python values to [`odip_env`] types
 //! and back. The gymnasium environments live in the pure-Python package
-//! `odip` beside this crate; everything they need from Rust is here.
+//! `odip` beside this crate; everything they need from Rust is here, and the
+//! main job (`odip.run`, with a Python grasp policy plugged in).
 use pyo3::prelude::*;
 
 mod cell;
 mod convert;
 mod detector;
 mod errors;
+mod policy;
+mod run;
 mod slot;
 mod spaces;
 mod vec;
@@ -22,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(spaces::observation_specs, m)?)?;
     m.add_function(wrap_pyfunction!(spaces::action_specs, m)?)?;
     m.add_function(wrap_pyfunction!(spaces::category_names, m)?)?;
+    m.add_function(wrap_pyfunction!(run::run, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,92 @@
+"""The main job from Python: ODIP's staged self-training, with any grasp policy.
+
+:func:`run` is ``odip run`` (the command line) as a function: it collects GORs in the
+cell, pseudo-labels, fine-tunes and evaluates the detector stage by stage, runs the
+ablation and the baselines, and writes the report into the run folder. The grasp policy
+may be a built-in one or a Python callable that sees what the robot sees.
+
+>>> import numpy as np, odip
+>>> def highest_point(obs):
+...     cloud = obs["cloud"]                                 # (n, 3) world-frame xyz
+...     best = cloud[np.argsort(-cloud[:, 2])[:5]]           # the 5 highest points
+...     return [(x, y, 0.0, 0.08) for x, y, _ in best]       # top-down: x, y, yaw, width
+>>> results = odip.run("smoke", "out/smoke", highest_point)   # doctest: +SKIP
+>>> [(r["label"], r["ycb2d"]["summary"]["ap"]) for r in results["odip"]]   # doctest: +SKIP
+[('1.1', 0.02...), ('1.2', ...), ('2', ...)]
+
+See ``examples/python_policy_run.py`` for a complete script.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Callable, Union
+
+from odip import _core
+
+__all__ = ["run", "BUILTIN_POLICIES"]
+
+#: The grasp policies :func:`run` knows by name.
+BUILTIN_POLICIES = ("random", "top-down", "antipodal", "learned")
+
+PathLike = Union[str, "os.PathLike[str]"]
+GraspPolicy = Union[str, Callable[[dict], Any], None]
+
+
+def run(
+    preset: str = "quick",
+    out: PathLike = "out/run",
+    grasp_policy: GraspPolicy = None,
+    *,
+    seed: int | None = None,
+    threads: int = 2,
+    progress: bool = True,
+    record_truth: bool = True,
+    grasp_model: PathLike | None = None,
+) -> dict[str, Any]:
+    """Runs (or resumes) the self-training protocol ``preset`` in the folder ``out``.
+
+    Args:
+        preset: ``"smoke"`` (seconds, for tests), ``"quick"`` (minutes) or ``"paper"``
+            (the paper's protocol; hours on a CPU).
+        out: The run folder: ``odip.db`` (the resumable database), ``data/``, and the
+            report ``results.md``, ``results.json``, ``plot.png``, ``sheets/``, ``log.jsonl``.
+            Run the same call again to resume; everything the database holds is skipped.
+        grasp_policy: ``None`` (the built-in top-down policy), a built-in name (see
+            :data:`BUILTIN_POLICIES`), or a callable ``policy(obs)``. ``obs`` is the
+            observation dict of ``odip/GorCell-v0`` (``udo_rgb``, ``udo_depth``, ``cloud``,
+            ...); the policy returns one action or a sequence / 2-D array of actions, best
+            first (after a miss the run tries the next one), or ``None`` / ``[]`` for
+            "nothing to grasp" (the pile is reset). An action is 4 values
+            ``(x, y, yaw, width)`` for a top-down grasp (z from the depth image) or 8
+            values ``(x, y, z, qw, qx, qy, qz, width)`` for a full pose, either optionally
+            followed by a release point ``(release_x, release_y)``.
+        seed: Overrides the preset's seed (a different seed is a different run: use
+            another ``out``).
+        threads: Worker threads of the dataset generation.
+        progress: Progress bars and the AP of each round on ``sys.stderr``.
+        record_truth: Store the simulator's truth of UDO images (read only to report the
+            pseudo-labels' precision and recall).
+        grasp_model: The C2F checkpoint of ``grasp_policy="learned"``
+            (default ``models/grasp/c2f``).
+
+    Returns:
+        The parsed ``results.json``: ``odip`` (one dict a round, with ``label``,
+        ``ycb2d`` and ``dense`` scores), ``udo_only``, ``moa_only``, ``baselines``,
+        ``claims``, ``preset``, ``meta``, ``gors``, ``grasp_policy``.
+
+    Raises:
+        InvalidConfigError: An unknown preset or policy name (``field`` names it).
+        InvalidActionError: The policy returned an action of the wrong length, a
+            non-finite value, or one outside the reach envelope.
+        OdipError: The policy raised (the original exception is the ``__cause__``), or
+            the run failed. Whatever was committed before stays in the database.
+        KeyboardInterrupt: Ctrl-C; call again to resume.
+
+    The GIL is released while the run works; it is taken back only to call the policy
+    and to print progress.
+    """
+    model = None if grasp_model is None else os.fspath(grasp_model)
+    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model)
+    return json.loads(text)

@@ -1,0 +1,171 @@
+"""``odip.run``: the main job from Python, with a Python grasp policy plugged in.
+
+Each run uses the ``smoke`` preset (seconds). The malformed-policy runs share one folder
+(they fail at their first grasp, so only f_0 and the test sets are ever stored there).
+"""
+
+from __future__ import annotations
+
+import _thread
+import sqlite3
+import threading
+import time
+from contextlib import closing
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import odip
+
+ROUNDS = ["1.1", "1.2", "2"]
+REPORT = ["results.md", "results.json", "plot.png", "log.jsonl", "odip.db"]
+
+
+def highest_points(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """Top-down grasps at the 5 highest cloud points 2 cm apart (yaw 0, 8 cm), best first."""
+    cloud = obs["cloud"]
+    inner = np.all(np.abs(cloud[:, :2]) < 0.145, axis=1) & (cloud[:, 2] > 0.006)
+    pts = cloud[inner][np.argsort(-cloud[inner][:, 2])]
+    picked: list[np.ndarray] = []
+    for p in pts:
+        if all(np.hypot(*(p[:2] - q)) >= 0.02 for q in picked):
+            picked.append(p[:2])
+            if len(picked) == 5:
+                break
+    return np.array([[x, y, 0.0, 0.08] for x, y in picked]).reshape(-1, 4)
+
+
+def gor_rows(out: Path) -> int:
+    with closing(sqlite3.connect(out / "odip.db")) as db:
+        return db.execute("SELECT count(*) FROM gor").fetchone()[0]
+
+
+@pytest.fixture(scope="module")
+def failing_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One folder for the runs that fail at their first grasp: f_0 and the test sets are made once."""
+    return tmp_path_factory.mktemp("failing")
+
+
+@pytest.fixture(scope="module")
+def python_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], list[dict[str, np.ndarray]]]:
+    """The smoke preset with a counting Python policy: (folder, results, observations seen)."""
+    out = tmp_path_factory.mktemp("python_run")
+    seen: list[dict[str, np.ndarray]] = []
+
+    def counting_policy(obs: dict[str, np.ndarray]) -> np.ndarray:
+        seen.append(obs)
+        return highest_points(obs)
+
+    results = odip.run("smoke", out, counting_policy, progress=False)
+    return out, results, seen
+
+
+def test_python_policy_run(python_run: tuple[Path, dict[str, Any], list[dict[str, np.ndarray]]]) -> None:
+    out, results, seen = python_run
+    assert [r["label"] for r in results["odip"]] == ROUNDS
+    assert results["grasp_policy"] == "counting_policy"
+    assert results["gors"] == 4  # 2 stages x 2 categories x 1 GOR
+    for name in REPORT:
+        assert (out / name).is_file(), name
+    assert any((out / "sheets").iterdir())
+    assert len(seen) >= 4
+    obs = seen[0]
+    assert {"udo_rgb", "udo_depth", "cloud", "moa_rgb"} <= obs.keys()
+    assert obs["udo_rgb"].dtype == np.uint8 and obs["udo_rgb"].ndim == 3
+    assert obs["cloud"].ndim == 2 and obs["cloud"].shape[1] == 3
+    for r in results["odip"]:
+        assert 0.0 <= r["ycb2d"]["summary"]["ap"] <= 1.0
+
+
+def test_resume_does_not_call_the_policy(python_run: tuple[Path, dict[str, Any], list[dict[str, np.ndarray]]]) -> None:
+    out, first, _ = python_run
+    calls = 0
+
+    def never_called(obs: dict[str, np.ndarray]) -> np.ndarray:
+        nonlocal calls
+        calls += 1
+        return highest_points(obs)
+
+    again = odip.run("smoke", out, never_called, progress=False)
+    assert calls == 0
+    for key in ["odip", "udo_only", "moa_only", "baselines", "gors", "claims"]:
+        assert again[key] == first[key], key
+
+
+def test_policy_exception_surfaces_and_keeps_committed_gors(tmp_path: Path) -> None:
+    calls = 0
+
+    def flaky(obs: dict[str, np.ndarray]) -> np.ndarray:
+        nonlocal calls
+        calls += 1
+        if calls > 1 and gor_rows(tmp_path) >= 1:
+            raise RuntimeError("boom")
+        return highest_points(obs)
+
+    with pytest.raises(odip.OdipError, match="boom") as info:
+        odip.run("smoke", tmp_path, flaky, progress=False)
+    assert "flaky" in str(info.value) and "RuntimeError" in str(info.value)
+    assert isinstance(info.value.__cause__, RuntimeError)
+    assert str(info.value.__cause__) == "boom"
+    assert gor_rows(tmp_path) == 1
+
+
+def test_ctrl_c_stops_the_run_and_the_same_call_resumes(tmp_path: Path) -> None:
+    timers: list[threading.Timer] = []
+
+    def interrupting(obs: dict[str, np.ndarray]) -> np.ndarray:
+        if not timers:  # a Ctrl-C 50 ms later, while Rust works with the GIL released
+            timers.append(threading.Timer(0.05, _thread.interrupt_main))
+            timers[0].start()
+        return highest_points(obs)
+
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        odip.run("smoke", tmp_path, interrupting, progress=False)
+    assert time.monotonic() - t0 < 30
+    timers[0].join()
+    assert 1 <= gor_rows(tmp_path) < 4
+    results = odip.run("smoke", tmp_path, highest_points, progress=False)
+    assert [r["label"] for r in results["odip"]] == ROUNDS and results["gors"] == 4
+
+
+@pytest.mark.parametrize(
+    ("answer", "match"),
+    [
+        ([0.0, 0.0, 0.08], "3 values"),
+        ([[float("nan"), 0.0, 0.0, 0.08]], "action.x"),
+        (np.zeros((2, 2, 4)), "dimensions"),
+        ([0.0, 0.0, 0.0, 0.5], "action.width"),
+        ("grasp", "policy must return"),
+    ],
+)
+def test_malformed_action_is_a_clear_error(failing_dir: Path, answer: Any, match: str) -> None:
+    def bad(obs: dict[str, np.ndarray]) -> Any:
+        return answer
+
+    with pytest.raises(odip.InvalidActionError, match=match) as info:
+        odip.run("smoke", failing_dir, bad, progress=False)
+    assert "bad" in str(info.value)
+    assert info.value.field is not None and info.value.field.startswith("action")
+    assert gor_rows(failing_dir) == 0
+
+
+def test_unknown_policy_name(tmp_path: Path) -> None:
+    with pytest.raises(odip.InvalidConfigError, match="no-such-policy") as info:
+        odip.run("smoke", tmp_path, "no-such-policy", progress=False)
+    assert "top-down" in str(info.value) and info.value.field == "grasp_policy"
+    with pytest.raises(odip.InvalidConfigError, match="grasp_policy must be"):
+        odip.run("smoke", tmp_path, 42, progress=False)  # type: ignore[arg-type]
+    with pytest.raises(odip.InvalidConfigError, match='"tiny"') as info:
+        odip.run("tiny", tmp_path, progress=False)
+    assert info.value.field == "preset"
+    assert not (tmp_path / "odip.db").exists()
+
+
+def test_builtin_top_down_by_name(tmp_path: Path) -> None:
+    results = odip.run("smoke", tmp_path, "top-down", progress=True)
+    assert [r["label"] for r in results["odip"]] == ROUNDS
+    assert results["grasp_policy"] == "top-down"
+    assert (tmp_path / "results.md").is_file()
