@@ -140,6 +140,7 @@ fn run_error(e: AgentError) -> BindError {
 }
 
 fn execute(preset: Preset, out: &Path, spec: PolicySpec, opts: &Options, pending: &Pending) -> Result<String, BindError> {
+    odip_agent::selftrain::single_threaded_kernels();
     let cfg = CellConfig::default();
     let policy: Box<dyn GraspPolicy> = match spec {
         PolicySpec::Builtin(name) => policy::builtin(&name, opts.grasp_model.as_deref(), &cfg, preset.seed)?,

@@ -103,6 +103,7 @@ impl Observer for Cli {
 }
 
 pub fn run(a: RunArgs) -> anyhow::Result<()> {
+    odip_agent::selftrain::single_threaded_kernels();
     let mut preset = Preset::named(&a.preset)?;
     if let Some(s) = a.seed {
         preset.seed = s;

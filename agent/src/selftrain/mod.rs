@@ -31,3 +31,15 @@ pub use gor::{collect_gor, mix, CollectedGor};
 pub use preset::{Baselines, Convergence, Preset, Pretrained, PseudoLabelConfig, Round, TestSets};
 pub use pseudo::{pseudo_label, PseudoQuality};
 pub use trainer::{det_rows, training_set, BaselineResult, Observer, Quiet, RoundResult, SelfTrainer, TrainSummary, Variant, DB_FILE};
+
+/// Makes candle's CPU kernels single-threaded unless `RAYON_NUM_THREADS` is already set.
+///
+/// At this model size one thread trains faster than two: 60 few-shot steps at 256² took
+/// 22.8 s with `RAYON_NUM_THREADS=1` and 37.8 s with 2 on the 2-core machine (same run).
+/// The self-trainer uses the second core itself (evaluation, pseudo-labelling).
+/// Call it before candle first runs (the rayon pool is sized then).
+pub fn single_threaded_kernels() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+}

@@ -29,6 +29,12 @@ pub struct Convergence {
 
 /// The filter of pseudo-labels (the original: one detection pass per support shot,
 /// results concatenated, NMS at IoU 0.3, score cutoff about 0.5).
+///
+/// Our presets cut at 0.3, not 0.5: the original's scores are Faster R-CNN softmax
+/// probabilities, ours are CenterNet heat-map peaks (focal-loss trained), which sit
+/// lower for the same confidence — measured on the `quick` run, no detection of the
+/// stage-1 and stage-2 models on the test sets scored above 0.41, so a 0.5 cutoff left
+/// every UDO image unlabelled and ODIP degenerate into MOA-only training.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PseudoLabelConfig {
     pub nms_iou: f32,
@@ -144,7 +150,7 @@ impl Preset {
             categories: Category::NOVEL.to_vec(),
             sequential_first_stage: true,
             convergence: Convergence { lr: 5e-4, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
-            pseudo: PseudoLabelConfig { nms_iou: 0.3, min_score: 0.5, max_per_image: 30 },
+            pseudo: PseudoLabelConfig { nms_iou: 0.3, min_score: 0.3, max_per_image: 30 },
             detector: DetectorConfig::default(),
             pretrained: Pretrained::Checkpoint(PathBuf::from("models/detect/fsod_base")),
             test: TestSets { ycb2d: 200, dense_ycb2d: 200, seed: 900_000 },

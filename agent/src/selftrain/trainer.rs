@@ -167,8 +167,7 @@ impl<'a> SelfTrainer<'a> {
         }
         let ablation = self.preset.ablation_stages;
         for round in self.preset.rounds().into_iter().filter(|r| r.stage <= ablation) {
-            self.train_round(Variant::UdoOnly, &round)?;
-            self.train_round(Variant::MoaOnly, &round)?;
+            self.train_rounds(&[Variant::UdoOnly, Variant::MoaOnly], &round)?;
         }
         self.baselines()?;
         self.log(serde_json::json!({"event": "run_done", "seconds": t0.elapsed().as_secs_f64()}));
@@ -299,153 +298,102 @@ impl<'a> SelfTrainer<'a> {
         i.checked_sub(1).map(|j| rounds[j].clone())
     }
 
-    /// `k` supports of `category` drawn from the robot's close-ups in `gors`.
-    fn sample_supports(gors: &[GorEntry], category: Category, k: usize, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
-        let views: Vec<&RgbImage> = gors.iter().filter(|g| g.category == category).flat_map(|g| g.supports.iter()).collect();
-        views.choose_multiple(rng, k.min(views.len())).map(|v| (*v).clone()).collect()
-    }
-
     /// One round of one variant: pseudo-label, reset to `f_0`, joint fine-tuning until
     /// convergence, `L` MOA steps, evaluation. Skipped (its stored result returned) when
     /// the database already holds it.
     pub fn train_round(&mut self, variant: Variant, round: &Round) -> Result<RoundResult> {
-        let name = self.round_name(variant, round);
-        if let Some(r) = self.db.result::<RoundResult>(&name)? {
-            return Ok(r);
+        Ok(self.train_rounds(&[variant], round)?.remove(0))
+    }
+
+    /// [`Self::train_round`] for several variants of the same round; those not yet in the
+    /// database train side by side, one thread each (the ablation's UDO-only and
+    /// MOA-only chains are independent). Results in the order of `variants`.
+    pub fn train_rounds(&mut self, variants: &[Variant], round: &Round) -> Result<Vec<RoundResult>> {
+        let names: Vec<String> = variants.iter().map(|v| self.round_name(*v, round)).collect();
+        let mut out: Vec<Option<RoundResult>> = names.iter().map(|n| self.db.result::<RoundResult>(n)).collect::<Result<_>>()?;
+        let todo: Vec<usize> = (0..variants.len()).filter(|&i| out[i].is_none()).collect();
+        if todo.is_empty() {
+            return Ok(out.into_iter().flatten().collect());
         }
         let t0 = Instant::now();
         let p = self.preset.clone();
         let known: Vec<Category> = p.categories[..round.known].to_vec();
         let gors = self.db.gors(round.stage, &known)?;
         if gors.is_empty() {
-            return Err(AgentError::Data(format!("round {name}: no GOR in the database (collect first)")));
+            return Err(AgentError::Data(format!("round {}: no GOR in the database (collect first)", names[todo[0]])));
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x5a, round.stage as u64, round.known as u64, variant as u64]));
-        // f_{t-1}: the previous round's model of this variant, or f_0
-        let prev = match self.previous_round(round) {
-            Some(pr) => {
-                let pn = self.round_name(variant, &pr);
-                let bytes = self.db.model(&pn)?.ok_or_else(|| AgentError::Data(format!("round {name}: the database lacks the model of {pn}")))?;
-                FewShotModel::from_safetensors(&p.detector, &bytes)?
-            }
-            None => self.pretrained()?.try_clone()?,
-        };
-        // pseudo-labels of every UDO image so far, k supports of its category each
-        let mut pseudo: Vec<(i64, Vec<Detection>)> = Vec::new();
-        if variant != Variant::MoaOnly {
-            self.observer.begin(&format!("pseudo-label {name}"), gors.len() as u64);
-            for (i, g) in gors.iter().enumerate() {
-                let shots = Self::sample_supports(&gors, g.category, p.shots, &mut rng);
-                pseudo.push((g.id, pseudo_label(&prev, &g.udo, &shots, g.category.coco_id(), &p.pseudo)?));
-                self.observer.advance(i as u64 + 1, "");
-            }
-            self.observer.end();
-        }
-        let mut quality = PseudoQuality::default();
-        for (id, labels) in &pseudo {
-            let g = gors.iter().find(|g| g.id == *id).expect("pseudo-labels are of these GORs");
-            if let Some(t) = self.db.udo_truth(*id)? {
-                let truth: Vec<InstanceTruth> = serde_json::from_str(&t).map_err(|e| AgentError::Data(format!("truth of GOR {id}: {e}")))?;
-                quality.add(PseudoQuality::of(labels, &truth, g.category));
-            }
-        }
-        // D_All = D_Pseudo ⊕ D_MOA (by variant); D_Support for the episodes
-        let with_udo = variant != Variant::MoaOnly;
-        let with_moa = variant != Variant::UdoOnly;
-        let set = training_set(&gors, &pseudo, with_udo, with_moa);
-        let support_pool = SupportSet {
-            by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
-        };
-        let model = self.pretrained()?.try_clone()?;
-        let c = p.convergence.clone();
-        let mut train = TrainSummary::default();
-        let t_train = Instant::now();
-        if set.coco.annotations.is_empty() {
-            self.log(serde_json::json!({"event": "no_training_data", "round": name}));
-        } else {
-            let tc = TrainConfig {
-                model: p.detector.clone(),
-                steps: c.max_steps,
-                lr: c.lr,
-                warmup: c.warmup,
-                shots: p.shots,
-                seed: mix(&[p.seed, 0x7a, round.stage as u64, round.known as u64, variant as u64]),
-                ..Default::default()
-            };
-            let (mut sum, mut n, mut prev_mean) = (0f64, 0usize, f64::INFINITY);
-            let mut converged = false;
-            self.observer.begin(&format!("train {name}"), c.max_steps as u64);
-            let obs = &mut self.observer;
-            let mut last_window = f32::NAN;
-            let r = fine_tune_fsod(&model, &tc, &set, Some(&support_pool), &mut |s, l| {
-                obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
-                sum += l as f64;
-                n += 1;
-                if n == c.window {
-                    let mean = sum / n as f64;
-                    last_window = mean as f32;
-                    let stop = s + 1 >= c.min_steps && mean > prev_mean * (1.0 - c.min_rel_drop);
-                    prev_mean = mean;
-                    (sum, n) = (0.0, 0);
-                    if stop {
-                        converged = true;
-                        return false;
-                    }
-                }
-                true
-            })?;
-            obs.end();
-            train.steps = r.losses.len();
-            train.converged = converged;
-            train.first_loss = r.losses.first().copied().unwrap_or(f32::NAN);
-            train.last_window_loss = last_window;
-            if with_moa && p.moa_steps > 0 {
-                let moa = training_set(&gors, &[], false, true);
-                let tm = TrainConfig {
-                    model: p.detector.clone(),
-                    steps: p.moa_steps,
-                    lr: p.moa_lr,
-                    warmup: 0,
-                    cosine: false,
-                    shots: p.shots,
-                    seed: tc.seed ^ 0x30a,
-                    ..Default::default()
-                };
-                let rm = fine_tune_fsod(&model, &tm, &moa, Some(&support_pool), &mut |_, _| true)?;
-                train.moa_steps = rm.losses.len();
-            }
-        }
-        train.seconds = t_train.elapsed().as_secs_f64();
-        // evaluation with k of the robot's supports a category
-        let eval_supports = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), Self::sample_supports(&gors, c, p.shots, &mut rng))).collect() };
+        let f0 = self.pretrained()?.try_clone()?;
         self.test_sets()?;
-        let (ty, td) = self.tests.as_ref().expect("loaded above");
-        self.observer.begin(&format!("evaluate {name}"), 2);
-        let ycb2d = score(&model, ty, &known, Some(&eval_supports), p.sheet_images)?;
-        self.observer.advance(1, "");
-        let dense = score(&model, td, &known, Some(&eval_supports), p.sheet_images)?;
-        self.observer.end();
-        let result = RoundResult {
-            variant,
-            label: round.label(&p),
-            stage: round.stage,
-            categories: known,
-            udo_images: if with_udo { gors.len() } else { 0 },
-            moa_images: if with_moa { gors.len() } else { 0 },
-            pseudo: quality,
-            pseudo_precision: quality.precision(),
-            pseudo_recall: quality.recall(),
-            train,
-            ycb2d,
-            dense,
-            seconds: t0.elapsed().as_secs_f64(),
+        // f_{t-1}: the previous round's model of each variant, or f_0
+        let mut prevs = Vec::new();
+        for &i in &todo {
+            prevs.push(match self.previous_round(round) {
+                Some(pr) => {
+                    let pn = self.round_name(variants[i], &pr);
+                    let bytes = self.db.model(&pn)?.ok_or_else(|| AgentError::Data(format!("round {}: the database lacks the model of {pn}", names[i])))?;
+                    FewShotModel::from_safetensors(&p.detector, &bytes)?
+                }
+                None => f0.try_clone()?,
+            });
+        }
+        let tests = self.tests.as_ref().expect("loaded above");
+        let computed: Vec<Result<Computed>> = if todo.len() == 1 {
+            let i = todo[0];
+            vec![compute_round(&p, variants[i], round, &names[i], &gors, &prevs[0], &f0, tests, &mut *self.observer)]
+        } else {
+            self.observer.begin(&format!("train {} (side by side)", todo.iter().map(|&i| names[i].as_str()).collect::<Vec<_>>().join(" + ")), 1);
+            let r = std::thread::scope(|s| {
+                let handles: Vec<_> = todo
+                    .iter()
+                    .zip(&prevs)
+                    .map(|(&i, prev)| {
+                        let (p, gors, f0, names) = (&p, &gors, &f0, &names);
+                        s.spawn(move || compute_round(p, variants[i], round, &names[i], gors, prev, f0, tests, &mut Quiet))
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(AgentError::Detector("a training thread panicked".into())))).collect()
+            });
+            self.observer.end();
+            r
         };
-        let pseudo_json: Vec<(i64, String)> = pseudo.iter().map(|(id, d)| (*id, serde_json::to_string(&det_rows(d)).unwrap_or_default())).collect();
-        self.db.finish_round(&name, &model.to_safetensors()?, &pseudo_json, &result)?;
-        self.log(serde_json::json!({"event": "round", "name": name, "ycb2d_ap": result.ycb2d.summary.ap, "dense_ap": result.dense.summary.ap,
-            "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "pseudo_precision": result.pseudo_precision,
-            "pseudo_recall": result.pseudo_recall, "train_steps": result.train.steps, "converged": result.train.converged, "seconds": result.seconds}));
-        Ok(result)
+        for (&i, c) in todo.iter().zip(computed) {
+            let c = c?;
+            let variant = variants[i];
+            let mut quality = PseudoQuality::default();
+            for (id, labels) in &c.pseudo {
+                let g = gors.iter().find(|g| g.id == *id).expect("pseudo-labels are of these GORs");
+                if let Some(t) = self.db.udo_truth(*id)? {
+                    let truth: Vec<InstanceTruth> = serde_json::from_str(&t).map_err(|e| AgentError::Data(format!("truth of GOR {id}: {e}")))?;
+                    quality.add(PseudoQuality::of(labels, &truth, g.category));
+                }
+            }
+            if c.no_data {
+                self.log(serde_json::json!({"event": "no_training_data", "round": names[i]}));
+            }
+            let result = RoundResult {
+                variant,
+                label: round.label(&p),
+                stage: round.stage,
+                categories: known.clone(),
+                udo_images: if variant != Variant::MoaOnly { gors.len() } else { 0 },
+                moa_images: if variant != Variant::UdoOnly { gors.len() } else { 0 },
+                pseudo: quality,
+                pseudo_precision: quality.precision(),
+                pseudo_recall: quality.recall(),
+                train: c.train,
+                ycb2d: c.ycb2d,
+                dense: c.dense,
+                seconds: t0.elapsed().as_secs_f64(),
+            };
+            let pseudo_json: Vec<(i64, String)> = c.pseudo.iter().map(|(id, d)| (*id, serde_json::to_string(&det_rows(d)).unwrap_or_default())).collect();
+            self.db.finish_round(&names[i], &c.model.to_safetensors()?, &pseudo_json, &result)?;
+            let name = &names[i];
+            self.log(serde_json::json!({"event": "round", "name": name, "ycb2d_ap": result.ycb2d.summary.ap, "dense_ap": result.dense.summary.ap,
+                "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "pseudo_precision": result.pseudo_precision,
+                "pseudo_recall": result.pseudo_recall, "train_steps": result.train.steps, "converged": result.train.converged, "seconds": result.seconds}));
+            out[i] = Some(result);
+        }
+        Ok(out.into_iter().flatten().collect())
     }
 
     /// The preset's baselines (conventional and few-shot detectors fine-tuned on fully
@@ -490,11 +438,11 @@ impl<'a> SelfTrainer<'a> {
                 let m = ConventionalModel::new(&p.detector, &ids, seed)?;
                 m.init_trunk_from(&f0)?;
                 fine_tune_conventional(&m, &tc, &set, &mut prog)?;
-                (score(&m, ty, &p.categories, None, p.sheet_images)?, score(&m, td, &p.categories, None, p.sheet_images)?)
+                score_both(&m, ty, td, &p.categories, None, p.sheet_images)?
             } else {
                 continue_fsod_with(&f0, &tc, &set, &mut prog)?;
                 let sup = SupportSet::sample(&set, p.shots, p.detector.support_size, tc.min_support_px, seed);
-                (score(&f0, ty, &p.categories, Some(&sup), p.sheet_images)?, score(&f0, td, &p.categories, Some(&sup), p.sheet_images)?)
+                score_both(&f0, ty, td, &p.categories, Some(&sup), p.sheet_images)?
             };
             self.observer.end();
             let r = BaselineResult { kind: kind.into(), images: n, steps, seconds: t0.elapsed().as_secs_f64(), ycb2d, dense };
@@ -531,6 +479,156 @@ impl<'a> SelfTrainer<'a> {
         let (a, b) = self.tests.as_ref().expect("loaded above");
         Ok((a, b))
     }
+}
+
+/// What one variant's round computed, before it is scored against the truth and stored.
+struct Computed {
+    pseudo: Vec<(i64, Vec<Detection>)>,
+    model: FewShotModel,
+    train: TrainSummary,
+    ycb2d: TestScore,
+    dense: TestScore,
+    no_data: bool,
+}
+
+/// The body of a round (Algorithm 1's loop after the GORs): pseudo-labels of every UDO
+/// image by `prev` with `k` supports of its category, `f_0` copied, joint fine-tuning
+/// until convergence, `L` MOA steps at `η`, evaluation with the robot's supports. Reads
+/// no database and no ground truth.
+#[allow(clippy::too_many_arguments)]
+fn compute_round(
+    p: &Preset,
+    variant: Variant,
+    round: &Round,
+    name: &str,
+    gors: &[GorEntry],
+    prev: &FewShotModel,
+    f0: &FewShotModel,
+    tests: &(ImageSet, ImageSet),
+    obs: &mut dyn Observer,
+) -> Result<Computed> {
+    let known: Vec<Category> = p.categories[..round.known].to_vec();
+    let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x5a, round.stage as u64, round.known as u64, variant as u64]));
+    let mut pseudo: Vec<(i64, Vec<Detection>)> = Vec::new();
+    if variant != Variant::MoaOnly {
+        obs.begin(&format!("pseudo-label {name}"), gors.len() as u64);
+        // supports drawn in order (deterministic), detection on two threads
+        let jobs: Vec<(usize, Vec<RgbImage>)> = (0..gors.len()).map(|i| (i, sample_supports(gors, gors[i].category, p.shots, &mut rng))).collect();
+        let labels = par_map(&jobs, |(i, shots)| pseudo_label(prev, &gors[*i].udo, shots, gors[*i].category.coco_id(), &p.pseudo))?;
+        pseudo = gors.iter().map(|g| g.id).zip(labels).collect();
+        obs.advance(gors.len() as u64, "");
+        obs.end();
+    }
+    // D_All = D_Pseudo ⊕ D_MOA (by variant); D_Support for the episodes
+    let with_udo = variant != Variant::MoaOnly;
+    let with_moa = variant != Variant::UdoOnly;
+    let set = training_set(gors, &pseudo, with_udo, with_moa);
+    let support_pool = SupportSet {
+        by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
+    };
+    let model = f0.try_clone()?;
+    let c = p.convergence.clone();
+    let mut train = TrainSummary::default();
+    let t_train = Instant::now();
+    let no_data = set.coco.annotations.is_empty();
+    if !no_data {
+        let tc = TrainConfig {
+            model: p.detector.clone(),
+            steps: c.max_steps,
+            lr: c.lr,
+            warmup: c.warmup,
+            shots: p.shots,
+            seed: mix(&[p.seed, 0x7a, round.stage as u64, round.known as u64, variant as u64]),
+            ..Default::default()
+        };
+        let (mut sum, mut n, mut prev_mean) = (0f64, 0usize, f64::INFINITY);
+        let mut converged = false;
+        obs.begin(&format!("train {name}"), c.max_steps as u64);
+        let mut last_window = f32::NAN;
+        let r = fine_tune_fsod(&model, &tc, &set, Some(&support_pool), &mut |s, l| {
+            obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
+            sum += l as f64;
+            n += 1;
+            if n == c.window {
+                let mean = sum / n as f64;
+                last_window = mean as f32;
+                let stop = s + 1 >= c.min_steps && mean > prev_mean * (1.0 - c.min_rel_drop);
+                prev_mean = mean;
+                (sum, n) = (0.0, 0);
+                if stop {
+                    converged = true;
+                    return false;
+                }
+            }
+            true
+        })?;
+        obs.end();
+        train.steps = r.losses.len();
+        train.converged = converged;
+        train.first_loss = r.losses.first().copied().unwrap_or(f32::NAN);
+        train.last_window_loss = last_window;
+        if with_moa && p.moa_steps > 0 {
+            let moa = training_set(gors, &[], false, true);
+            let tm = TrainConfig {
+                model: p.detector.clone(),
+                steps: p.moa_steps,
+                lr: p.moa_lr,
+                warmup: 0,
+                cosine: false,
+                shots: p.shots,
+                seed: tc.seed ^ 0x30a,
+                ..Default::default()
+            };
+            let rm = fine_tune_fsod(&model, &tm, &moa, Some(&support_pool), &mut |_, _| true)?;
+            train.moa_steps = rm.losses.len();
+        }
+    }
+    train.seconds = t_train.elapsed().as_secs_f64();
+    // evaluation with k of the robot's supports a category
+    let eval_supports = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), sample_supports(gors, c, p.shots, &mut rng))).collect() };
+    obs.begin(&format!("evaluate {name}"), 1);
+    let (ycb2d, dense) = score_both(&model, &tests.0, &tests.1, &known, Some(&eval_supports), p.sheet_images)?;
+    obs.end();
+    Ok(Computed { pseudo, model, train, ycb2d, dense, no_data })
+}
+
+/// `k` supports of `category` drawn from the robot's close-ups in `gors`.
+fn sample_supports(gors: &[GorEntry], category: Category, k: usize, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
+    let views: Vec<&RgbImage> = gors.iter().filter(|g| g.category == category).flat_map(|g| g.supports.iter()).collect();
+    views.choose_multiple(rng, k.min(views.len())).map(|v| (*v).clone()).collect()
+}
+
+/// `f` over `items` on two threads (the halves), results in order. Training and
+/// inference run candle on one thread each (see `odip run`): two such jobs side by
+/// side use both cores of a 2-core machine better than one job on two threads.
+fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> Result<R> + Sync) -> Result<Vec<R>> {
+    let mid = items.len().div_ceil(2);
+    let (a, b) = items.split_at(mid);
+    let (ra, rb) = std::thread::scope(|s| {
+        let h = s.spawn(|| b.iter().map(&f).collect::<Result<Vec<R>>>());
+        let ra = a.iter().map(&f).collect::<Result<Vec<R>>>();
+        (ra, h.join().unwrap_or_else(|_| Err(AgentError::Detector("a worker thread panicked".into()))))
+    });
+    let mut out = ra?;
+    out.extend(rb?);
+    Ok(out)
+}
+
+/// Scores on both test sets at once (one thread each).
+fn score_both(
+    model: &(dyn crate::detect::BoxPredictor + Sync),
+    ycb2d: &ImageSet,
+    dense: &ImageSet,
+    categories: &[Category],
+    supports: Option<&SupportSet>,
+    sample: usize,
+) -> Result<(TestScore, TestScore)> {
+    let (a, b) = std::thread::scope(|s| {
+        let h = s.spawn(|| score(model, dense, categories, supports, sample));
+        let a = score(model, ycb2d, categories, supports, sample);
+        (a, h.join().unwrap_or_else(|_| Err(AgentError::Detector("an evaluation thread panicked".into()))))
+    });
+    Ok((a?, b?))
 }
 
 /// A pseudo-label row as stored: `[x0, y0, x1, y1, score]`.
