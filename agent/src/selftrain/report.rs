@@ -21,12 +21,15 @@ pub struct RunMeta {
     pub machine: String,
     /// Wall seconds of the invocation that wrote the report.
     pub seconds: f64,
+    /// Wall seconds of the whole run (its finished invocations, summed).
+    #[serde(default)]
+    pub run_seconds: Option<f64>,
 }
 
 impl RunMeta {
     /// This machine, now.
     pub fn here(command: &str, seconds: f64) -> RunMeta {
-        RunMeta { command: command.into(), date: utc_now(), machine: machine(), seconds }
+        RunMeta { command: command.into(), date: utc_now(), machine: machine(), seconds, run_seconds: None }
     }
 }
 
@@ -134,10 +137,9 @@ pub fn claims(res: &Results) -> Vec<Claim> {
     // 2. AP rises with stages
     if stages.len() >= 2 {
         let (a, b) = (stages[0], stages[stages.len() - 1]);
-        let mean = |r: &RoundResult| (r.ycb2d.summary.ap + r.dense.summary.ap) / 2.0;
         out.push(Claim {
-            claim: format!("AP rises with stages (stage {} to stage {})", a.stage, b.stage),
-            holds: Some(mean(b) > mean(a)),
+            claim: format!("AP rises with stages (stage {} to stage {}, on both test sets)", a.stage, b.stage),
+            holds: Some(b.ycb2d.summary.ap > a.ycb2d.summary.ap && b.dense.summary.ap > a.dense.summary.ap),
             evidence: format!(
                 "YCB2D AP {} -> {}, Dense AP {} -> {}; by stage (Dense): {}",
                 pct(a.ycb2d.summary.ap),
@@ -202,10 +204,13 @@ pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFile
     let ious = trainer.database().one_shot_ious()?;
     let mut sorted = ious.clone();
     sorted.sort_by(f32::total_cmp);
+    let mut meta = meta.clone();
+    meta.run_seconds = trainer.run_seconds()?;
+    let grasp_policy = meta.command.split("--grasp-policy ").nth(1).unwrap_or("").split(' ').next().unwrap_or("").to_string();
     let mut res = Results {
-        meta: meta.clone(),
+        meta,
         preset: p.clone(),
-        grasp_policy: meta.command.split("--grasp-policy ").nth(1).unwrap_or("").split(' ').next().unwrap_or("").to_string(),
+        grasp_policy,
         gors: trainer.database().row_counts()?[0],
         one_shot_iou_median: sorted.get(sorted.len() / 2).copied(),
         odip: trainer.round_results(Variant::Joint)?,
@@ -238,11 +243,11 @@ fn markdown(res: &Results) -> String {
     let p = &res.preset;
     let mut s = format!("# ODIP run: preset `{}`\n\n", p.name);
     s += &format!(
-        "- command: `{}`\n- date: {}\n- machine: {}\n- this invocation: {:.0} s wall\n- protocol: T = {}, N = {} GORs a category a stage, k = {}, L = {}, η = {:e}, categories {}\n- GORs stored: {}; one-shot box median IoU vs ground truth (evaluation only): {}\n- test sets: YCB2D {} images, Dense-YCB2D {} images (seeds {} / {}, disjoint from training)\n\n",
+        "- command: `{}`\n- date: {}\n- machine: {}\n- run wall time: {}\n- protocol: T = {}, N = {} GORs a category a stage, k = {}, L = {}, η = {:e}, categories {}\n- GORs stored: {}; one-shot box median IoU vs ground truth (evaluation only): {}\n- test sets: YCB2D {} images, Dense-YCB2D {} images (seeds {} / {}, disjoint from training)\n\n",
         res.meta.command,
         res.meta.date,
         res.meta.machine,
-        res.meta.seconds,
+        res.meta.run_seconds.map(|s| format!("{s:.0} s ({:.1} min)", s / 60.0)).unwrap_or_else(|| "not finished".into()),
         p.stages,
         p.gors_per_category,
         p.shots,

@@ -170,7 +170,13 @@ impl<'a> SelfTrainer<'a> {
             self.train_rounds(&[Variant::UdoOnly, Variant::MoaOnly], &round)?;
         }
         self.baselines()?;
-        self.log(serde_json::json!({"event": "run_done", "seconds": t0.elapsed().as_secs_f64()}));
+        // wall seconds of the invocations that did work (a killed one's time is lost)
+        let before: f64 = self.db.result("run/seconds")?.unwrap_or(0.0);
+        let spent = t0.elapsed().as_secs_f64();
+        if !results.is_empty() && spent > 1.0 {
+            self.db.put_result("run/seconds", &(before + spent))?;
+        }
+        self.log(serde_json::json!({"event": "run_done", "seconds": spent}));
         Ok(results)
     }
 
@@ -462,6 +468,11 @@ impl<'a> SelfTrainer<'a> {
             }
         }
         Ok(v)
+    }
+
+    /// Wall seconds the finished invocations of `run` spent, summed (`None` before one finished).
+    pub fn run_seconds(&self) -> Result<Option<f64>> {
+        self.db.result("run/seconds")
     }
 
     /// Every stored baseline result.
