@@ -153,6 +153,10 @@ fn smoke_run_resumes_after_a_kill_and_never_reads_ground_truth() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("not an odip run database"), "{err}");
     assert_eq!(std::fs::read(bad.join(DB_FILE)).unwrap(), b"not a database, just some text long enough for a header of a file");
+    // another grasp policy in the same folder
+    let o = odip().args(["run", "--preset", "smoke", "--quiet", "--grasp-policy", "random", "--out"]).arg(&a).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("grasp_policy"), "{}", String::from_utf8_lossy(&o.stderr));
     // another preset in the same folder
     let o = odip().args(["run", "--preset", "quick", "--quiet", "--out"]).arg(&a).output().unwrap();
     assert!(!o.status.success());

@@ -88,6 +88,7 @@ def test_resume_does_not_call_the_policy(python_run: tuple[Path, dict[str, Any],
         calls += 1
         return highest_points(obs)
 
+    never_called.__name__ = "counting_policy"  # a run is pinned to its policy's name
     again = odip.run("smoke", out, never_called, progress=False)
     assert calls == 0
     for key in ["odip", "udo_only", "moa_only", "baselines", "gors", "claims"]:
@@ -127,7 +128,10 @@ def test_ctrl_c_stops_the_run_and_the_same_call_resumes(tmp_path: Path) -> None:
     assert time.monotonic() - t0 < 30
     timers[0].join()
     assert 1 <= gor_rows(tmp_path) < 4
-    results = odip.run("smoke", tmp_path, highest_points, progress=False)
+    # the run is pinned to its grasp policy: another one is refused, the same one resumes
+    with pytest.raises(odip.OdipError, match="grasp_policy"):
+        odip.run("smoke", tmp_path, highest_points, progress=False)
+    results = odip.run("smoke", tmp_path, interrupting, progress=False)
     assert [r["label"] for r in results["odip"]] == ROUNDS and results["gors"] == 4
 
 

@@ -18,6 +18,10 @@ pub struct GraspCandidate {
 pub trait GraspPolicy {
     /// A short name for logs and command lines.
     fn name(&self) -> &str;
+    /// Restarts the policy's own random stream (if it has one) from `seed`. The
+    /// self-trainer calls it before every GOR with that GOR's seed, so a resumed run
+    /// draws exactly what an uninterrupted one would. Deterministic policies ignore it.
+    fn reseed(&mut self, _seed: u64) {}
     /// Grasp candidates, best first. An empty list means "nothing to grasp".
     fn propose(&mut self, obs: &Observation, envelope: &ReachEnvelope) -> Result<Vec<GraspCandidate>>;
 }

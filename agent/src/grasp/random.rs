@@ -34,6 +34,10 @@ impl GraspPolicy for RandomPolicy {
         "random"
     }
 
+    fn reseed(&mut self, seed: u64) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+    }
+
     fn propose(&mut self, obs: &Observation, envelope: &ReachEnvelope) -> Result<Vec<GraspCandidate>> {
         validate_cloud(&obs.cloud)?;
         let lim = envelope.xy_half - 0.02;

@@ -106,7 +106,10 @@ impl Database {
             .query_row("PRAGMA application_id", [], |r| r.get(0))
             .map_err(|err| AgentError::Data(format!("{} is not an odip run database (not SQLite, or corrupt): {err}", path.display())))?;
         let tables: i64 = conn.query_row("SELECT count(*) FROM sqlite_master", [], |r| r.get(0)).map_err(&e)?;
-        if existed && (app != APPLICATION_ID || tables == 0) {
+        // an empty SQLite file with no tables: a first open killed before its schema
+        // transaction committed (the WAL pragma writes a header first); start it afresh
+        let existed = existed && !(app == 0 && tables == 0);
+        if existed && app != APPLICATION_ID {
             return Err(AgentError::Data(format!(
                 "{} is not an odip run database (application_id {app:#x}, {tables} tables); refusing to touch it",
                 path.display()
@@ -146,6 +149,27 @@ impl Database {
             tx.commit().map_err(sql(&db.path))?;
         }
         Ok(db)
+    }
+
+    /// A value of the `meta` table.
+    pub fn meta(&self, key: &str) -> Result<Option<String>> {
+        self.conn.query_row("SELECT value FROM meta WHERE key = ?1", [key], |r| r.get(0)).optional().map_err(self.err())
+    }
+
+    /// Stores `key = value` in `meta` on first use; later, refuses another value (a run
+    /// must not mix, e.g., GORs of two grasp policies). The error names both values.
+    pub fn pin_meta(&mut self, key: &str, value: &str) -> Result<()> {
+        match self.meta(key)? {
+            None => {
+                self.conn.execute("INSERT INTO meta (key, value) VALUES (?1, ?2)", params![key, value]).map_err(self.err())?;
+                Ok(())
+            }
+            Some(v) if v == value => Ok(()),
+            Some(v) => Err(AgentError::Data(format!(
+                "{}: this run was made with {key} {v:?}, not {value:?}; use the same one to resume, or another --out",
+                self.path.display()
+            ))),
+        }
     }
 
     pub fn path(&self) -> &Path {
@@ -431,6 +455,16 @@ mod tests {
         Connection::open(&foreign).unwrap().execute_batch("CREATE TABLE t (x INTEGER);").unwrap();
         let e = Database::open(&foreign, "{}").err().unwrap().to_string();
         assert!(e.contains("not an odip run database"), "{e}");
+        // a first open killed before its schema committed leaves an empty SQLite file:
+        // the same command starts it afresh instead of refusing it
+        let empty = dir.join("empty.db");
+        Connection::open(&empty).unwrap().pragma_update(None, "journal_mode", "WAL").unwrap();
+        assert!(std::fs::metadata(&empty).unwrap().len() > 0);
+        let mut db = Database::open(&empty, "{}").unwrap();
+        db.pin_meta("grasp_policy", "top-down").unwrap();
+        db.pin_meta("grasp_policy", "top-down").unwrap();
+        let e = db.pin_meta("grasp_policy", "random").unwrap_err().to_string();
+        assert!(e.contains("\"top-down\"") && e.contains("\"random\""), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

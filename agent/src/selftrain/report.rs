@@ -180,7 +180,11 @@ pub fn claims(res: &Results) -> Vec<Claim> {
             let Some(first) = seq.iter().find(|r| r.categories.len() == i + 1) else { continue };
             let a0 = cat_ap(&first.ycb2d, *c);
             for later in seq.iter().filter(|r| r.categories.len() > i + 1) {
-                let drop = a0 - cat_ap(&later.ycb2d, *c);
+                let a1 = cat_ap(&later.ycb2d, *c);
+                if a0 < 0.0 || a1 < 0.0 {
+                    continue; // no ground truth of this category in one of them
+                }
+                let drop = a0 - a1;
                 if drop > worst.0 {
                     worst = (drop, format!("{} AP {} at 1.{} -> {} at {}", c.name(), pct(a0), i + 1, pct(cat_ap(&later.ycb2d, *c)), later.label));
                 }
@@ -206,7 +210,7 @@ pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFile
     sorted.sort_by(f32::total_cmp);
     let mut meta = meta.clone();
     meta.run_seconds = trainer.run_seconds()?;
-    let grasp_policy = meta.command.split("--grasp-policy ").nth(1).unwrap_or("").split(' ').next().unwrap_or("").to_string();
+    let grasp_policy = trainer.database().meta("grasp_policy")?.unwrap_or_default();
     let mut res = Results {
         meta,
         preset: p.clone(),

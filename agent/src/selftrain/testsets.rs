@@ -13,10 +13,12 @@ use crate::eval::{CocoDetection, CocoSummary};
 /// folder already holds exactly that set, generated (on `threads` threads) otherwise.
 pub fn dataset(dir: &Path, kind: DatasetKind, n: usize, seed: u64, threads: usize, progress: &(dyn Fn(usize) + Sync)) -> Result<ImageSet> {
     if dir.join("annotations.json").is_file() {
-        let set = ImageSet::load(dir)?;
-        let same = set.coco.info.as_ref().is_some_and(|i| i.seed == seed && i.kind == kind.name());
-        if same && set.images.len() == n {
-            return Ok(set);
+        // a set cut short (a kill while it was written) fails to load: make it again
+        if let Ok(set) = ImageSet::load(dir) {
+            let same = set.coco.info.as_ref().is_some_and(|i| i.seed == seed && i.kind == kind.name());
+            if same && set.images.len() == n {
+                return Ok(set);
+            }
         }
         std::fs::remove_dir_all(dir).map_err(|e| AgentError::Io(format!("{}: {e}", dir.display())))?;
     }

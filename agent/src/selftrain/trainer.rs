@@ -120,6 +120,8 @@ pub struct SelfTrainer<'a> {
     threads: usize,
     /// Store the evaluation-only truth of UDO images (for pseudo-label precision/recall).
     pub record_truth: bool,
+    /// This invocation collected, trained or scored something (for the run's wall time).
+    did_work: bool,
 }
 
 /// The database file inside a run folder.
@@ -132,8 +134,9 @@ impl<'a> SelfTrainer<'a> {
         let out = out.as_ref().to_path_buf();
         std::fs::create_dir_all(&out).map_err(|e| AgentError::Io(format!("{}: {e}", out.display())))?;
         let json = serde_json::to_string(&preset).map_err(|e| AgentError::Data(e.to_string()))?;
-        let db = Database::open(out.join(DB_FILE), &json)?;
-        Ok(SelfTrainer { preset, out, db, policy, observer, cell: None, f0: None, tests: None, threads: 2, record_truth: true })
+        let mut db = Database::open(out.join(DB_FILE), &json)?;
+        db.pin_meta("grasp_policy", policy.name())?;
+        Ok(SelfTrainer { preset, out, db, policy, observer, cell: None, f0: None, tests: None, threads: 2, record_truth: true, did_work: false })
     }
 
     pub fn preset(&self) -> &Preset {
@@ -173,7 +176,7 @@ impl<'a> SelfTrainer<'a> {
         // wall seconds of the invocations that did work (a killed one's time is lost)
         let before: f64 = self.db.result("run/seconds")?.unwrap_or(0.0);
         let spent = t0.elapsed().as_secs_f64();
-        if !results.is_empty() && spent > 1.0 {
+        if self.did_work {
             self.db.put_result("run/seconds", &(before + spent))?;
         }
         self.log(serde_json::json!({"event": "run_done", "seconds": spent}));
@@ -251,6 +254,7 @@ impl<'a> SelfTrainer<'a> {
         if missing == 0 {
             return Ok(());
         }
+        self.did_work = true;
         if self.cell.is_none() {
             self.cell = Some(Cell::new(CellConfig::default())?);
         }
@@ -261,6 +265,7 @@ impl<'a> SelfTrainer<'a> {
             for idx in have..n {
                 let parts = [self.preset.seed, 0x60e, round.stage as u64, ci as u64, idx as u64];
                 let cell = self.cell.as_mut().expect("opened above");
+                self.policy.reseed(mix(&parts));
                 let g = collect_gor(cell, self.policy.as_mut(), category, &parts, self.preset.max_attempts, self.preset.max_resets)?;
                 let truth_json = if self.record_truth {
                     Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?)
@@ -321,6 +326,7 @@ impl<'a> SelfTrainer<'a> {
         if todo.is_empty() {
             return Ok(out.into_iter().flatten().collect());
         }
+        self.did_work = true;
         let t0 = Instant::now();
         let p = self.preset.clone();
         let known: Vec<Category> = p.categories[..round.known].to_vec();
@@ -427,6 +433,7 @@ impl<'a> SelfTrainer<'a> {
                 self.observer.end();
                 finetune = Some(restrict(&set, &p.categories));
             }
+            self.did_work = true;
             let set = first(finetune.as_ref().expect("generated above"), n);
             let t0 = Instant::now();
             let seed = mix(&[p.seed, 0xba5e, n as u64, (kind == "fsod") as u64]);
@@ -596,7 +603,10 @@ fn compute_round(
     }
     train.seconds = t_train.elapsed().as_secs_f64();
     // evaluation with k of the robot's supports a category
-    let eval_supports = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), sample_supports(gors, c, p.shots, &mut rng))).collect() };
+    // drawn from a stream of the round alone: every variant of a round is scored with the
+    // same supports (when they hold the same GORs)
+    let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0xe7a1, round.stage as u64, round.known as u64]));
+    let eval_supports = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), sample_supports(gors, c, p.shots, &mut erng))).collect() };
     obs.begin(&format!("evaluate {name}"), 1);
     let (ycb2d, dense) = score_both(&model, &tests.0, &tests.1, &known, Some(&eval_supports), p.sheet_images)?;
     obs.end();
