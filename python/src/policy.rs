@@ -1,7 +1,7 @@
 //! Grasp policies for `odip.run`: the built-in ones by name, and [`PyGraspPolicy`],
 //! a Python callable `policy(obs) -> action(s)` behind the Rust [`GraspPolicy`] trait.
 use std::cell::RefCell;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::rc::Rc;
 
 use odip_agent::grasp::C2fModel;
@@ -31,25 +31,12 @@ pub fn builtin(name: &str, model: Option<&Path>, cfg: &CellConfig, seed: u64) ->
         "top-down" => Box::new(TopDownPolicy::default()),
         "antipodal" => Box::new(AntipodalPolicy::new(cfg.gripper.clone())),
         "learned" => {
-            let path = resolve(model.unwrap_or(Path::new(DEFAULT_MODEL)));
+            let path = odip_agent::selftrain::resolve_checkpoint(model.unwrap_or(Path::new(DEFAULT_MODEL)));
             let m = C2fModel::load(&path).map_err(|e| BindError::Argument("grasp_model", format!("loading the learned grasp policy {}: {e}", path.display())))?;
             Box::new(C2fPolicy::new(m, cfg.gripper.clone()))
         }
         other => return Err(BindError::Argument("grasp_policy", format!("unknown grasp policy {other:?}; known: {}", BUILTIN.join(", ")))),
     })
-}
-
-/// `p` as given when it exists (or is absolute), else relative to the source checkout.
-fn resolve(p: &Path) -> PathBuf {
-    if p.is_absolute() || p.with_extension("json").exists() {
-        return p.to_path_buf();
-    }
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p);
-    if repo.with_extension("json").exists() {
-        repo
-    } else {
-        p.to_path_buf()
-    }
 }
 
 /// A Python callable as a [`GraspPolicy`]. Each proposal takes the GIL, checks for

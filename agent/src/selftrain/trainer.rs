@@ -192,7 +192,7 @@ impl<'a> SelfTrainer<'a> {
                 None => {
                     let m = match self.preset.pretrained.clone() {
                         Pretrained::Checkpoint(p) => {
-                            let p = resolve(&p);
+                            let p = resolve_checkpoint(&p);
                             let m = FewShotModel::load(&p).map_err(|e| AgentError::Data(format!("pretrained f_0 {}: {e}", p.display())))?;
                             if m.net.config() != &cfg {
                                 return Err(AgentError::Data(format!(
@@ -702,8 +702,10 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
     ImageSet::from_parts(coco, images)
 }
 
-/// `p` as given when it exists (with `.json`), else relative to the repository.
-fn resolve(p: &Path) -> PathBuf {
+/// A checkpoint path (`NAME` of `NAME.json` + `NAME.safetensors`): `p` as given when it
+/// exists or is absolute, else relative to the source checkout (`models/...` from any
+/// working directory), else `p` (its load then fails naming it).
+pub fn resolve_checkpoint(p: &Path) -> PathBuf {
     if p.is_absolute() || p.with_extension("json").exists() {
         return p.to_path_buf();
     }
