@@ -93,3 +93,19 @@ fn tiny_conventional_detector_overfits_a_handful_of_images() {
     assert!(dir.join("drawn/000000.png").exists());
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// The `f_0` compiled into the library is the checkpoint in `models/detect/` (same
+/// config, the same value in every tensor), so an installed binary needs no checkout.
+#[test]
+fn shipped_f0_is_the_checkpoint_in_models() {
+    let shipped = FewShotModel::shipped_base().unwrap();
+    let file = FewShotModel::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/detect/fsod_base")).unwrap();
+    assert_eq!(shipped.net.config(), file.net.config());
+    assert_eq!(shipped.net.config(), &odip_agent::detect::DetectorConfig::default());
+    let (a, b) = (shipped.varmap.data().lock().unwrap(), file.varmap.data().lock().unwrap());
+    assert_eq!(a.len(), b.len());
+    for (name, va) in a.iter() {
+        let values = |v: &candle_core::Var| v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(values(va), values(&b[name]), "tensor {name}");
+    }
+}

@@ -69,7 +69,7 @@ def run(
         record_truth: Store the simulator's truth of UDO images (read only to report the
             pseudo-labels' precision and recall).
         grasp_model: The C2F checkpoint of ``grasp_policy="learned"``
-            (default ``models/grasp/c2f``).
+            (default: the shipped ``models/grasp/c2f``, compiled into the package).
 
     Returns:
         The parsed ``results.json``: ``odip`` (one dict a round, with ``label``,

@@ -16,23 +16,22 @@ use crate::errors::BindError;
 /// The names [`builtin`] accepts.
 pub const BUILTIN: [&str; 4] = ["random", "top-down", "antipodal", "learned"];
 
-/// The C2F checkpoint `learned` loads when no `grasp_model` is given (as `odip run`).
-const DEFAULT_MODEL: &str = "models/grasp/c2f";
-
 /// A Python exception raised inside a run (by the policy, or a Ctrl-C seen by a check),
 /// kept until the run has unwound so it can be re-raised with its traceback.
 pub type Pending = Rc<RefCell<Option<PyErr>>>;
 
 /// The built-in policy called `name`, as `odip run --grasp-policy NAME` makes it;
-/// `model` is the checkpoint of `learned`.
+/// `model` is the checkpoint of `learned` (`None`: the shipped one, compiled in).
 pub fn builtin(name: &str, model: Option<&Path>, cfg: &CellConfig, seed: u64) -> Result<Box<dyn GraspPolicy>, BindError> {
     Ok(match name {
         "random" => Box::new(RandomPolicy::new(seed)),
         "top-down" => Box::new(TopDownPolicy::default()),
         "antipodal" => Box::new(AntipodalPolicy::new(cfg.gripper.clone())),
         "learned" => {
-            let path = odip_agent::selftrain::resolve_checkpoint(model.unwrap_or(Path::new(DEFAULT_MODEL)));
-            let m = C2fModel::load(&path).map_err(|e| BindError::Argument("grasp_model", format!("loading the learned grasp policy {}: {e}", path.display())))?;
+            let m = match model {
+                Some(path) => C2fModel::load(path).map_err(|e| BindError::Argument("grasp_model", format!("loading the learned grasp policy {}: {e}", path.display())))?,
+                None => C2fModel::shipped().map_err(|e| BindError::Run(format!("loading the shipped learned grasp policy: {e}")))?,
+            };
             Box::new(C2fPolicy::new(m, cfg.gripper.clone()))
         }
         other => return Err(BindError::Argument("grasp_policy", format!("unknown grasp policy {other:?}; known: {}", BUILTIN.join(", ")))),

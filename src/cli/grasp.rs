@@ -128,9 +128,9 @@ pub struct GraspEvalArgs {
     /// Policies, comma-separated: random, top-down, antipodal, learned.
     #[arg(long, default_value = "top-down,antipodal,learned")]
     pub policy: String,
-    /// Checkpoint of the learned policy.
-    #[arg(long, default_value = "models/grasp/c2f")]
-    pub model: PathBuf,
+    /// Checkpoint of the learned policy (default: the shipped `models/grasp/c2f`, compiled in).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Dense piles per category.
     #[arg(long, default_value_t = 1)]
     pub piles: usize,
@@ -189,12 +189,19 @@ fn row(policy: &str, category: &str, t: &Tally) -> Row {
     }
 }
 
-pub fn make_policy(name: &str, model: &Path, cfg: &CellConfig, seed: u64) -> anyhow::Result<Box<dyn GraspPolicy>> {
+/// The policy `name`; `learned` loads `model`, or the shipped C2F checkpoint when `None`.
+pub fn make_policy(name: &str, model: Option<&Path>, cfg: &CellConfig, seed: u64) -> anyhow::Result<Box<dyn GraspPolicy>> {
     Ok(match name {
         "random" => Box::new(RandomPolicy::new(seed)),
         "top-down" => Box::new(TopDownPolicy::default()),
         "antipodal" => Box::new(AntipodalPolicy::new(cfg.gripper.clone())),
-        "learned" => Box::new(C2fPolicy::new(C2fModel::load(model).with_context(|| format!("loading {}", model.display()))?, cfg.gripper.clone())),
+        "learned" => {
+            let m = match model {
+                Some(p) => C2fModel::load(p).with_context(|| format!("loading {}", p.display()))?,
+                None => C2fModel::shipped().context("loading the shipped C2F checkpoint")?,
+            };
+            Box::new(C2fPolicy::new(m, cfg.gripper.clone()))
+        }
         other => bail!("unknown policy {other:?}; known: random, top-down, antipodal, learned"),
     })
 }
@@ -205,7 +212,7 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out)?;
     let mut rows = Vec::new();
     for name in a.policy.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        let mut policy = make_policy(name, &a.model, &cfg, a.seed)?;
+        let mut policy = make_policy(name, a.model.as_deref(), &cfg, a.seed)?;
         let mut all = Tally::default();
         for (ci, cat) in Category::NOVEL.iter().enumerate() {
             let mut t = Tally::default();

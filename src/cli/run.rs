@@ -21,9 +21,9 @@ pub struct RunArgs {
     /// Grasp policy of the GORs: top-down, antipodal, learned (C2F) or random.
     #[arg(long, default_value = "top-down")]
     pub grasp_policy: String,
-    /// C2F checkpoint for `--grasp-policy learned`.
-    #[arg(long, default_value = "models/grasp/c2f")]
-    pub grasp_model: PathBuf,
+    /// C2F checkpoint for `--grasp-policy learned` (default: the shipped one, compiled in).
+    #[arg(long)]
+    pub grasp_model: Option<PathBuf>,
     /// Override the preset's seed (a different seed is a different run: use another --out).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -114,7 +114,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let log = std::fs::OpenOptions::new().create(true).append(true).open(a.out.join("log.jsonl"))?;
     let observer = Cli { bar: None, log, quiet: a.quiet, t0: std::time::Instant::now() };
-    let policy = super::grasp::make_policy(&a.grasp_policy, &a.grasp_model, &CellConfig::default(), preset.seed)?;
+    let policy = super::grasp::make_policy(&a.grasp_policy, a.grasp_model.as_deref(), &CellConfig::default(), preset.seed)?;
     let policy_name = policy.name().to_string();
     let mut trainer = SelfTrainer::new(preset, &a.out, policy, Box::new(observer)).with_context(|| format!("opening the run in {}", a.out.display()))?;
     trainer.set_threads(a.threads);

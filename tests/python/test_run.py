@@ -173,3 +173,13 @@ def test_builtin_top_down_by_name(tmp_path: Path) -> None:
     assert [r["label"] for r in results["odip"]] == ROUNDS
     assert results["grasp_policy"] == "top-down"
     assert (tmp_path / "results.md").is_file()
+
+
+def test_builtin_learned_needs_no_checkout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # no models/ folder in the working directory: the shipped C2F checkpoint is compiled in
+    monkeypatch.chdir(tmp_path)
+    results = odip.run("smoke", tmp_path / "run", "learned", progress=False)
+    assert results["grasp_policy"] == "learned" and results["gors"] == 4
+    with pytest.raises(odip.InvalidConfigError, match="no-such-checkpoint") as info:
+        odip.run("smoke", tmp_path / "other", "learned", grasp_model=tmp_path / "no-such-checkpoint", progress=False)
+    assert info.value.field == "grasp_model"

@@ -18,6 +18,10 @@ use super::fewshot::FewShotDetector;
 use super::init::seeded_var_builder;
 use crate::error::{AgentError, Result};
 
+/// `models/detect/fsod_base.{json,safetensors}`, embedded (2.6 MB): [`FewShotModel::shipped_base`].
+const SHIPPED_BASE_JSON: &str = include_str!("../../../models/detect/fsod_base.json");
+const SHIPPED_BASE_WEIGHTS: &[u8] = include_bytes!("../../../models/detect/fsod_base.safetensors");
+
 /// The JSON sidecar of a checkpoint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
@@ -136,6 +140,12 @@ impl FewShotModel {
         let m = Self::new(cfg, 0)?;
         from_bytes(&m.varmap, bytes)?;
         Ok(m)
+    }
+    /// The shipped pretrained `f_0` (`models/detect/fsod_base`, see its README),
+    /// compiled into the library so that an installed binary or wheel needs no checkout.
+    pub fn shipped_base() -> Result<Self> {
+        let meta: CheckpointMeta = serde_json::from_str(SHIPPED_BASE_JSON).map_err(|e| AgentError::Data(format!("shipped fsod_base.json: {e}")))?;
+        Self::from_safetensors(&meta.config, SHIPPED_BASE_WEIGHTS)
     }
     /// Reads a checkpoint written by [`Self::save`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {

@@ -30,7 +30,7 @@ pub use db::{Database, GorEntry};
 pub use gor::{collect_gor, mix, CollectedGor};
 pub use preset::{Baselines, Convergence, Preset, Pretrained, PseudoLabelConfig, Round, TestSets};
 pub use pseudo::{pseudo_label, PseudoQuality};
-pub use trainer::{det_rows, resolve_checkpoint, training_set, BaselineResult, Observer, Quiet, RoundResult, SelfTrainer, TrainSummary, Variant, DB_FILE};
+pub use trainer::{det_rows, training_set, BaselineResult, Observer, Quiet, RoundResult, SelfTrainer, TrainSummary, Variant, DB_FILE};
 
 /// Makes candle's CPU kernels single-threaded unless `RAYON_NUM_THREADS` is already set.
 ///

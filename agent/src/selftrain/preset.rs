@@ -46,6 +46,9 @@ pub struct PseudoLabelConfig {
 /// Where the pretrained `f_0` comes from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Pretrained {
+    /// The checkpoint shipped in `models/detect/fsod_base`, compiled into the library
+    /// ([`crate::detect::FewShotModel::shipped_base`]): the `quick` and `paper` presets.
+    Shipped,
     /// A checkpoint written by `odip train-detector fsod` (path without extension;
     /// relative paths are tried from the working directory, then from the repository).
     Checkpoint(PathBuf),
@@ -152,7 +155,7 @@ impl Preset {
             convergence: Convergence { lr: 5e-4, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
             pseudo: PseudoLabelConfig { nms_iou: 0.3, min_score: 0.3, max_per_image: 30 },
             detector: DetectorConfig::default(),
-            pretrained: Pretrained::Checkpoint(PathBuf::from("models/detect/fsod_base")),
+            pretrained: Pretrained::Shipped,
             test: TestSets { ycb2d: 200, dense_ycb2d: 200, seed: 900_000 },
             baselines: Baselines {
                 conventional: vec![256, 512, 1024, 2048],

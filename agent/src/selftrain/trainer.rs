@@ -191,8 +191,14 @@ impl<'a> SelfTrainer<'a> {
                 Some(bytes) => FewShotModel::from_safetensors(&cfg, &bytes)?,
                 None => {
                     let m = match self.preset.pretrained.clone() {
+                        Pretrained::Shipped => {
+                            let m = FewShotModel::shipped_base()?;
+                            if m.net.config() != &cfg {
+                                return Err(AgentError::Data(format!("the shipped f_0 has detector config {:?}, not the preset's {:?}", m.net.config(), cfg)));
+                            }
+                            m
+                        }
                         Pretrained::Checkpoint(p) => {
-                            let p = resolve_checkpoint(&p);
                             let m = FewShotModel::load(&p).map_err(|e| AgentError::Data(format!("pretrained f_0 {}: {e}", p.display())))?;
                             if m.net.config() != &cfg {
                                 return Err(AgentError::Data(format!(
@@ -702,17 +708,3 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
     ImageSet::from_parts(coco, images)
 }
 
-/// A checkpoint path (`NAME` of `NAME.json` + `NAME.safetensors`): `p` as given when it
-/// exists or is absolute, else relative to the source checkout (`models/...` from any
-/// working directory), else `p` (its load then fails naming it).
-pub fn resolve_checkpoint(p: &Path) -> PathBuf {
-    if p.is_absolute() || p.with_extension("json").exists() {
-        return p.to_path_buf();
-    }
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(p);
-    if repo.with_extension("json").exists() {
-        repo
-    } else {
-        p.to_path_buf()
-    }
-}

@@ -123,6 +123,10 @@ pub struct C2fModel {
     config: C2fConfig,
 }
 
+/// `models/grasp/c2f.{json,safetensors}`, embedded (0.3 MB): [`C2fModel::shipped`].
+const SHIPPED_JSON: &str = include_str!("../../../../models/grasp/c2f.json");
+const SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../../../models/grasp/c2f.safetensors");
+
 fn paths(path: &Path) -> (PathBuf, PathBuf) {
     (path.with_extension("safetensors"), path.with_extension("json"))
 }
@@ -152,17 +156,34 @@ impl C2fModel {
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let (st, js) = paths(path.as_ref());
         let text = std::fs::read_to_string(&js).map_err(|e| AgentError::Io(format!("{}: {e}", js.display())))?;
-        let meta: Meta = serde_json::from_str(&text).map_err(|e| AgentError::Data(format!("{}: {e}", js.display())))?;
+        let bytes = std::fs::read(&st).map_err(|e| AgentError::Io(format!("{}: {e}", st.display())))?;
+        Self::from_parts(&text, &bytes, &js.display().to_string(), &st.display().to_string())
+    }
+
+    /// The shipped checkpoint (`models/grasp/c2f`, see its report), compiled into the
+    /// library so that an installed binary or wheel needs no checkout.
+    pub fn shipped() -> Result<Self> {
+        Self::from_parts(SHIPPED_JSON, SHIPPED_WEIGHTS, "shipped c2f.json", "shipped c2f.safetensors")
+    }
+
+    /// A model from the two files' contents (`json_name`, `st_name` name them in errors).
+    fn from_parts(json: &str, weights: &[u8], json_name: &str, st_name: &str) -> Result<Self> {
+        let meta: Meta = serde_json::from_str(json).map_err(|e| AgentError::Data(format!("{json_name}: {e}")))?;
         if meta.kind != "c2f" {
-            return Err(AgentError::Data(format!("{} holds a {} model, expected c2f", js.display(), meta.kind)));
+            return Err(AgentError::Data(format!("{json_name} holds a {} model, expected c2f", meta.kind)));
         }
-        let mut model = C2fModel::new(&meta.config, 0)?;
-        let file = candle_core::safetensors::load(&st, &Device::Cpu).map_err(|e| AgentError::Io(format!("{}: {e}", st.display())))?;
-        let names: Vec<String> = model.varmap.data().lock().unwrap().keys().cloned().collect();
-        if let Some(missing) = names.iter().find(|n| !file.contains_key(*n)) {
-            return Err(AgentError::Data(format!("{} lacks tensor {missing}", st.display())));
+        let model = C2fModel::new(&meta.config, 0)?;
+        let file = candle_core::safetensors::load_buffer(weights, &Device::Cpu).map_err(|e| AgentError::Data(format!("{st_name}: {e}")))?;
+        {
+            let data = model.varmap.data().lock().map_err(|_| AgentError::Data("poisoned variable map".into()))?;
+            for (name, var) in data.iter() {
+                let t = file.get(name).ok_or_else(|| AgentError::Data(format!("{st_name} lacks tensor {name}")))?;
+                if t.shape() != var.shape() {
+                    return Err(AgentError::Data(format!("{st_name}: tensor {name} has shape {:?}, the model {:?}", t.shape(), var.shape())));
+                }
+                var.set(t)?;
+            }
         }
-        model.varmap.load(&st).map_err(|e| AgentError::Data(format!("{}: {e}", st.display())))?;
         Ok(model)
     }
 
