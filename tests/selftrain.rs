@@ -126,6 +126,10 @@ fn smoke_run_resumes_after_a_kill_and_never_reads_ground_truth() {
     assert!(gors >= killed_at && gors < 4, "killed with {gors} GORs");
     assert_eq!(supports, 5 * gors, "every stored GOR has all its supports");
     drop(c);
+    // a resume may not switch the evaluation-only truth off halfway
+    let o = odip().args(["run", "--preset", "smoke", "--quiet", "--no-truth", "--out"]).arg(&b).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("record_truth"), "{}", String::from_utf8_lossy(&o.stderr));
     run_smoke(&b, &[]);
     let c = open(&b);
     assert_eq!((count(&c, "gor"), count(&c, "support")), (4, 20), "nothing lost, nothing duplicated");

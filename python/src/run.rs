@@ -68,6 +68,8 @@ pub fn run(
     };
     let command = format!("odip.run --preset {preset}{} --grasp-policy {name}", seed.map(|s| format!(" --seed {s}")).unwrap_or_default());
     let opts = Options { threads, progress, record_truth, grasp_model, command };
+    // with the GIL held: no Python thread changes the environment while this does
+    odip_agent::selftrain::single_threaded_kernels();
     let result = py.allow_threads(move || guarded(p, &out, spec, opts));
     if result.is_err() {
         say(progress, "\n"); // end the progress line before the traceback
@@ -140,7 +142,6 @@ fn run_error(e: AgentError) -> BindError {
 }
 
 fn execute(preset: Preset, out: &Path, spec: PolicySpec, opts: &Options, pending: &Pending) -> Result<String, BindError> {
-    odip_agent::selftrain::single_threaded_kernels();
     let cfg = CellConfig::default();
     let policy: Box<dyn GraspPolicy> = match spec {
         PolicySpec::Builtin(name) => policy::builtin(&name, opts.grasp_model.as_deref(), &cfg, preset.seed)?,

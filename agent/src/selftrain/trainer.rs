@@ -9,7 +9,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use super::db::{Database, GorEntry, NewGor};
 use super::gor::{collect_gor, mix};
@@ -59,6 +61,17 @@ pub trait Observer {
 /// An [`Observer`] that ignores everything.
 pub struct Quiet;
 impl Observer for Quiet {}
+
+/// The observer of a side-by-side training thread: quiet, and it unwinds the thread
+/// at its next step once the flag is set (the caller's observer stopped the run).
+struct Stoppable<'s>(&'s AtomicBool);
+impl Observer for Stoppable<'_> {
+    fn advance(&mut self, _done: u64, _msg: &str) {
+        if self.0.load(Ordering::Relaxed) {
+            resume_unwind(Box::new("stopped"));
+        }
+    }
+}
 
 /// What the joint fine-tuning did.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -119,6 +132,7 @@ pub struct SelfTrainer<'a> {
     tests: Option<(ImageSet, ImageSet)>,
     threads: usize,
     /// Store the evaluation-only truth of UDO images (for pseudo-label precision/recall).
+    /// Pinned in the database by the first GOR collected: a resume must keep it.
     pub record_truth: bool,
     /// This invocation collected, trained or scored something (for the run's wall time).
     did_work: bool,
@@ -261,6 +275,8 @@ impl<'a> SelfTrainer<'a> {
             return Ok(());
         }
         self.did_work = true;
+        // every GOR of a run has its truth stored, or none has (a resume may not switch)
+        self.db.pin_meta("record_truth", if self.record_truth { "yes" } else { "no" })?;
         if self.cell.is_none() {
             self.cell = Some(Cell::new(CellConfig::default())?);
         }
@@ -360,15 +376,29 @@ impl<'a> SelfTrainer<'a> {
             vec![compute_round(&p, variants[i], round, &names[i], &gors, &prevs[0], &f0, tests, &mut *self.observer)]
         } else {
             self.observer.begin(&format!("train {} (side by side)", todo.iter().map(|&i| names[i].as_str()).collect::<Vec<_>>().join(" + ")), 1);
+            let stop = AtomicBool::new(false);
+            let observer = &mut self.observer;
             let r = std::thread::scope(|s| {
                 let handles: Vec<_> = todo
                     .iter()
                     .zip(&prevs)
                     .map(|(&i, prev)| {
-                        let (p, gors, f0, names) = (&p, &gors, &f0, &names);
-                        s.spawn(move || compute_round(p, variants[i], round, &names[i], gors, prev, f0, tests, &mut Quiet))
+                        let (p, gors, f0, names, stop) = (&p, &gors, &f0, &names, &stop);
+                        s.spawn(move || compute_round(p, variants[i], round, &names[i], gors, prev, f0, tests, &mut Stoppable(stop)))
                     })
                     .collect();
+                // The caller's observer keeps being polled (a Python Ctrl-C unwinds from it);
+                // then the threads stop at their next step, and the unwind goes on.
+                while !handles.iter().all(|h| h.is_finished()) {
+                    if let Err(payload) = catch_unwind(AssertUnwindSafe(|| observer.advance(0, ""))) {
+                        stop.store(true, Ordering::Relaxed);
+                        for h in handles {
+                            let _ = h.join();
+                        }
+                        resume_unwind(payload);
+                    }
+                    std::thread::sleep(Duration::from_millis(100));
+                }
                 handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(AgentError::Detector("a training thread panicked".into())))).collect()
             });
             self.observer.end();
