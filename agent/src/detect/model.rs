@@ -94,7 +94,8 @@ fn to_bytes(map: &VarMap) -> Result<Vec<u8>> {
     Ok(b)
 }
 
-fn from_bytes(map: &VarMap, bytes: &[u8]) -> Result<()> {
+/// Sets every variable of `map` from safetensors `bytes` (each must be there, same shape).
+pub(crate) fn from_bytes(map: &VarMap, bytes: &[u8]) -> Result<()> {
     let file = candle_core::safetensors::load_buffer(bytes, &candle_core::Device::Cpu)?;
     let data = map.data().lock().map_err(|_| AgentError::Detector("poisoned variable map".into()))?;
     for (name, var) in data.iter() {

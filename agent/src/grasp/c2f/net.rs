@@ -173,17 +173,7 @@ impl C2fModel {
             return Err(AgentError::Data(format!("{json_name} holds a {} model, expected c2f", meta.kind)));
         }
         let model = C2fModel::new(&meta.config, 0)?;
-        let file = candle_core::safetensors::load_buffer(weights, &Device::Cpu).map_err(|e| AgentError::Data(format!("{st_name}: {e}")))?;
-        {
-            let data = model.varmap.data().lock().map_err(|_| AgentError::Data("poisoned variable map".into()))?;
-            for (name, var) in data.iter() {
-                let t = file.get(name).ok_or_else(|| AgentError::Data(format!("{st_name} lacks tensor {name}")))?;
-                if t.shape() != var.shape() {
-                    return Err(AgentError::Data(format!("{st_name}: tensor {name} has shape {:?}, the model {:?}", t.shape(), var.shape())));
-                }
-                var.set(t)?;
-            }
-        }
+        crate::detect::model::from_bytes(&model.varmap, weights).map_err(|e| AgentError::Data(format!("{st_name}: {e}")))?;
         Ok(model)
     }
 
