@@ -49,8 +49,8 @@ pub enum Pretrained {
     /// The checkpoint shipped in `models/detect/fsod_base`, compiled into the library
     /// ([`crate::detect::FewShotModel::shipped_base`]): the `quick` and `paper` presets.
     Shipped,
-    /// A checkpoint written by `odip train-detector fsod` (path without extension;
-    /// relative paths are tried from the working directory, then from the repository).
+    /// A checkpoint written by `odip train-detector fsod` (path without extension,
+    /// relative to the working directory): `odip run --pretrained CKPT`.
     Checkpoint(PathBuf),
     /// Episodic training on a freshly generated `base` dataset (`images` images of the
     /// base categories only, seed `seed`), `steps` steps: for the `smoke` preset.

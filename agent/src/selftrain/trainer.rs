@@ -205,22 +205,16 @@ impl<'a> SelfTrainer<'a> {
                 Some(bytes) => FewShotModel::from_safetensors(&cfg, &bytes)?,
                 None => {
                     let m = match self.preset.pretrained.clone() {
-                        Pretrained::Shipped => {
-                            let m = FewShotModel::shipped_base()?;
+                        loaded @ (Pretrained::Shipped | Pretrained::Checkpoint(_)) => {
+                            let (m, what) = match loaded {
+                                Pretrained::Checkpoint(p) => (
+                                    FewShotModel::load(&p).map_err(|e| AgentError::Data(format!("pretrained f_0 {}: {e}", p.display())))?,
+                                    format!("pretrained f_0 {}", p.display()),
+                                ),
+                                _ => (FewShotModel::shipped_base()?, "the shipped f_0".to_string()),
+                            };
                             if m.net.config() != &cfg {
-                                return Err(AgentError::Data(format!("the shipped f_0 has detector config {:?}, not the preset's {:?}", m.net.config(), cfg)));
-                            }
-                            m
-                        }
-                        Pretrained::Checkpoint(p) => {
-                            let m = FewShotModel::load(&p).map_err(|e| AgentError::Data(format!("pretrained f_0 {}: {e}", p.display())))?;
-                            if m.net.config() != &cfg {
-                                return Err(AgentError::Data(format!(
-                                    "pretrained f_0 {}: its detector config {:?} is not the preset's {:?}",
-                                    p.display(),
-                                    m.net.config(),
-                                    cfg
-                                )));
+                                return Err(AgentError::Data(format!("{what}: its detector config {:?} is not the preset's {:?}", m.net.config(), cfg)));
                             }
                             m
                         }
