@@ -148,6 +148,23 @@ fn smoke_run_resumes_after_a_kill_and_never_reads_ground_truth() {
         assert_eq!(x["train"]["last_window_loss"], y["train"]["last_window_loss"]);
     }
 
+    // 3b. one training lane instead of two (the jobs one after another, not side by
+    // side): the same pseudo-labels, scores and losses
+    let one = tmp("onelane");
+    run_smoke(&one, &["--threads", "1"]);
+    assert_eq!(dump(&a), dump(&one), "the schedule of the jobs does not change what they compute");
+    let r1: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(one.join("results.json")).unwrap()).unwrap();
+    for key in ["odip", "udo_only", "moa_only", "baselines"] {
+        let (x, y) = (results[key].as_array().unwrap(), r1[key].as_array().unwrap());
+        assert_eq!(x.len(), y.len(), "{key}");
+        for (x, y) in x.iter().zip(y) {
+            for set in ["ycb2d", "dense"] {
+                assert_eq!(x[set]["summary"], y[set]["summary"], "{key} {set}");
+            }
+            assert_eq!(x["train"]["last_window_loss"], y["train"]["last_window_loss"], "{key}");
+        }
+    }
+
     // 4. a foreign or corrupt database is refused, and left as it was
     let bad = tmp("bad");
     std::fs::create_dir_all(&bad).unwrap();

@@ -64,7 +64,8 @@ def run(
             followed by a release point ``(release_x, release_y)``.
         seed: Overrides the preset's seed (a different seed is a different run: use
             another ``out``).
-        threads: Worker threads of the dataset generation.
+        threads: Worker threads: training lanes (the ODIP chain, the ablation chains
+            and the baselines side by side) and dataset generation.
         progress: Progress bars and the AP of each round on ``sys.stderr``.
         record_truth: Store the simulator's truth of UDO images (read only to report the
             pseudo-labels' precision and recall).

@@ -31,7 +31,8 @@ pub struct RunArgs {
     /// pretrained f_0 instead of the preset's (it must have the preset's detector config).
     #[arg(long)]
     pub pretrained: Option<PathBuf>,
-    /// Worker threads for dataset generation.
+    /// Worker threads: training lanes (one job each: the ODIP chain, the ablation
+    /// chains and the baselines side by side) and dataset generation.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
     /// Only (re)write the report from the run folder's database.

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::collections::BTreeSet;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::db::{Database, GorEntry, NewGor};
@@ -62,13 +64,37 @@ pub trait Observer {
 pub struct Quiet;
 impl Observer for Quiet {}
 
-/// The observer of a side-by-side training thread: quiet, and it unwinds the thread
-/// at its next step once the flag is set (the caller's observer stopped the run).
-struct Stoppable<'s>(&'s AtomicBool);
-impl Observer for Stoppable<'_> {
-    fn advance(&mut self, _done: u64, _msg: &str) {
-        if self.0.load(Ordering::Relaxed) {
+/// The observer of a training lane: it passes the step count of its training phases
+/// (and the last loss) to the scheduler, which draws them with the caller's observer,
+/// and it unwinds the lane at its next step once `stop` is set (the caller's observer
+/// stopped the run, or another job failed).
+struct Lane<'s> {
+    stop: &'s AtomicBool,
+    progress: Arc<Progress>,
+    training: bool,
+}
+
+/// How far a job on a lane is: steps done and the last message (`"loss 1.234"`).
+#[derive(Default)]
+struct Progress {
+    done: AtomicU64,
+    msg: Mutex<String>,
+}
+
+impl Observer for Lane<'_> {
+    fn begin(&mut self, phase: &str, _total: u64) {
+        self.training = phase.starts_with("train");
+    }
+    fn advance(&mut self, done: u64, msg: &str) {
+        if self.stop.load(Ordering::Relaxed) {
             resume_unwind(Box::new("stopped"));
+        }
+        if self.training {
+            self.progress.done.store(done, Ordering::Relaxed);
+            if let Ok(mut m) = self.progress.msg.lock() {
+                m.clear();
+                m.push_str(msg);
+            }
         }
     }
 }
@@ -128,8 +154,8 @@ pub struct SelfTrainer<'a> {
     policy: Box<dyn GraspPolicy + 'a>,
     observer: Box<dyn Observer + 'a>,
     cell: Option<Cell>,
-    f0: Option<FewShotModel>,
-    tests: Option<(ImageSet, ImageSet)>,
+    f0: Option<Arc<FewShotModel>>,
+    tests: Option<Arc<(ImageSet, ImageSet)>>,
     threads: usize,
     /// Store the evaluation-only truth of UDO images (for pseudo-label precision/recall).
     /// Pinned in the database by the first GOR collected: a resume must keep it.
@@ -162,7 +188,8 @@ impl<'a> SelfTrainer<'a> {
     pub fn out(&self) -> &Path {
         &self.out
     }
-    /// Worker threads for dataset generation (`2` by default).
+    /// Worker threads (`2` by default): training lanes, each running one job (a round
+    /// or a baseline) on one candle thread, and dataset generation.
     pub fn set_threads(&mut self, n: usize) {
         self.threads = n.max(1);
     }
@@ -173,20 +200,16 @@ impl<'a> SelfTrainer<'a> {
 
     /// The whole protocol: `f_0`, test sets, every round of ODIP, the ablation, the
     /// baselines. Returns the ODIP rounds' results.
+    ///
+    /// The training jobs run on [`Self::set_threads`] lanes (one candle thread each):
+    /// the ODIP chain first, and beside it the ablation chains and the baselines, which
+    /// do not depend on it. Each job depends only on its inputs, so the results are those
+    /// of a run on one lane.
     pub fn run(&mut self) -> Result<Vec<RoundResult>> {
         let t0 = Instant::now();
         self.pretrained()?;
         self.test_sets()?;
-        let mut results = Vec::new();
-        for round in self.preset.rounds() {
-            self.collect(&round)?;
-            results.push(self.train_round(Variant::Joint, &round)?);
-        }
-        let ablation = self.preset.ablation_stages;
-        for round in self.preset.rounds().into_iter().filter(|r| r.stage <= ablation) {
-            self.train_rounds(&[Variant::UdoOnly, Variant::MoaOnly], &round)?;
-        }
-        self.baselines()?;
+        self.train_all()?;
         // wall seconds of the invocations that did work (a killed one's time is lost)
         let before: f64 = self.db.result("run/seconds")?.unwrap_or(0.0);
         let spent = t0.elapsed().as_secs_f64();
@@ -194,7 +217,7 @@ impl<'a> SelfTrainer<'a> {
             self.db.put_result("run/seconds", &(before + spent))?;
         }
         self.log(serde_json::json!({"event": "run_done", "seconds": spent}));
-        Ok(results)
+        self.round_results(Variant::Joint)
     }
 
     /// `f_0`: loaded from the database, or from the preset's checkpoint, or trained.
@@ -236,9 +259,9 @@ impl<'a> SelfTrainer<'a> {
                     m
                 }
             };
-            self.f0 = Some(m);
+            self.f0 = Some(Arc::new(m));
         }
-        Ok(self.f0.as_ref().expect("set above"))
+        Ok(self.f0.as_deref().expect("set above"))
     }
 
     fn test_sets(&mut self) -> Result<()> {
@@ -249,7 +272,7 @@ impl<'a> SelfTrainer<'a> {
             let y = dataset(&d.join("test-ycb2d"), DatasetKind::Ycb2d, t.ycb2d, t.seed, self.threads, &|_| {})?;
             let n = dataset(&d.join("test-dense-ycb2d"), DatasetKind::DenseYcb2d, t.dense_ycb2d, t.seed + 1, self.threads, &|_| {})?;
             self.observer.end();
-            self.tests = Some((y, n));
+            self.tests = Some(Arc::new((y, n)));
         }
         Ok(())
     }
@@ -325,175 +348,247 @@ impl<'a> SelfTrainer<'a> {
         i.checked_sub(1).map(|j| rounds[j].clone())
     }
 
-    /// One round of one variant: pseudo-label, reset to `f_0`, joint fine-tuning until
-    /// convergence, `L` MOA steps, evaluation. Skipped (its stored result returned) when
-    /// the database already holds it.
-    pub fn train_round(&mut self, variant: Variant, round: &Round) -> Result<RoundResult> {
-        Ok(self.train_rounds(&[variant], round)?.remove(0))
+    /// Every training job of the run (the rounds of each variant, the baselines), on
+    /// `threads` lanes. GORs are collected on this thread when the ODIP chain needs the
+    /// next round (the lanes keep training meanwhile); a job starts once the round it
+    /// continues is stored (ODIP and UDO-only rounds start from the previous round's
+    /// pseudo-labeller; MOA-only rounds and baselines need nothing but `f_0`); results
+    /// are stored here, one transaction each, so a kill loses at most the jobs running.
+    fn train_all(&mut self) -> Result<()> {
+        let stop = AtomicBool::new(false);
+        let (tx, rx) = mpsc::channel::<(usize, Result<Output>)>();
+        let outcome = std::thread::scope(|s| {
+            let r = catch_unwind(AssertUnwindSafe(|| self.schedule(s, &stop, &tx, &rx)));
+            if !matches!(r, Ok(Ok(()))) {
+                // the running jobs stop at their next step; the scope joins them
+                stop.store(true, Ordering::Relaxed);
+            }
+            r
+        });
+        self.observer.end();
+        match outcome {
+            Ok(r) => r,
+            Err(payload) => resume_unwind(payload),
+        }
     }
 
-    /// [`Self::train_round`] for several variants of the same round; those not yet in the
-    /// database train side by side, one thread each (the ablation's UDO-only and
-    /// MOA-only chains are independent). Results in the order of `variants`.
-    pub fn train_rounds(&mut self, variants: &[Variant], round: &Round) -> Result<Vec<RoundResult>> {
-        let names: Vec<String> = variants.iter().map(|v| self.round_name(*v, round)).collect();
-        let mut out: Vec<Option<RoundResult>> = names.iter().map(|n| self.db.result::<RoundResult>(n)).collect::<Result<_>>()?;
-        let todo: Vec<usize> = (0..variants.len()).filter(|&i| out[i].is_none()).collect();
-        if todo.is_empty() {
-            return Ok(out.into_iter().flatten().collect());
-        }
-        self.did_work = true;
-        let t0 = Instant::now();
-        let p = self.preset.clone();
-        let known: Vec<Category> = p.categories[..round.known].to_vec();
-        let gors = self.db.gors(round.stage, &known)?;
-        if gors.is_empty() {
-            return Err(AgentError::Data(format!("round {}: no GOR in the database (collect first)", names[todo[0]])));
-        }
-        let f0 = self.pretrained()?.try_clone()?;
+    fn schedule<'scope, 'env>(
+        &mut self,
+        s: &'scope std::thread::Scope<'scope, 'env>,
+        stop: &'env AtomicBool,
+        tx: &mpsc::Sender<(usize, Result<Output>)>,
+        rx: &mpsc::Receiver<(usize, Result<Output>)>,
+    ) -> Result<()> {
+        let p = Arc::new(self.preset.clone());
+        self.pretrained()?;
         self.test_sets()?;
-        // f_{t-1}: the previous round's model of each variant, or f_0
-        let mut prevs = Vec::new();
-        for &i in &todo {
-            prevs.push(match self.previous_round(round) {
-                Some(pr) => {
-                    let pn = self.round_name(variants[i], &pr);
-                    let bytes = self.db.model(&pn)?.ok_or_else(|| AgentError::Data(format!("round {}: the database lacks the model of {pn}", names[i])))?;
-                    FewShotModel::from_safetensors(&p.detector, &bytes)?
+        let f0 = self.f0.clone().expect("loaded above");
+        let tests = self.tests.clone().expect("loaded above");
+        let rounds = p.rounds();
+        let lanes = self.threads.max(1);
+        let mut next_round = 0;
+        let mut queue: Vec<Queued> = Vec::new();
+        let mut running: BTreeMap<usize, Running> = BTreeMap::new();
+        let mut done: BTreeSet<String> = BTreeSet::new();
+        let mut finetune: Option<ImageSet> = None;
+        let mut gors_cache: Option<((usize, usize), Arc<Vec<GorEntry>>)> = None;
+        let mut next_id = 0;
+        let mut shown: Vec<usize> = Vec::new();
+        let chain = |q: &Queued| matches!(q.job, Job::Round(Variant::Joint, _));
+        loop {
+            // the next round's GORs, when the ODIP chain has nothing left to train
+            if next_round < rounds.len() && !queue.iter().chain(running.values().map(|r| &r.q)).any(chain) {
+                let round = rounds[next_round].clone();
+                next_round += 1;
+                self.collect(&round)?;
+                self.enqueue_round(&round, &mut queue, &mut done)?;
+                if next_round == rounds.len() {
+                    self.enqueue_baselines(&mut queue, &mut done)?;
                 }
-                None => f0.try_clone()?,
-            });
-        }
-        let tests = self.tests.as_ref().expect("loaded above");
-        let computed: Vec<Result<Computed>> = if todo.len() == 1 {
-            let i = todo[0];
-            vec![compute_round(&p, variants[i], round, &names[i], &gors, &prevs[0], &f0, tests, &mut *self.observer)]
-        } else {
-            self.observer.begin(&format!("train {} (side by side)", todo.iter().map(|&i| names[i].as_str()).collect::<Vec<_>>().join(" + ")), 1);
-            let stop = AtomicBool::new(false);
-            let observer = &mut self.observer;
-            let r = std::thread::scope(|s| {
-                let handles: Vec<_> = todo
-                    .iter()
-                    .zip(&prevs)
-                    .map(|(&i, prev)| {
-                        let (p, gors, f0, names, stop) = (&p, &gors, &f0, &names, &stop);
-                        s.spawn(move || compute_round(p, variants[i], round, &names[i], gors, prev, f0, tests, &mut Stoppable(stop)))
-                    })
-                    .collect();
-                // The caller's observer keeps being polled (a Python Ctrl-C unwinds from it);
-                // then the threads stop at their next step, and the unwind goes on.
-                while !handles.iter().all(|h| h.is_finished()) {
-                    if let Err(payload) = catch_unwind(AssertUnwindSafe(|| observer.advance(0, ""))) {
-                        stop.store(true, Ordering::Relaxed);
-                        for h in handles {
-                            let _ = h.join();
+                shown.clear();
+                continue;
+            }
+            // free lanes take the first ready job, the chain's before the others
+            while running.len() < lanes {
+                let ready = |q: &Queued| q.after.as_ref().is_none_or(|a| done.contains(a));
+                let Some(i) = queue.iter().position(|q| ready(q) && chain(q)).or_else(|| queue.iter().position(ready)) else {
+                    break;
+                };
+                let q = queue.remove(i);
+                let progress = Arc::new(Progress::default());
+                let (p, f0, tests, tx) = (p.clone(), f0.clone(), tests.clone(), tx.clone());
+                let lane = Lane { stop, progress: progress.clone(), training: false };
+                let name = q.name.clone();
+                let mut gors = None;
+                let work: Box<dyn FnOnce(&mut Lane) -> Result<Output> + Send> = match &q.job {
+                    Job::Round(variant, round) => {
+                        let (variant, round) = (*variant, round.clone());
+                        let known = &p.categories[..round.known];
+                        let g = match &gors_cache {
+                            Some((key, g)) if *key == (round.stage, round.known) => g.clone(),
+                            _ => Arc::new(self.db.gors(round.stage, known)?),
+                        };
+                        gors_cache = Some(((round.stage, round.known), g.clone()));
+                        if g.is_empty() {
+                            return Err(AgentError::Data(format!("round {name}: no GOR in the database (collect first)")));
                         }
-                        resume_unwind(payload);
+                        gors = Some(g.clone());
+                        // f_{t-1} of this chain (a MOA-only round pseudo-labels nothing)
+                        let prev = match (&q.after, variant) {
+                            (Some(pn), Variant::Joint | Variant::UdoOnly) => {
+                                let bytes = self.db.model(pn)?.ok_or_else(|| AgentError::Data(format!("round {name}: the database lacks the model of {pn}")))?;
+                                Some(FewShotModel::from_safetensors(&p.detector, &bytes)?)
+                            }
+                            _ => None,
+                        };
+                        let name = name.clone();
+                        Box::new(move |lane: &mut Lane| {
+                            compute_round(&p, variant, &round, &name, &g, prev.as_ref().unwrap_or(&f0), &f0, &tests, lane).map(Output::Round)
+                        })
                     }
-                    std::thread::sleep(Duration::from_millis(100));
-                }
-                handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(AgentError::Detector("a training thread panicked".into())))).collect()
-            });
-            self.observer.end();
-            r
-        };
-        for (&i, c) in todo.iter().zip(computed) {
-            let c = c?;
-            let variant = variants[i];
-            let mut quality = PseudoQuality::default();
-            for (id, labels) in &c.pseudo {
-                let g = gors.iter().find(|g| g.id == *id).expect("pseudo-labels are of these GORs");
-                if let Some(t) = self.db.udo_truth(*id)? {
-                    let truth: Vec<InstanceTruth> = serde_json::from_str(&t).map_err(|e| AgentError::Data(format!("truth of GOR {id}: {e}")))?;
-                    quality.add(PseudoQuality::of(labels, &truth, g.category));
-                }
+                    Job::Baseline(kind, n) => {
+                        if finetune.is_none() {
+                            let b = &p.baselines;
+                            let largest = b.conventional.iter().chain(&b.fsod).copied().max().unwrap_or(0);
+                            self.observer.begin("fine-tune images", largest as u64);
+                            let dir = self.out.join("data").join("finetune");
+                            let set = dataset(&dir, DatasetKind::Finetune, largest, b.seed, self.threads, &|_| {})?;
+                            self.observer.end();
+                            finetune = Some(restrict(&set, &p.categories));
+                            shown.clear();
+                        }
+                        let set = first(finetune.as_ref().expect("generated above"), *n);
+                        let (kind, n, name) = (*kind, *n, name.clone());
+                        Box::new(move |lane: &mut Lane| compute_baseline(&p, kind, n, &name, &set, &f0, &tests, lane).map(Output::Baseline))
+                    }
+                };
+                self.did_work = true;
+                let id = next_id;
+                next_id += 1;
+                s.spawn(move || {
+                    let mut lane = lane;
+                    let out = catch_unwind(AssertUnwindSafe(|| work(&mut lane)))
+                        .unwrap_or_else(|_| Err(AgentError::Detector(format!("{name}: the training lane stopped or panicked"))));
+                    let _ = tx.send((id, out));
+                });
+                running.insert(id, Running { q, progress, gors, t0: Instant::now() });
             }
-            if c.no_data {
-                self.log(serde_json::json!({"event": "no_training_data", "round": names[i]}));
+            if running.is_empty() {
+                if queue.is_empty() && next_round == rounds.len() {
+                    return Ok(());
+                }
+                if next_round == rounds.len() {
+                    let names: Vec<&str> = queue.iter().map(|q| q.name.as_str()).collect();
+                    return Err(AgentError::Data(format!("jobs {names:?} wait for rounds that are not in the database")));
+                }
+                continue;
             }
-            let result = RoundResult {
-                variant,
-                label: round.label(&p),
-                stage: round.stage,
-                categories: known.clone(),
-                udo_images: if variant != Variant::MoaOnly { gors.len() } else { 0 },
-                moa_images: if variant != Variant::UdoOnly { gors.len() } else { 0 },
-                pseudo: quality,
-                pseudo_precision: quality.precision(),
-                pseudo_recall: quality.recall(),
-                train: c.train,
-                ycb2d: c.ycb2d,
-                dense: c.dense,
-                seconds: t0.elapsed().as_secs_f64(),
-            };
-            let pseudo_json: Vec<(i64, String)> = c.pseudo.iter().map(|(id, d)| (*id, serde_json::to_string(&det_rows(d)).unwrap_or_default())).collect();
-            self.db.finish_round(&names[i], &c.model.to_safetensors()?, &pseudo_json, &result)?;
-            let name = &names[i];
-            self.log(serde_json::json!({"event": "round", "name": name, "ycb2d_ap": result.ycb2d.summary.ap, "dense_ap": result.dense.summary.ap,
-                "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "pseudo_precision": result.pseudo_precision,
-                "pseudo_recall": result.pseudo_recall, "train_steps": result.train.steps, "converged": result.train.converged, "seconds": result.seconds}));
-            out[i] = Some(result);
+            // one phase for the jobs running side by side: their steps summed
+            let ids: Vec<usize> = running.keys().copied().collect();
+            if ids != shown {
+                let names: Vec<&str> = running.values().map(|r| r.q.name.as_str()).collect();
+                let total = running.values().map(|r| r.q.total).sum();
+                self.observer.begin(&format!("train {}", names.join(" + ")), total);
+                shown = ids;
+            }
+            let steps = running.values().map(|r| r.progress.done.load(Ordering::Relaxed).min(r.q.total)).sum();
+            let msg: Vec<String> = running.values().map(|r| r.progress.msg.lock().map(|m| m.clone()).unwrap_or_default()).collect();
+            self.observer.advance(steps, &msg.join(" · "));
+            match rx.recv_timeout(Duration::from_millis(100)) {
+                Ok((id, out)) => {
+                    let r = running.remove(&id).expect("a job that was started");
+                    match out? {
+                        Output::Round(c) => self.store_round(&r, c)?,
+                        Output::Baseline(b) => self.store_baseline(&r.q.name, b)?,
+                    }
+                    done.insert(r.q.name);
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => unreachable!("this thread holds a sender"),
+            }
         }
-        Ok(out.into_iter().flatten().collect())
+    }
+
+    /// The jobs of `round` (ODIP, and the ablation's up to its stage) not yet stored.
+    fn enqueue_round(&mut self, round: &Round, queue: &mut Vec<Queued>, done: &mut BTreeSet<String>) -> Result<()> {
+        let mut variants = vec![Variant::Joint];
+        if round.stage <= self.preset.ablation_stages {
+            variants.extend([Variant::UdoOnly, Variant::MoaOnly]);
+        }
+        for variant in variants {
+            let name = self.round_name(variant, round);
+            if self.db.result::<RoundResult>(&name)?.is_some() {
+                done.insert(name);
+                continue;
+            }
+            let after = self.previous_round(round).map(|pr| self.round_name(variant, &pr)).filter(|_| variant != Variant::MoaOnly);
+            queue.push(Queued { job: Job::Round(variant, round.clone()), name, after, total: self.preset.convergence.max_steps as u64 });
+        }
+        Ok(())
     }
 
     /// The preset's baselines (conventional and few-shot detectors fine-tuned on fully
-    /// annotated images), each skipped when the database holds its result.
-    pub fn baselines(&mut self) -> Result<Vec<BaselineResult>> {
-        let p = self.preset.clone();
-        let b = p.baselines.clone();
-        let mut out = Vec::new();
-        let largest = b.conventional.iter().chain(&b.fsod).copied().max().unwrap_or(0);
-        if largest == 0 {
-            return Ok(out);
-        }
-        let todo: Vec<(&str, usize)> = b.conventional.iter().map(|&n| ("conventional", n)).chain(b.fsod.iter().map(|&n| ("fsod", n))).collect();
-        let mut finetune: Option<ImageSet> = None;
-        for (kind, n) in todo {
+    /// annotated images) not yet stored.
+    fn enqueue_baselines(&mut self, queue: &mut Vec<Queued>, done: &mut BTreeSet<String>) -> Result<()> {
+        let b = self.preset.baselines.clone();
+        let jobs = b.conventional.iter().map(|&n| ("conventional", n)).chain(b.fsod.iter().map(|&n| ("fsod", n)));
+        for (kind, n) in jobs {
             let name = format!("baseline/{kind}/{n:05}");
-            if let Some(r) = self.db.result::<BaselineResult>(&name)? {
-                out.push(r);
+            if self.db.result::<BaselineResult>(&name)?.is_some() {
+                done.insert(name);
                 continue;
             }
-            if finetune.is_none() {
-                self.observer.begin("fine-tune images", largest as u64);
-                let dir = self.out.join("data").join("finetune");
-                let set = dataset(&dir, DatasetKind::Finetune, largest, b.seed, self.threads, &|_| {})?;
-                self.observer.end();
-                finetune = Some(restrict(&set, &p.categories));
-            }
-            self.did_work = true;
-            let set = first(finetune.as_ref().expect("generated above"), n);
-            let t0 = Instant::now();
-            let seed = mix(&[p.seed, 0xba5e, n as u64, (kind == "fsod") as u64]);
-            let batch = if kind == "fsod" { 1 } else { 2 };
-            let steps = b.steps_for(n, batch);
-            let tc = TrainConfig { model: p.detector.clone(), steps, lr: b.lr, shots: p.shots, seed, ..Default::default() };
-            self.observer.begin(&format!("train {name}"), steps as u64);
-            let f0 = self.pretrained()?.try_clone()?;
-            self.test_sets()?;
-            let obs = &mut self.observer;
-            let mut prog = |s: usize, l: f32| obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
-            let (ty, td) = self.tests.as_ref().expect("loaded above");
-            let (ycb2d, dense) = if kind == "conventional" {
-                let ids: Vec<u32> = p.categories.iter().map(|c| c.coco_id()).collect();
-                let m = ConventionalModel::new(&p.detector, &ids, seed)?;
-                m.init_trunk_from(&f0)?;
-                fine_tune_conventional(&m, &tc, &set, &mut prog)?;
-                score_both(&m, ty, td, &p.categories, None, p.sheet_images)?
-            } else {
-                continue_fsod_with(&f0, &tc, &set, &mut prog)?;
-                let sup = SupportSet::sample(&set, p.shots, p.detector.support_size, tc.min_support_px, seed);
-                score_both(&f0, ty, td, &p.categories, Some(&sup), p.sheet_images)?
-            };
-            self.observer.end();
-            let r = BaselineResult { kind: kind.into(), images: n, steps, seconds: t0.elapsed().as_secs_f64(), ycb2d, dense };
-            self.db.put_result(&name, &r)?;
-            self.log(serde_json::json!({"event": "baseline", "name": name, "ycb2d_ap": r.ycb2d.summary.ap, "dense_ap": r.dense.summary.ap, "seconds": r.seconds}));
-            out.push(r);
+            let total = b.steps_for(n, baseline_batch(kind)) as u64;
+            queue.push(Queued { job: Job::Baseline(kind, n), name, after: None, total });
         }
-        Ok(out)
+        Ok(())
+    }
+
+    /// A finished round: pseudo-label quality against the evaluation-only truth, then
+    /// its model, pseudo-labels and result in one transaction.
+    fn store_round(&mut self, r: &Running, c: Computed) -> Result<()> {
+        let (Job::Round(variant, round), Some(gors)) = (&r.q.job, &r.gors) else {
+            return Err(AgentError::Data(format!("{}: not a round", r.q.name)));
+        };
+        let (variant, name) = (*variant, &r.q.name);
+        let mut quality = PseudoQuality::default();
+        for (id, labels) in &c.pseudo {
+            let g = gors.iter().find(|g| g.id == *id).expect("pseudo-labels are of these GORs");
+            if let Some(t) = self.db.udo_truth(*id)? {
+                let truth: Vec<InstanceTruth> = serde_json::from_str(&t).map_err(|e| AgentError::Data(format!("truth of GOR {id}: {e}")))?;
+                quality.add(PseudoQuality::of(labels, &truth, g.category));
+            }
+        }
+        if c.no_data {
+            self.log(serde_json::json!({"event": "no_training_data", "round": name}));
+        }
+        let result = RoundResult {
+            variant,
+            label: round.label(&self.preset),
+            stage: round.stage,
+            categories: self.preset.categories[..round.known].to_vec(),
+            udo_images: if variant != Variant::MoaOnly { gors.len() } else { 0 },
+            moa_images: if variant != Variant::UdoOnly { gors.len() } else { 0 },
+            pseudo: quality,
+            pseudo_precision: quality.precision(),
+            pseudo_recall: quality.recall(),
+            train: c.train,
+            ycb2d: c.ycb2d,
+            dense: c.dense,
+            seconds: r.t0.elapsed().as_secs_f64(),
+        };
+        let pseudo_json: Vec<(i64, String)> = c.pseudo.iter().map(|(id, d)| (*id, serde_json::to_string(&det_rows(d)).unwrap_or_default())).collect();
+        self.db.finish_round(name, &c.model.to_safetensors()?, &pseudo_json, &result)?;
+        self.log(serde_json::json!({"event": "round", "name": name, "ycb2d_ap": result.ycb2d.summary.ap, "dense_ap": result.dense.summary.ap,
+            "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "pseudo_precision": result.pseudo_precision,
+            "pseudo_recall": result.pseudo_recall, "train_steps": result.train.steps, "converged": result.train.converged, "seconds": result.seconds}));
+        Ok(())
+    }
+
+    fn store_baseline(&mut self, name: &str, r: BaselineResult) -> Result<()> {
+        self.db.put_result(name, &r)?;
+        self.log(serde_json::json!({"event": "baseline", "name": name, "ycb2d_ap": r.ycb2d.summary.ap, "dense_ap": r.dense.summary.ap, "seconds": r.seconds}));
+        Ok(())
     }
 
     /// Every stored round result of `variant`, in round order.
@@ -524,8 +619,8 @@ impl<'a> SelfTrainer<'a> {
     /// The held-out test sets `(ycb2d, dense-ycb2d)` (generated on first use).
     pub fn tests(&mut self) -> Result<(&ImageSet, &ImageSet)> {
         self.test_sets()?;
-        let (a, b) = self.tests.as_ref().expect("loaded above");
-        Ok((a, b))
+        let t = self.tests.as_deref().expect("loaded above");
+        Ok((&t.0, &t.1))
     }
 }
 
@@ -537,6 +632,83 @@ struct Computed {
     ycb2d: TestScore,
     dense: TestScore,
     no_data: bool,
+}
+
+/// A training job of the run.
+#[derive(Clone, Debug)]
+enum Job {
+    /// One round of one variant.
+    Round(Variant, Round),
+    /// A baseline: `"conventional"` or `"fsod"` fine-tuned on this many annotated images.
+    Baseline(&'static str, usize),
+}
+
+/// A job waiting for a lane: its database name, the stored job it continues, and its
+/// training steps at most (for the progress bar).
+struct Queued {
+    job: Job,
+    name: String,
+    after: Option<String>,
+    total: u64,
+}
+
+/// A job on a lane, with the GORs it trains on (its pseudo-labels are scored against them).
+struct Running {
+    q: Queued,
+    progress: Arc<Progress>,
+    gors: Option<Arc<Vec<GorEntry>>>,
+    t0: Instant,
+}
+
+enum Output {
+    Round(Computed),
+    Baseline(BaselineResult),
+}
+
+/// Images a step of a baseline: one episode (few-shot) or two images (conventional).
+fn baseline_batch(kind: &str) -> usize {
+    if kind == "fsod" {
+        1
+    } else {
+        2
+    }
+}
+
+/// One baseline: `f_0`'s trunk (conventional head) or `f_0` itself (few-shot) fine-tuned
+/// on `set`, scored on both test sets. Reads no database.
+#[allow(clippy::too_many_arguments)]
+fn compute_baseline(
+    p: &Preset,
+    kind: &'static str,
+    n: usize,
+    name: &str,
+    set: &ImageSet,
+    f0: &FewShotModel,
+    tests: &(ImageSet, ImageSet),
+    obs: &mut dyn Observer,
+) -> Result<BaselineResult> {
+    let t0 = Instant::now();
+    let b = &p.baselines;
+    let seed = mix(&[p.seed, 0xba5e, n as u64, (kind == "fsod") as u64]);
+    let steps = b.steps_for(n, baseline_batch(kind));
+    let tc = TrainConfig { model: p.detector.clone(), steps, lr: b.lr, shots: p.shots, seed, ..Default::default() };
+    obs.begin(&format!("train {name}"), steps as u64);
+    let mut prog = |s: usize, l: f32| obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
+    let (ty, td) = tests;
+    let (ycb2d, dense) = if kind == "conventional" {
+        let ids: Vec<u32> = p.categories.iter().map(|c| c.coco_id()).collect();
+        let m = ConventionalModel::new(&p.detector, &ids, seed)?;
+        m.init_trunk_from(f0)?;
+        fine_tune_conventional(&m, &tc, set, &mut prog)?;
+        score_both(&m, ty, td, &p.categories, None, p.sheet_images)?
+    } else {
+        let m = f0.try_clone()?;
+        continue_fsod_with(&m, &tc, set, &mut prog)?;
+        let sup = SupportSet::sample(set, p.shots, p.detector.support_size, tc.min_support_px, seed);
+        score_both(&m, ty, td, &p.categories, Some(&sup), p.sheet_images)?
+    };
+    obs.end();
+    Ok(BaselineResult { kind: kind.into(), images: n, steps, seconds: t0.elapsed().as_secs_f64(), ycb2d, dense })
 }
 
 /// The body of a round (Algorithm 1's loop after the GORs): pseudo-labels of every UDO
