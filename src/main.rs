@@ -34,6 +34,7 @@ enum Command {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    odip_agent::keep_freed_memory();
     match args.command {
         Command::Run(a) => cli::run::run(a),
         Command::Demo(a) => cli::demo::run(a),

@@ -9,8 +9,10 @@ pub mod detect;
 pub mod error;
 pub mod eval;
 pub mod grasp;
+mod malloc;
 pub mod plot;
 pub mod selftrain;
 
 pub use error::{AgentError, Result};
+pub use malloc::keep_freed_memory;
 pub use grasp::{AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, TopDownPolicy};

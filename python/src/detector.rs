@@ -47,6 +47,7 @@ fn detections_to_py<'py>(py: Python<'py>, dets: &[Detection]) -> PyResult<Vec<Bo
 }
 
 fn load(path: &str) -> Result<AnyModel, BindError> {
+    odip_agent::keep_freed_memory();
     guarded(|| AnyModel::load(path).map_err(err("model")))
 }
 

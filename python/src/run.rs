@@ -70,6 +70,7 @@ pub fn run(
     let opts = Options { threads, progress, record_truth, grasp_model, command };
     // with the GIL held: no Python thread changes the environment while this does
     odip_agent::selftrain::single_threaded_kernels();
+    odip_agent::keep_freed_memory();
     let result = py.allow_threads(move || guarded(p, &out, spec, opts));
     if result.is_err() {
         say(progress, "\n"); // end the progress line before the traceback

@@ -1,11 +1,11 @@
 //! [`CloudIndex`]: a uniform-grid neighbour index over a point cloud, with
 //! normals from local PCA over the `k` nearest neighbours.
 //!
-//! Use it when a policy needs neighbourhoods of a 2,048-point cloud: building
-//! the grid and all normals takes about a millisecond in release builds,
-//! where a k-d tree would buy nothing at this size.
-
-use std::collections::HashMap;
+//! Use it when a policy needs neighbourhoods of a 2,048-point cloud. The grid is
+//! the occupied cells sorted by `(x, y, z)`: a radius query binary-searches one
+//! column of cells per `(x, y)` and reads its `z` run. (The first version hashed every
+//! cell of the query box, 343 lookups a 3 cm query: 45 ms to index a dense pile's
+//! cloud; see `examples/c2f_timing.rs`.)
 
 use nalgebra::{Matrix3, Point3, Vector3};
 
@@ -21,7 +21,42 @@ pub struct CloudIndex {
     pub curvature: Vec<f32>,
     /// The up to `k` nearest neighbours of each point within 3 cm (itself first), nearest first.
     pub neighbours: Vec<Vec<u32>>,
-    grid: HashMap<(i32, i32, i32), Vec<u32>>,
+    grid: Grid,
+}
+
+/// The occupied cells, sorted, each with its points (ascending indices).
+struct Grid {
+    keys: Vec<(i32, i32, i32)>,
+    /// `items[runs[c].0..runs[c].1]` are the points of cell `keys[c]`.
+    runs: Vec<(u32, u32)>,
+    items: Vec<u32>,
+}
+
+impl Grid {
+    fn new(points: &[Point3<f32>]) -> Grid {
+        let mut items: Vec<u32> = (0..points.len() as u32).collect();
+        items.sort_by_key(|&i| (cell_of(&points[i as usize]), i));
+        let (mut keys, mut runs) = (Vec::new(), Vec::new());
+        for (j, &i) in items.iter().enumerate() {
+            let key = cell_of(&points[i as usize]);
+            if keys.last() != Some(&key) {
+                keys.push(key);
+                runs.push((j as u32, j as u32));
+            }
+            runs.last_mut().expect("pushed above").1 = j as u32 + 1;
+        }
+        Grid { keys, runs, items }
+    }
+
+    /// The points of cells `(x, y, z_lo..=z_hi)`, by `z` then index.
+    fn column(&self, x: i32, y: i32, z_lo: i32, z_hi: i32) -> impl Iterator<Item = u32> + '_ {
+        let start = self.keys.partition_point(|k| *k < (x, y, z_lo));
+        self.keys[start..]
+            .iter()
+            .zip(&self.runs[start..])
+            .take_while(move |(k, _)| **k <= (x, y, z_hi))
+            .flat_map(move |(_, &(a, b))| self.items[a as usize..b as usize].iter().copied())
+    }
 }
 
 fn cell_of(p: &Point3<f32>) -> (i32, i32, i32) {
@@ -33,10 +68,7 @@ impl CloudIndex {
     /// neighbours (searched within 3 cm), oriented towards `viewpoint` (the camera).
     pub fn new(cloud: &[[f32; 3]], k: usize, viewpoint: Point3<f32>) -> CloudIndex {
         let points: Vec<Point3<f32>> = cloud.iter().map(|p| Point3::from(*p)).collect();
-        let mut grid: HashMap<(i32, i32, i32), Vec<u32>> = HashMap::new();
-        for (i, p) in points.iter().enumerate() {
-            grid.entry(cell_of(p)).or_default().push(i as u32);
-        }
+        let grid = Grid::new(&points);
         let mut index = CloudIndex { points, normals: Vec::new(), curvature: Vec::new(), neighbours: Vec::new(), grid };
         let mut nb = Vec::new();
         let (mut normals, mut curv, mut neighbours) = (Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()));
@@ -53,24 +85,27 @@ impl CloudIndex {
         index
     }
 
-    /// Indices of points within `r` of `c` (unordered), appended to `out` after clearing it.
+    /// Indices of points within `r` of `c`, ascending, in `out` (cleared first).
     pub fn radius(&self, c: &Point3<f32>, r: f32, out: &mut Vec<u32>) {
+        self.radius_unordered(c, r, out);
+        out.sort_unstable();
+    }
+
+    /// [`Self::radius`] in no particular order (for callers to whom order is moot:
+    /// a collision test, a k-nearest selection).
+    pub fn radius_unordered(&self, c: &Point3<f32>, r: f32, out: &mut Vec<u32>) {
         out.clear();
         let (lo, hi) = (cell_of(&(c - Vector3::repeat(r))), cell_of(&(c + Vector3::repeat(r))));
         let r2 = r * r;
-        let cells = ((hi.0 - lo.0 + 1) * (hi.1 - lo.1 + 1) * (hi.2 - lo.2 + 1)) as usize;
-        if cells > self.grid.len() {
-            // a wide query: scanning the points beats visiting mostly empty cells
+        let columns = ((hi.0 - lo.0 + 1) as usize) * ((hi.1 - lo.1 + 1) as usize);
+        if columns * 16 > self.points.len() {
+            // a wide query: scanning the points beats searching that many columns
             out.extend((0..self.points.len() as u32).filter(|&j| (self.points[j as usize] - c).norm_squared() <= r2));
             return;
         }
         for x in lo.0..=hi.0 {
             for y in lo.1..=hi.1 {
-                for z in lo.2..=hi.2 {
-                    if let Some(v) = self.grid.get(&(x, y, z)) {
-                        out.extend(v.iter().copied().filter(|&j| (self.points[j as usize] - c).norm_squared() <= r2));
-                    }
-                }
+                out.extend(self.grid.column(x, y, lo.2, hi.2).filter(|&j| (self.points[j as usize] - c).norm_squared() <= r2));
             }
         }
     }
@@ -78,10 +113,20 @@ impl CloudIndex {
     /// The `k` nearest neighbours of point `i` within `r_max` (itself included), nearest first.
     pub fn knn(&self, i: usize, k: usize, r_max: f32, out: &mut Vec<u32>) {
         let c = self.points[i];
-        self.radius(&c, r_max, out);
-        let d = |j: &u32| (self.points[*j as usize] - c).norm_squared();
-        out.sort_by(|a, b| d(a).total_cmp(&d(b)).then(a.cmp(b)));
-        out.truncate(k);
+        self.radius_unordered(&c, r_max, out);
+        // the k smallest by (distance, index), then only those sorted: a dense pile has
+        // a few hundred points within 3 cm
+        let mut d: Vec<(f32, u32)> = out.iter().map(|&j| ((self.points[j as usize] - c).norm_squared(), j)).collect();
+        let cmp = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        if k == 0 {
+            d.clear();
+        } else if d.len() > k {
+            d.select_nth_unstable_by(k - 1, cmp);
+            d.truncate(k);
+        }
+        d.sort_by(cmp);
+        out.clear();
+        out.extend(d.iter().map(|x| x.1));
     }
 }
 

@@ -14,7 +14,7 @@ pub use c2f::{load_samples, save_samples, train_c2f, C2fConfig, C2fModel, C2fPol
 pub use cloud_index::CloudIndex;
 pub use gripper_shape::GripperShape;
 pub use policy::{GraspCandidate, GraspPolicy};
-pub use pose::{action_from, action_pose, grasp_angle, grasp_nms, rotation_from_axes};
+pub use pose::{action_from, action_pose, grasp_angle, grasp_nms, rotation_from_axes, GraspNms};
 pub use random::RandomPolicy;
 pub use top_down::{validate_cloud, TopDownPolicy, MIN_CLOUD_POINTS};
 

@@ -39,18 +39,47 @@ pub fn grasp_angle(a: &UnitQuaternion<f32>, b: &UnitQuaternion<f32>) -> f32 {
 /// lies within `dist` metres *and* `angle` radians of it. Keeps at most `max`.
 pub fn grasp_nms(mut cands: Vec<GraspCandidate>, dist: f32, angle: f32, max: usize) -> Vec<GraspCandidate> {
     cands.sort_by(|a, b| b.score.total_cmp(&a.score));
-    let mut kept: Vec<(GraspCandidate, Isometry3<f32>)> = Vec::new();
+    let mut nms = GraspNms::new(dist, angle, max);
     for c in cands {
-        if kept.len() == max {
+        if nms.is_full() {
             break;
         }
-        let pose = action_pose(&c.action);
-        let close = kept.iter().any(|(_, k)| {
-            (k.translation.vector - pose.translation.vector).norm() < dist && grasp_angle(&k.rotation, &pose.rotation) < angle
-        });
-        if !close {
-            kept.push((c, pose));
+        if !nms.suppresses(&action_pose(&c.action)) {
+            nms.keep(c);
         }
     }
-    kept.into_iter().map(|(c, _)| c).collect()
+    nms.into_kept()
+}
+
+/// [`grasp_nms`] one candidate at a time, for a caller that produces candidates best
+/// first and can skip the work of those a kept one suppresses (or stop once full).
+pub struct GraspNms {
+    kept: Vec<(GraspCandidate, Isometry3<f32>)>,
+    dist: f32,
+    angle: f32,
+    max: usize,
+}
+
+impl GraspNms {
+    pub fn new(dist: f32, angle: f32, max: usize) -> Self {
+        GraspNms { kept: Vec::new(), dist, angle, max }
+    }
+    /// `max` candidates are kept.
+    pub fn is_full(&self) -> bool {
+        self.kept.len() >= self.max
+    }
+    /// A kept candidate lies within `dist` and `angle` of `pose`.
+    pub fn suppresses(&self, pose: &Isometry3<f32>) -> bool {
+        self.kept.iter().any(|(_, k)| {
+            (k.translation.vector - pose.translation.vector).norm() < self.dist && grasp_angle(&k.rotation, &pose.rotation) < self.angle
+        })
+    }
+    /// Keeps `c` (the caller checked [`Self::suppresses`] and [`Self::is_full`]).
+    pub fn keep(&mut self, c: GraspCandidate) {
+        let pose = action_pose(&c.action);
+        self.kept.push((c, pose));
+    }
+    pub fn into_kept(self) -> Vec<GraspCandidate> {
+        self.kept.into_iter().map(|(c, _)| c).collect()
+    }
 }

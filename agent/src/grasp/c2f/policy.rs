@@ -10,7 +10,7 @@ use super::net::{C2fModel, FINE};
 use crate::error::Result;
 use crate::grasp::gripper_shape::GripperShape;
 use crate::grasp::policy::{GraspCandidate, GraspPolicy};
-use crate::grasp::pose::{action_from, grasp_nms, rotation_from_axes};
+use crate::grasp::pose::{action_from, action_pose, rotation_from_axes, GraspNms};
 use crate::grasp::top_down::validate_cloud;
 use crate::grasp::CloudIndex;
 
@@ -55,8 +55,14 @@ impl GraspPolicy for C2fPolicy {
         let p = self.shape.params();
         let lim = envelope.xy_half;
         let mut near = Vec::new();
-        let mut out = Vec::new();
+        // grasp NMS as the grasps are decoded, best first: a grasp a kept one
+        // suppresses needs no collision check, and decoding stops once enough are kept
+        // (the same grasps as decoding all `decode` and suppressing after)
+        let mut nms = GraspNms::new(0.02, 5f32.to_radians(), self.candidates);
         for q in order {
+            if nms.is_full() {
+                break;
+            }
             let (i, b) = (q / BINS, q % BINS);
             let f = &fine[q * FINE..(q + 1) * FINE];
             let a = bin_direction(b);
@@ -67,17 +73,20 @@ impl GraspPolicy for C2fPolicy {
             pos.y = pos.y.clamp(-lim, lim);
             pos.z = pos.z.max(self.table_z + 0.003 + p.tip_beyond_tcp * (-a.z)).min(self.table_z + envelope.z_max);
             let width = (f[5] * p.max_opening + 0.01).clamp(0.02, p.max_opening);
+            if nms.suppresses(&action_pose(&action_from(pos, &rot, width))) {
+                continue;
+            }
             let mut width_ok = Some(width);
             if self.collision_check {
                 let pose = Isometry3::from_parts(Translation3::from(pos.coords), rot);
-                index.radius(&pos, 0.2, &mut near);
+                index.radius_unordered(&pos, 0.2, &mut near);
                 let pts = || near.iter().map(|&j| &index.points[j as usize]);
                 width_ok = [width, p.max_opening].into_iter().find(|&w| !self.shape.collides(&pose, w, pts()));
             }
             if let Some(w) = width_ok {
-                out.push(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
+                nms.keep(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
             }
         }
-        Ok(grasp_nms(out, 0.02, 5f32.to_radians(), self.candidates))
+        Ok(nms.into_kept())
     }
 }

@@ -1,0 +1,57 @@
+//! Where the learned grasp policy's proposal time goes (a benchmark, not a test): the
+//! cloud's neighbour index, the network's forward pass, and decoding (collision checks
+//! and grasp NMS), on dense N-table piles of the four novel categories, one thread.
+//! Also prints a digest of the proposed grasps: a faster build must propose the same.
+//!
+//! `RAYON_NUM_THREADS=1 cargo run --release --example c2f_timing [PILES] [default-malloc]`
+//! (`default-malloc`: skip [`odip_agent::keep_freed_memory`], as the CLI does not).
+use nalgebra::Point3;
+use odip_agent::grasp::{C2fModel, C2fPolicy, CloudIndex, GraspPolicy};
+use odip_env::{Category, Cell, CellConfig, ResetOptions};
+use std::time::Instant;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let piles: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(8);
+    if !args.iter().any(|a| a == "default-malloc") {
+        odip_agent::keep_freed_memory();
+    }
+    let cfg = CellConfig::default();
+    let mut cell = Cell::new(cfg.clone())?;
+    let mut policy = C2fPolicy::new(C2fModel::shipped()?, cfg.gripper.clone());
+    const REPEAT: usize = 5;
+    let (mut t_index, mut t_net, mut t_all) = (0.0, 0.0, 0.0);
+    let mut digest = 0u64;
+    for i in 0..piles {
+        let category = Category::NOVEL[i % 4];
+        let (obs, _) = cell.reset(i as u64, &ResetOptions { category: Some(category), pile_size: None })?;
+        let cam = Point3::from(obs.n_camera.world_from_camera.translation.vector);
+        for _ in 0..REPEAT {
+            let t = Instant::now();
+            let index = std::hint::black_box(CloudIndex::new(&obs.cloud, 12, cam));
+            t_index += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            std::hint::black_box(policy.model.predict(&index)?);
+            t_net += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let c = policy.propose(&obs, cell.envelope())?;
+            t_all += t.elapsed().as_secs_f64();
+            assert!(!c.is_empty(), "no grasp proposed on pile {i}");
+            for g in &c {
+                for v in g.action.position.iter().chain(&g.action.orientation).chain([&g.action.width, &g.score]) {
+                    digest = digest.rotate_left(5) ^ v.to_bits() as u64;
+                }
+            }
+        }
+    }
+    let ms = |s: f64| 1000.0 * s / (piles * REPEAT) as f64;
+    println!(
+        "per proposal ({piles} piles x {REPEAT}): {:.1} ms (neighbour index {:.1} ms, network {:.1} ms, decoding and collision checks {:.1} ms)",
+        ms(t_all),
+        ms(t_index),
+        ms(t_net),
+        ms(t_all - t_index - t_net)
+    );
+    println!("digest of the proposals: {digest:016x}");
+    Ok(())
+}
