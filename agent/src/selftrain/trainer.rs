@@ -477,7 +477,8 @@ impl<'a> SelfTrainer<'a> {
                 if queue.is_empty() && next_round == rounds.len() {
                     return Ok(());
                 }
-                if next_round == rounds.len() {
+                // nothing runs and nothing could start: only collecting can unblock
+                if next_round == rounds.len() || queue.iter().any(chain) {
                     let names: Vec<&str> = queue.iter().map(|q| q.name.as_str()).collect();
                     return Err(AgentError::Data(format!("jobs {names:?} wait for rounds that are not in the database")));
                 }
