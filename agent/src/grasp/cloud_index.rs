@@ -91,15 +91,17 @@ impl CloudIndex {
         out.sort_unstable();
     }
 
-    /// [`Self::radius`] in no particular order (for callers to whom order is moot:
-    /// a collision test, a k-nearest selection).
+    /// [`Self::radius`] in the grid's order (cells by `x`, `y`, `z`, then index; a
+    /// query spanning more cells than are occupied scans the points in index order):
+    /// deterministic, for callers to whom the order is moot or who must keep the first
+    /// version's order (the C2F training labels).
     pub fn radius_unordered(&self, c: &Point3<f32>, r: f32, out: &mut Vec<u32>) {
         out.clear();
         let (lo, hi) = (cell_of(&(c - Vector3::repeat(r))), cell_of(&(c + Vector3::repeat(r))));
         let r2 = r * r;
-        let columns = ((hi.0 - lo.0 + 1) as usize) * ((hi.1 - lo.1 + 1) as usize);
-        if columns * 16 > self.points.len() {
-            // a wide query: scanning the points beats searching that many columns
+        let cells = ((hi.0 - lo.0 + 1) as usize) * ((hi.1 - lo.1 + 1) as usize) * ((hi.2 - lo.2 + 1) as usize);
+        if cells > self.grid.keys.len() {
+            // a wide query: scanning the points beats visiting mostly empty cells
             out.extend((0..self.points.len() as u32).filter(|&j| (self.points[j as usize] - c).norm_squared() <= r2));
             return;
         }

@@ -467,8 +467,10 @@ impl<'a> SelfTrainer<'a> {
                 next_id += 1;
                 s.spawn(move || {
                     let mut lane = lane;
-                    let out = catch_unwind(AssertUnwindSafe(|| work(&mut lane)))
-                        .unwrap_or_else(|_| Err(AgentError::Detector(format!("{name}: the training lane stopped or panicked"))));
+                    let out = catch_unwind(AssertUnwindSafe(|| work(&mut lane))).unwrap_or_else(|payload| {
+                        let why = payload.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| payload.downcast_ref::<String>().cloned());
+                        Err(AgentError::Detector(format!("{name}: the training lane {}", why.map_or("panicked".into(), |w| format!("panicked: {w}")))))
+                    });
                     let _ = tx.send((id, out));
                 });
                 running.insert(id, Running { q, progress, gors, t0: Instant::now() });
@@ -533,7 +535,7 @@ impl<'a> SelfTrainer<'a> {
     fn enqueue_baselines(&mut self, queue: &mut Vec<Queued>, done: &mut BTreeSet<String>) -> Result<()> {
         let b = self.preset.baselines.clone();
         let jobs = b.conventional.iter().map(|&n| ("conventional", n)).chain(b.fsod.iter().map(|&n| ("fsod", n)));
-        for (kind, n) in jobs {
+        for (kind, n) in jobs.filter(|&(_, n)| n > 0) {
             let name = format!("baseline/{kind}/{n:05}");
             if self.db.result::<BaselineResult>(&name)?.is_some() {
                 done.insert(name);

@@ -145,7 +145,7 @@ fn prepare(model: &C2fModel, s: &GraspSample, radius: f32) -> Result<Prepared> {
     let pose = action_pose(&s.action);
     let tcp = Point3::from(pose.translation.vector);
     let mut near = Vec::new();
-    index.radius(&tcp, radius, &mut near);
+    index.radius_unordered(&tcp, radius, &mut near);
     near.retain(|&j| index.points[j as usize].z > 0.004);
     let table = (0..index.points.len() as u32).filter(|&j| index.points[j as usize].z <= 0.004).collect();
     Ok(Prepared { points: index.points.clone(), feats: f.flatten_all()?.to_vec1()?, idx, near, table, tcp, rot: pose.rotation, width: s.action.width, success: s.success })
