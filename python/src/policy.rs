@@ -4,8 +4,7 @@ use std::cell::RefCell;
 use std::path::Path;
 use std::rc::Rc;
 
-use odip_agent::grasp::C2fModel;
-use odip_agent::{AgentError, AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, TopDownPolicy};
+use odip_agent::{AgentError, GraspCandidate, GraspPolicy};
 use odip_env::cell::{top_down_height, ReachEnvelope};
 use odip_env::{CellConfig, EnvError, GorAction, Observation};
 use pyo3::prelude::*;
@@ -14,7 +13,7 @@ use crate::convert::ObsParts;
 use crate::errors::BindError;
 
 /// The names [`builtin`] accepts.
-pub const BUILTIN: [&str; 4] = ["random", "top-down", "antipodal", "learned"];
+pub use odip_agent::grasp::BUILTIN;
 
 /// A Python exception raised inside a run (by the policy, or a Ctrl-C seen by a check),
 /// kept until the run has unwound so it can be re-raised with its traceback.
@@ -22,19 +21,14 @@ pub type Pending = Rc<RefCell<Option<PyErr>>>;
 
 /// The built-in policy called `name`, as `odip run --grasp-policy NAME` makes it;
 /// `model` is the checkpoint of `learned` (`None`: the shipped one, compiled in).
+/// Errors name the argument at fault: `grasp_policy` (unknown name) or `grasp_model`.
 pub fn builtin(name: &str, model: Option<&Path>, cfg: &CellConfig, seed: u64) -> Result<Box<dyn GraspPolicy>, BindError> {
-    Ok(match name {
-        "random" => Box::new(RandomPolicy::new(seed)),
-        "top-down" => Box::new(TopDownPolicy::default()),
-        "antipodal" => Box::new(AntipodalPolicy::new(cfg.gripper.clone())),
-        "learned" => {
-            let m = match model {
-                Some(path) => C2fModel::load(path).map_err(|e| BindError::Argument("grasp_model", format!("loading the learned grasp policy {}: {e}", path.display())))?,
-                None => C2fModel::shipped().map_err(|e| BindError::Run(format!("loading the shipped learned grasp policy: {e}")))?,
-            };
-            Box::new(C2fPolicy::new(m, cfg.gripper.clone()))
-        }
-        other => return Err(BindError::Argument("grasp_policy", format!("unknown grasp policy {other:?}; known: {}", BUILTIN.join(", ")))),
+    if !BUILTIN.contains(&name) {
+        return Err(BindError::Argument("grasp_policy", format!("unknown grasp policy {name:?}; known: {}", BUILTIN.join(", "))));
+    }
+    odip_agent::grasp::builtin(name, model, &cfg.gripper, seed).map_err(|e| match model {
+        Some(_) => BindError::Argument("grasp_model", e.to_string()),
+        None => BindError::Run(e.to_string()),
     })
 }
 

@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use nalgebra::Vector3;
-use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, C2fModel, GraspCandidate, GraspSample, TrainGraspConfig};
-use odip_agent::{AntipodalPolicy, C2fPolicy, GraspPolicy, RandomPolicy, TopDownPolicy};
+use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, GraspCandidate, GraspSample, TrainGraspConfig};
+use odip_agent::{AntipodalPolicy, GraspPolicy, RandomPolicy, TopDownPolicy};
 use odip_env::image::RgbImage;
 use odip_env::{Category, Cell, CellConfig, Observation, ResetOptions};
 use rand::{Rng, SeedableRng};
@@ -191,19 +191,11 @@ fn row(policy: &str, category: &str, t: &Tally) -> Row {
 
 /// The policy `name`; `learned` loads `model`, or the shipped C2F checkpoint when `None`.
 pub fn make_policy(name: &str, model: Option<&Path>, cfg: &CellConfig, seed: u64) -> anyhow::Result<Box<dyn GraspPolicy>> {
-    Ok(match name {
-        "random" => Box::new(RandomPolicy::new(seed)),
-        "top-down" => Box::new(TopDownPolicy::default()),
-        "antipodal" => Box::new(AntipodalPolicy::new(cfg.gripper.clone())),
-        "learned" => {
-            let m = match model {
-                Some(p) => C2fModel::load(p).with_context(|| format!("loading {}", p.display()))?,
-                None => C2fModel::shipped().context("loading the shipped C2F checkpoint")?,
-            };
-            Box::new(C2fPolicy::new(m, cfg.gripper.clone()))
-        }
-        other => bail!("unknown policy {other:?}; known: random, top-down, antipodal, learned"),
-    })
+    use odip_agent::grasp::BUILTIN;
+    if !BUILTIN.contains(&name) {
+        bail!("unknown policy {name:?}; known: {}", BUILTIN.join(", "));
+    }
+    Ok(odip_agent::grasp::builtin(name, model, &cfg.gripper, seed)?)
 }
 
 pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {

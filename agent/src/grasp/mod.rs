@@ -1,6 +1,7 @@
 //! Grasp policies: [`RandomPolicy`], [`TopDownPolicy`], [`AntipodalPolicy`] and the
 //! learned coarse-to-fine [`C2fPolicy`], all behind the [`GraspPolicy`] trait.
 mod antipodal;
+mod builtin;
 mod c2f;
 mod cloud_index;
 mod gripper_shape;
@@ -10,6 +11,7 @@ mod random;
 mod top_down;
 
 pub use antipodal::AntipodalPolicy;
+pub use builtin::{builtin, BUILTIN};
 pub use c2f::{load_samples, save_samples, train_c2f, C2fConfig, C2fModel, C2fPolicy, GraspSample, TrainGraspConfig, TrainGraspReport};
 pub use cloud_index::CloudIndex;
 pub use gripper_shape::GripperShape;
