@@ -3,10 +3,11 @@
 //! By default glibc gives freed blocks above a dynamic threshold back to the kernel
 //! (`munmap`, and trimming the heap top past 128 KiB), so a candle op's fresh output
 //! buffer of a few MB is page-faulted in and zeroed by the kernel on every forward pass.
-//! Measured on the 2-core machine, one thread, same run: the C2F grasp network's
-//! forward pass 146–166 ms → 45–57 ms, 30 few-shot detector training steps
-//! 29.9 s / 23.5 s → 24.9 s / 19.6 s (identical weights, same peak RSS); see
-//! `examples/c2f_timing.rs`.
+//! Measured on the 2-core machine, one thread, interleaved: the C2F grasp network's
+//! forward pass 146–166 ms → 45–57 ms (`examples/c2f_timing.rs`); 30 few-shot
+//! detector training steps (`odip train-detector`) 29.9 s / 23.5 s → 24.9 s / 19.6 s
+//! (identical weights, same peak RSS), but `detect_bench`'s throughput figures moved
+//! 0.8–1.2× either way on the same noisy host: no clear effect on the detectors.
 
 /// Keeps freed memory in the process for reuse: blocks under 32 MiB come from the
 /// heap (`M_MMAP_THRESHOLD`), and up to 256 MiB free at its top stays mapped
