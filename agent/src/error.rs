@@ -18,6 +18,9 @@ pub enum AgentError {
     /// A detector configuration or input that does not fit the model (sizes, shots).
     #[error("detector: {0}")]
     Detector(String),
+    /// A grasp policy name that is not one of [`crate::grasp::BUILTIN`].
+    #[error("unknown grasp policy {0:?}; known: {known}", known = crate::grasp::BUILTIN.join(", "))]
+    UnknownPolicy(String),
     /// An error from the tensor library.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),

@@ -23,12 +23,10 @@ pub type Pending = Rc<RefCell<Option<PyErr>>>;
 /// `model` is the checkpoint of `learned` (`None`: the shipped one, compiled in).
 /// Errors name the argument at fault: `grasp_policy` (unknown name) or `grasp_model`.
 pub fn builtin(name: &str, model: Option<&Path>, cfg: &CellConfig, seed: u64) -> Result<Box<dyn GraspPolicy>, BindError> {
-    if !BUILTIN.contains(&name) {
-        return Err(BindError::Argument("grasp_policy", format!("unknown grasp policy {name:?}; known: {}", BUILTIN.join(", "))));
-    }
-    odip_agent::grasp::builtin(name, model, &cfg.gripper, seed).map_err(|e| match model {
-        Some(_) => BindError::Argument("grasp_model", e.to_string()),
-        None => BindError::Run(e.to_string()),
+    odip_agent::grasp::builtin(name, model, &cfg.gripper, seed).map_err(|e| match (&e, model) {
+        (AgentError::UnknownPolicy(_), _) => BindError::Argument("grasp_policy", e.to_string()),
+        (_, Some(_)) => BindError::Argument("grasp_model", e.to_string()),
+        (_, None) => BindError::Run(e.to_string()),
     })
 }
 

@@ -97,7 +97,7 @@ fn policy_spec(grasp_policy: Option<Bound<'_, PyAny>>) -> Result<PolicySpec, Bin
     if let Ok(s) = g.downcast::<PyString>() {
         let s = s.to_string();
         if !policy::BUILTIN.contains(&s.as_str()) {
-            return Err(BindError::Argument("grasp_policy", format!("unknown grasp policy {s:?}; known: {}", policy::BUILTIN.join(", "))));
+            return Err(BindError::Argument("grasp_policy", odip_agent::AgentError::UnknownPolicy(s).to_string()));
         }
         return Ok(PolicySpec::Builtin(s));
     }

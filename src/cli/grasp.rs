@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use nalgebra::Vector3;
 use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, GraspCandidate, GraspSample, TrainGraspConfig};
 use odip_agent::{AntipodalPolicy, GraspPolicy, RandomPolicy, TopDownPolicy};
@@ -191,10 +191,6 @@ fn row(policy: &str, category: &str, t: &Tally) -> Row {
 
 /// The policy `name`; `learned` loads `model`, or the shipped C2F checkpoint when `None`.
 pub fn make_policy(name: &str, model: Option<&Path>, cfg: &CellConfig, seed: u64) -> anyhow::Result<Box<dyn GraspPolicy>> {
-    use odip_agent::grasp::BUILTIN;
-    if !BUILTIN.contains(&name) {
-        bail!("unknown policy {name:?}; known: {}", BUILTIN.join(", "));
-    }
     Ok(odip_agent::grasp::builtin(name, model, &cfg.gripper, seed)?)
 }
 

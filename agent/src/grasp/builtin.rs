@@ -12,7 +12,7 @@ pub const BUILTIN: [&str; 4] = ["random", "top-down", "antipodal", "learned"];
 
 /// The built-in policy called `name` for a gripper of `gripper`'s size; `model` is the
 /// checkpoint of `learned` (`None`: the shipped one, compiled in), `seed` the stream of
-/// `random`. An unknown name is an error naming it and the known ones.
+/// `random`. An unknown name is [`AgentError::UnknownPolicy`].
 pub fn builtin(name: &str, model: Option<&Path>, gripper: &GripperParameters, seed: u64) -> Result<Box<dyn GraspPolicy>> {
     Ok(match name {
         "random" => Box::new(RandomPolicy::new(seed)),
@@ -25,6 +25,6 @@ pub fn builtin(name: &str, model: Option<&Path>, gripper: &GripperParameters, se
             };
             Box::new(C2fPolicy::new(m, gripper.clone()))
         }
-        other => return Err(AgentError::Data(format!("unknown grasp policy {other:?}; known: {}", BUILTIN.join(", ")))),
+        other => return Err(AgentError::UnknownPolicy(other.into())),
     })
 }
