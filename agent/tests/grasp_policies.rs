@@ -90,3 +90,37 @@ fn invalid_clouds_are_rejected_with_clear_errors() {
         }
     }
 }
+
+/// The hand's bounding ball holds every point a collision check can see: checking
+/// only the points inside it gives the same answers as checking the whole cloud.
+#[test]
+fn the_hands_bounding_ball_loses_no_collision() {
+    use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+    use odip_agent::grasp::GripperShape;
+    use rand::{Rng, SeedableRng};
+    let params = odip_env::physics::GripperParameters::default();
+    let shape = GripperShape::new(params.clone());
+    let (c, r) = shape.bounding_ball(2.0 * shape.margin);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    // sparse enough that about half the poses are free
+    let cloud: Vec<Point3<f32>> = (0..100).map(|_| Point3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.05..0.3))).collect();
+    let (mut hits, mut trials) = (0, 0);
+    for _ in 0..200 {
+        let axis = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0f32));
+        let rot = UnitQuaternion::from_scaled_axis(axis * 1.5);
+        let tcp = Isometry3::from_parts(Translation3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(0.0..0.15)), rot);
+        let opening = rng.random_range(0.0..params.max_opening);
+        let centre = tcp * c;
+        let inside: Vec<Point3<f32>> = cloud.iter().filter(|p| (*p - centre).norm() <= r).copied().collect();
+        let all = shape.collides(&tcp, opening, cloud.iter());
+        assert_eq!(shape.collides(&tcp, opening, inside.iter()), all, "pose {tcp:?} opening {opening}");
+        hits += all as usize;
+        trials += 1;
+        // and a point just outside the hand's boxes is inside the ball
+        for (pose, cuboid) in shape.boxes(opening) {
+            let corner = tcp * (pose * Point3::from(cuboid.half_extents + Vector3::repeat(shape.margin)));
+            assert!((corner - centre).norm() <= r + 1e-5, "a corner of the hand lies outside the ball");
+        }
+    }
+    assert!(hits > 10 && hits < trials, "the poses test both answers: {hits} collisions in {trials}");
+}

@@ -30,6 +30,15 @@ struct Grid {
     /// `items[runs[c].0..runs[c].1]` are the points of cell `keys[c]`.
     runs: Vec<(u32, u32)>,
     items: Vec<u32>,
+    /// Where each `(x, y)` column's cells start in `keys`, for the columns of
+    /// the cloud's bounding box (`columns[(x − x0)·ny + (y − y0)]`, one past the
+    /// end at `[len]`): a column is found without a search. Empty when that box
+    /// has many more columns than the cloud has points (then: binary search).
+    columns: Vec<u32>,
+    x0: i32,
+    y0: i32,
+    nx: i32,
+    ny: i32,
 }
 
 impl Grid {
@@ -45,12 +54,38 @@ impl Grid {
             }
             runs.last_mut().expect("pushed above").1 = j as u32 + 1;
         }
-        Grid { keys, runs, items }
+        let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
+        for k in &keys {
+            (x0, y0, x1, y1) = (x0.min(k.0), y0.min(k.1), x1.max(k.0), y1.max(k.1));
+        }
+        let (nx, ny) = if keys.is_empty() { (0, 0) } else { (x1 as i64 - x0 as i64 + 1, y1 as i64 - y0 as i64 + 1) };
+        let mut columns = Vec::new();
+        if (nx as i64) * (ny as i64) <= 4 * points.len().max(64) as i64 {
+            // start of column c: the first key at or after it (keys are sorted by column)
+            let n = (nx * ny) as usize;
+            columns = vec![keys.len() as u32; n + 1];
+            for (c, k) in keys.iter().enumerate().rev() {
+                columns[((k.0 - x0) as i64 * ny + (k.1 - y0) as i64) as usize] = c as u32;
+            }
+            for c in (0..n).rev() {
+                columns[c] = columns[c].min(columns[c + 1]);
+            }
+        }
+        let (nx, ny) = (nx as i32, ny as i32);
+        Grid { keys, runs, items, columns, x0, y0, nx, ny }
     }
 
     /// The points of cells `(x, y, z_lo..=z_hi)`, by `z` then index.
     fn column(&self, x: i32, y: i32, z_lo: i32, z_hi: i32) -> impl Iterator<Item = u32> + '_ {
-        let start = self.keys.partition_point(|k| *k < (x, y, z_lo));
+        let start = if self.columns.is_empty() {
+            self.keys.partition_point(|k| *k < (x, y, z_lo))
+        } else if x < self.x0 || y < self.y0 || x >= self.x0 + self.nx || y >= self.y0 + self.ny {
+            self.keys.len()
+        } else {
+            let c = ((x - self.x0) * self.ny + (y - self.y0)) as usize;
+            let (a, b) = (self.columns[c] as usize, self.columns[c + 1] as usize);
+            a + self.keys[a..b].partition_point(|k| k.2 < z_lo)
+        };
         self.keys[start..]
             .iter()
             .zip(&self.runs[start..])
@@ -115,7 +150,12 @@ impl CloudIndex {
     /// The `k` nearest neighbours of point `i` within `r_max` (itself included), nearest first.
     pub fn knn(&self, i: usize, k: usize, r_max: f32, out: &mut Vec<u32>) {
         let c = self.points[i];
-        self.radius_unordered(&c, r_max, out);
+        // a smaller ball first: when it holds k points, no point outside it can be
+        // among the k nearest, so the answer is the same and the search cheaper
+        self.radius_unordered(&c, r_max * (2.0 / 3.0), out);
+        if out.len() < k {
+            self.radius_unordered(&c, r_max, out);
+        }
         // the k smallest by (distance, index), then only those sorted: a dense pile has
         // a few hundred points within 3 cm
         let mut d: Vec<(f32, u32)> = out.iter().map(|&j| ((self.points[j as usize] - c).norm_squared(), j)).collect();

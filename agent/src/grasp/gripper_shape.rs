@@ -48,6 +48,25 @@ impl GripperShape {
         ]
     }
 
+    /// A ball (centre in the TCP frame, radius) holding the swept hand at every
+    /// opening up to the largest, grown by `pad`: no point outside it is within
+    /// `pad` of the hand, so a collision check needs only the points inside.
+    pub fn bounding_ball(&self, pad: f32) -> (Point3<f32>, f32) {
+        // the corners are affine in the opening, so its two ends bound every opening
+        let corners: Vec<Point3<f32>> = [0.0, self.params.max_opening]
+            .into_iter()
+            .flat_map(|o| self.boxes(o))
+            .flat_map(|(pose, c)| {
+                let h = c.half_extents;
+                (0..8).map(move |i| pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }))
+            })
+            .collect();
+        let (lo, hi) = corners.iter().fold((Vector3::repeat(f32::MAX), Vector3::repeat(f32::MIN)), |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)));
+        let centre = Point3::from((lo + hi) / 2.0);
+        let r = corners.iter().map(|p| (p - centre).norm()).fold(0.0f32, f32::max);
+        (centre, r + pad)
+    }
+
     /// Clearance of the gripper at `tcp` (world) opened to `opening`: the
     /// smallest distance from a point of `points` to the hand, capped at
     /// `cap`; `None` when some point is within [`GripperShape::margin`] of it.
