@@ -3,8 +3,9 @@
 //! and grasp NMS), on dense N-table piles of the four novel categories, one thread.
 //! Also prints a digest of the proposed grasps: a faster build must propose the same.
 //!
-//! `RAYON_NUM_THREADS=1 cargo run --release --example c2f_timing [PILES] [default-malloc]`
-//! (`default-malloc`: skip [`odip_agent::keep_freed_memory`], as the CLI does not).
+//! `RAYON_NUM_THREADS=1 cargo run --release --example c2f_timing [PILES] [default-malloc] [--model PATH]`
+//! (`default-malloc`: skip [`odip_agent::keep_freed_memory`], as the CLI does not;
+//! `--model`: a checkpoint instead of the shipped one).
 use nalgebra::Point3;
 use odip_agent::grasp::{C2fModel, C2fPolicy, CloudIndex, GraspPolicy};
 use odip_env::{Category, Cell, CellConfig, ResetOptions};
@@ -18,7 +19,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let cfg = CellConfig::default();
     let mut cell = Cell::new(cfg.clone())?;
-    let mut policy = C2fPolicy::new(C2fModel::shipped()?, cfg.gripper.clone());
+    let model = match args.iter().position(|a| a == "--model") {
+        Some(i) => C2fModel::load(args.get(i + 1).ok_or("--model needs a path")?)?,
+        None => C2fModel::shipped()?,
+    };
+    let mut policy = C2fPolicy::new(model, cfg.gripper.clone());
     const REPEAT: usize = 5;
     let (mut t_index, mut t_net, mut t_all) = (0.0, 0.0, 0.0);
     let mut digest = 0u64;
@@ -31,7 +36,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let index = std::hint::black_box(CloudIndex::new(&obs.cloud, 12, cam));
             t_index += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            std::hint::black_box(policy.model.predict(&index)?);
+            let rows: Vec<u32> = (0..index.points.len() as u32).filter(|&j| index.points[j as usize].z > policy.table_z + 0.004).collect();
+            std::hint::black_box(policy.model.scores(&index, &rows)?);
             t_net += t.elapsed().as_secs_f64();
             let t = Instant::now();
             let c = policy.propose(&obs, cell.envelope())?;
@@ -46,7 +52,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let ms = |s: f64| 1000.0 * s / (piles * REPEAT) as f64;
     println!(
-        "per proposal ({piles} piles x {REPEAT}): {:.1} ms (neighbour index {:.1} ms, network {:.1} ms, decoding and collision checks {:.1} ms)",
+        "per proposal ({piles} piles x {REPEAT}): {:.1} ms (neighbour index {:.1} ms, network up to the scores {:.1} ms, fine outputs of the decoded points, decoding and collision checks {:.1} ms)",
         ms(t_all),
         ms(t_index),
         ms(t_net),

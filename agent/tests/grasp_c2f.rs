@@ -3,7 +3,7 @@
 //! the loss on a toy set.
 
 use nalgebra::{Point3, Vector3};
-use odip_agent::grasp::c2f_testing::{axis_from_roll, bin_direction, bin_of, roll_of, BINS};
+use odip_agent::grasp::c2f_testing::{axis_neighbours, decode, encode, AXIS_BINS, BINS};
 use odip_agent::grasp::{action_from, rotation_from_axes, train_c2f, C2fConfig, C2fModel, CloudIndex, GraspSample, TrainGraspConfig};
 
 /// A tray floor of 1,600 points with a 3 × 3 × 3 cm block at (0.05, 0.02).
@@ -37,6 +37,22 @@ fn checkpoints_round_trip_exactly() {
     // the same seed gives the same weights, another seed others
     assert_eq!(C2fModel::new(&cfg, 7).unwrap().predict(&index).unwrap(), before);
     assert_ne!(C2fModel::new(&cfg, 8).unwrap().predict(&index).unwrap().0, before.0);
+    // the policy's path: the head on some points only, then the fine outputs of fewer
+    // (the same function; a matrix product of a few rows may round differently)
+    let close = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-5 * (1.0 + y.abs()));
+    let rows = [3u32, 700, 1650, 1700];
+    let (scores, hidden) = model.scores(&index, &rows).unwrap();
+    let fine = model.fine_at(&hidden, &[1, 3]).unwrap();
+    let per_point = BINS * odip_agent::grasp::c2f_testing::FINE;
+    for (r, &i) in rows.iter().enumerate() {
+        let i = i as usize;
+        assert!(close(&scores[r * BINS..(r + 1) * BINS], &before.0[i * BINS..(i + 1) * BINS]), "scores of point {i}");
+    }
+    for (k, &r) in [1usize, 3].iter().enumerate() {
+        let i = rows[r] as usize;
+        assert!(close(&fine[k * per_point..(k + 1) * per_point], &before.1[i * per_point..(i + 1) * per_point]), "fine outputs of point {i}");
+    }
+    assert!(model.scores(&index, &[5000]).is_err() && model.fine_at(&hidden, &[4]).is_err(), "rows out of range are errors");
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -51,17 +67,33 @@ fn shipped_checkpoint_is_the_one_in_models() {
 }
 
 #[test]
-fn bins_and_roll_encode_and_decode() {
+fn bins_encode_and_decode() {
+    // every bin's decoded orientation falls back into it, at any azimuth and residual
     for b in 0..BINS {
-        assert_eq!(bin_of(&bin_direction(b)), b);
+        for (az, res) in [([1.0, 0.0], 0.0), ([0.2, -0.9], 0.3), ([-0.7, 0.7], -0.4)] {
+            let (a, x) = decode(b, az, res);
+            assert!((a.norm() - 1.0).abs() < 1e-5 && (x.norm() - 1.0).abs() < 1e-5 && a.dot(&x).abs() < 1e-5);
+            let e = encode(&a, &x);
+            assert_eq!(e.bin, b, "bin {b} azimuth {az:?} residual {res}");
+            assert!((e.tilt_residual - res).abs() < 1e-3, "bin {b}: residual {res} -> {}", e.tilt_residual);
+        }
     }
+    // a tilted grasp round-trips its tilt and azimuth; its closing axis up to the bin width
     let a = Vector3::new(0.3, -0.2, -0.9).normalize();
     let x = a.cross(&Vector3::new(1.0, 2.0, 0.5)).normalize();
-    let [c, s] = roll_of(&a, &x);
-    let back = axis_from_roll(&a, c, s);
-    assert!(back.dot(&x).abs() > 0.9999, "closing axis decoded up to the half-turn symmetry");
+    let e = encode(&a, &x);
+    let (a2, x2) = decode(e.bin, e.azimuth, e.tilt_residual);
+    assert!((a2 - a).norm() < 1e-4, "approach {a:?} -> {a2:?}");
+    assert!(x2.dot(&x).abs() > (10f32).to_radians().cos(), "closing axis within a bin's width, up to the half turn");
     let r = rotation_from_axes(&a, &x);
     assert!((r * Vector3::z() - a).norm() < 1e-5);
+    // the same grasp turned by 90° about its approach is another bin: the score can tell them apart
+    let down = -Vector3::z();
+    let (b0, b90) = (encode(&down, &Vector3::x()).bin, encode(&down, &Vector3::y()).bin);
+    assert_eq!((b0 as isize - b90 as isize).unsigned_abs(), AXIS_BINS / 2);
+    // the half-turn symmetry: x and −x are one bin; neighbours wrap
+    assert_eq!(encode(&down, &-Vector3::y()).bin, b90);
+    assert_eq!(axis_neighbours(0), [1, AXIS_BINS - 1]);
 }
 
 #[test]

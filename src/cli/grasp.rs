@@ -35,13 +35,29 @@ pub struct GraspDataArgs {
     /// Stop after this many seconds (the trials so far are kept).
     #[arg(long, default_value_t = 420.0)]
     pub max_seconds: f64,
+    /// A learned checkpoint that proposes a share of the trials too: its own
+    /// confident mistakes become labels (on-policy data, as in self-supervised
+    /// grasp learning).
+    #[arg(long)]
+    pub learned: Option<PathBuf>,
+    /// Share of the trials `--learned` proposes (the rest are split as without it).
+    #[arg(long, default_value_t = 0.5)]
+    pub learned_share: f32,
 }
 
 /// Runs the antipodal (50 %), top-down (35 %) and random (15 %) proposers in
-/// dense piles, executing a random one of each's top 6 candidates, and
-/// records (cloud, grasp, success) of every executed trial.
+/// dense piles — and, with `--learned`, a learned checkpoint for
+/// `--learned-share` of the trials — executing a random one of each's top 6
+/// candidates, and records (cloud, grasp, success) of every executed trial.
 pub fn data(a: GraspDataArgs) -> anyhow::Result<()> {
+    if !(0.0..1.0).contains(&a.learned_share) {
+        anyhow::bail!("--learned-share {} is not in [0, 1)", a.learned_share);
+    }
     let cfg = grasp_cell_config();
+    let mut learned = match &a.learned {
+        Some(path) => Some(make_policy("learned", Some(path), &cfg, a.seed)?),
+        None => None,
+    };
     let mut cell = Cell::new(cfg.clone()).context("opening the cell")?;
     let mut anti = AntipodalPolicy::new(cfg.gripper.clone());
     let mut top = TopDownPolicy::default();
@@ -59,9 +75,22 @@ pub fn data(a: GraspDataArgs) -> anyhow::Result<()> {
             if t0.elapsed().as_secs_f64() > a.max_seconds {
                 break 'piles;
             }
-            let u: f32 = rng.random();
+            let mut u: f32 = rng.random();
             anti.seed = rng.random();
-            let policy: &mut dyn GraspPolicy = if u < 0.5 { &mut anti } else if u < 0.85 { &mut top } else { &mut random };
+            let mut policy: Option<&mut dyn GraspPolicy> = None;
+            if let Some(l) = learned.as_deref_mut() {
+                if u < a.learned_share {
+                    policy = Some(l);
+                } else {
+                    u = (u - a.learned_share) / (1.0 - a.learned_share);
+                }
+            }
+            let policy: &mut dyn GraspPolicy = match policy {
+                Some(p) => p,
+                None if u < 0.5 => &mut anti,
+                None if u < 0.85 => &mut top,
+                None => &mut random,
+            };
             let cands = match policy.propose(&obs, cell.envelope()) {
                 Ok(c) if !c.is_empty() => c,
                 _ => random.propose(&obs, cell.envelope())?,
@@ -97,14 +126,21 @@ pub struct TrainGraspArgs {
     pub max_seconds: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Neighbours of each point in the network's EdgeConv graph (1–12; fewer is faster).
+    #[arg(long, default_value_t = 12)]
+    pub k: usize,
 }
 
 pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
+    if !(1..=12).contains(&a.k) {
+        anyhow::bail!("--k {} is not in 1..=12 (the neighbour index keeps 12)", a.k);
+    }
     let mut samples = Vec::new();
     for d in &a.data {
         samples.extend(load_samples(d)?);
     }
-    let cfg = TrainGraspConfig { steps: a.steps, max_seconds: a.max_seconds, seed: a.seed, ..Default::default() };
+    let model = odip_agent::grasp::C2fConfig { k: a.k, ..Default::default() };
+    let cfg = TrainGraspConfig { model, steps: a.steps, max_seconds: a.max_seconds, seed: a.seed, ..Default::default() };
     let (model, report) = train_c2f(&cfg, &samples, |s| println!("{s}"))?;
     if let Some(dir) = a.out.parent() {
         std::fs::create_dir_all(dir)?;

@@ -10,33 +10,41 @@
 //!   (`[f_i, f_j − f_i]` → 2-layer MLP → max over the k neighbours), a
 //!   point-wise layer, a global max feature, and a per-point head MLP.
 //!   No normalisation layers (batches are 1–4 clouds).
-//! * **Coarse grid** ([`bins`]): 4 pitch (tilt from straight down, 20° bins
-//!   over the 80° envelope) × 12 yaw (30° bins) = 48 approach bins, instead
-//!   of the original 24 × 25 = 600: the cell's grasps are mostly near
-//!   vertical, our labels are a few thousand executed trials (600 bins
-//!   would leave almost all of them empty), and the head stays small
-//!   enough for the CPU.
+//! * **Coarse grid** ([`bins`]): 4 tilt (of the approach from straight down,
+//!   20° bins over the 80° envelope) × 12 closing-axis directions (15° bins
+//!   over the half turn) = 48 bins, instead of the original 24 × 25 = 600: the
+//!   cell's grasps are mostly near vertical, where the closing axis decides
+//!   the outcome; our labels are a few thousand executed trials (600 bins
+//!   would leave almost all of them empty), and the head stays small enough
+//!   for the CPU.
 //! * **Fine**: per point and bin, an xyz offset of the TCP from the point
-//!   (world frame, in units of 2 cm), the roll about the approach as
-//!   `(cos 2r, sin 2r)` (the gripper is symmetric under a half turn), and
-//!   the opening (÷ 8.5 cm). No pitch/yaw residuals: bin centres are used.
+//!   (world frame, in units of 2 cm), the azimuth of the tilt as
+//!   `(cos φ, sin φ)`, the tilt's residual inside its bin, and the opening
+//!   (÷ 8.5 cm).
 //! * **Loss**: focal loss (α 0.25, γ 2) over every (point, bin) score,
-//!   normalised by the number of positives; L1 on offset, roll and width at
-//!   the positives.
+//!   normalised by the number of positives; L1 on the fine outputs at the
+//!   positives.
 //! * **Labels** ([`train`]): physically executed trials in the cell, from
 //!   `odip grasp-data`. A trial's grasp is assigned to the cloud points
 //!   within 2.5 cm of its TCP, in the trial's bin: positive when the object
-//!   was still held after the lift, a full-weight negative when not; every
-//!   other (point, bin) is a negative at weight 0.05 (nothing was seen to
-//!   work there), points on the table a full-weight negative in every bin.
-//! * **Decoding** ([`C2fPolicy`]): the top-scoring (point, bin) pairs, decoded
-//!   and checked against the cloud with the swept gripper (the same check as
-//!   the antipodal sampler), then grasp NMS at 5° and 2 cm.
+//!   was still held after the lift, a full-weight negative when not; the two
+//!   bins beside it in closing-axis direction take the same label at half
+//!   weight. Every other (point, bin) is a negative at weight 0.05 (nothing
+//!   was seen to work there), points on the table a full-weight negative in
+//!   every bin.
+//! * **Decoding** ([`C2fPolicy`]): the head runs on the points above the table
+//!   only (the backbone and the global feature see them all), the fine
+//!   outputs are computed for the points of the top-scoring (point, bin)
+//!   pairs only; those pairs are decoded best first, each checked against
+//!   the cloud points in the swept gripper's bounding ball (the same check as
+//!   the antipodal sampler), with grasp NMS at 5° and 2 cm as they come.
+//! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
+//!   made it and what it measured), compiled in: [`C2fModel::shipped`].
 pub mod bins;
 mod net;
 mod policy;
 pub mod train;
 
-pub use net::{C2fConfig, C2fModel};
+pub use net::{C2fConfig, C2fHidden, C2fModel, FINE};
 pub use policy::C2fPolicy;
 pub use train::{load_samples, save_samples, train_c2f, GraspSample, TrainGraspConfig, TrainGraspReport};

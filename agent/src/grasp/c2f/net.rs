@@ -30,8 +30,9 @@ impl Default for C2fConfig {
     }
 }
 
-/// Outputs per (point, bin) after the score: offset xyz, cos 2r, sin 2r, width.
-pub const FINE: usize = 6;
+/// Outputs per (point, bin) after the score: offset xyz, the tilt's azimuth as
+/// (cos φ, sin φ), the tilt residual, width (see [`bins`](super::bins)).
+pub const FINE: usize = 7;
 /// Input features per point: position ×10 and normal.
 pub const IN_FEATURES: usize = 6;
 
@@ -46,14 +47,26 @@ impl EdgeConv {
     }
 
     /// `f`: `[P, C]`, `idx`: `[P·k]` neighbour rows of `f` → `[P, C_out]`.
+    ///
+    /// The first linear over the edge feature `[f_i, f_j − f_i]` is
+    /// `W·[f_i, f_j − f_i] = (W_a − W_b)·f_i + W_b·f_j` (`W = [W_a, W_b]`), so it is
+    /// applied to the `P` points, not the `P·k` edges, and the edges gather the
+    /// two projections: k× fewer multiply-adds there, the same function.
     fn forward(&self, f: &Tensor, idx: &Tensor, k: usize) -> Result<Tensor> {
         let (p, c) = f.dims2()?;
-        let fj = f.index_select(idx, 0)?;
-        let fi = f.unsqueeze(1)?.broadcast_as((p, k, c))?.reshape((p * k, c))?;
-        let e = Tensor::cat(&[&fi, &(fj - &fi)?], 1)?;
-        let h = self.l2.forward(&self.l1.forward(&e)?.relu()?)?.relu()?;
-        let co = h.dim(1)?;
-        Ok(h.reshape((p, k, co))?.max(1)?)
+        let w = self.l1.weight();
+        let (wa, wb) = (w.narrow(1, 0, c)?, w.narrow(1, c, c)?);
+        let own = f.matmul(&(wa - &wb)?.t()?)?;
+        let own = match self.l1.bias() {
+            Some(b) => own.broadcast_add(b)?,
+            None => own,
+        };
+        let other = f.matmul(&wb.t()?)?;
+        let co = own.dim(1)?;
+        let e = other.index_select(idx, 0)?.reshape((p, k, co))?.broadcast_add(&own.unsqueeze(1)?)?;
+        // max over the neighbours, then the ReLU: the same values (ReLU is monotone), k× fewer
+        let h = self.l2.forward(&e.reshape((p * k, co))?.relu()?)?;
+        Ok(h.reshape((p, k, co))?.max(1)?.relu()?)
     }
 }
 
@@ -93,21 +106,59 @@ impl C2fNet {
     /// `feats`: `[B·N, 6]`, `idx`: `[B·N·k]` (u32 rows of `feats`), `b` clouds of
     /// `N` points → (score logits `[B·N, BINS]`, fine `[B·N, BINS, FINE]`).
     pub(crate) fn forward(&self, feats: &Tensor, idx: &Tensor, b: usize) -> Result<(Tensor, Tensor)> {
+        let h = self.hidden(feats, idx, b)?;
+        Ok((self.score.forward(&h)?, self.fine(&h)?))
+    }
+
+    /// Per-point local features `[P, a + b]` (both EdgeConv layers) and point-wise features `[P, point]`.
+    fn backbone(&self, feats: &Tensor, idx: &Tensor) -> Result<(Tensor, Tensor)> {
         let k = self.cfg.k;
         let f1 = self.e1.forward(feats, idx, k)?;
         let f2 = self.e2.forward(&f1, idx, k)?;
         let local = Tensor::cat(&[&f1, &f2], 1)?;
         let pw = self.pw.forward(&local)?.relu()?;
+        Ok((local, pw))
+    }
+
+    /// The head's features `[B·N, head]`, from which score and fine outputs are read.
+    fn hidden(&self, feats: &Tensor, idx: &Tensor, b: usize) -> Result<Tensor> {
+        let (local, pw) = self.backbone(feats, idx)?;
         let (p, c) = pw.dims2()?;
         let n = p / b;
         let global = pw.reshape((b, n, c))?.max_keepdim(1)?.broadcast_as((b, n, c))?.reshape((p, c))?;
         let x = Tensor::cat(&[&local, &pw, &global], 1)?;
-        let h = self.h2.forward(&self.h1.forward(&x)?.relu()?)?.relu()?;
-        let score = self.score.forward(&h)?;
-        let fine = self.fine.forward(&h)?.reshape((p, BINS, FINE))?;
-        Ok((score, fine))
+        Ok(self.h2.forward(&self.h1.forward(&x)?.relu()?)?.relu()?)
+    }
+
+    /// [`Self::hidden`] of one cloud at its points `rows` only, for inference: the
+    /// backbone and the global feature see every point, the head runs on `rows`,
+    /// and the global feature's share of the first head layer (the same for every
+    /// point) is computed once. The same function as `hidden`, not the same bits.
+    fn hidden_at(&self, feats: &Tensor, idx: &Tensor, rows: &Tensor) -> Result<Tensor> {
+        let (local, pw) = self.backbone(feats, idx)?;
+        let (nl, c) = (local.dim(1)?, pw.dim(1)?);
+        let w = self.h1.weight();
+        let (wl, wp, wg) = (w.narrow(1, 0, nl)?, w.narrow(1, nl, c)?, w.narrow(1, nl + c, c)?);
+        let mut g = pw.max_keepdim(0)?.matmul(&wg.t()?)?;
+        if let Some(bias) = self.h1.bias() {
+            g = g.broadcast_add(&bias.unsqueeze(0)?)?;
+        }
+        let y = (local.index_select(rows, 0)?.matmul(&wl.t()?)? + pw.index_select(rows, 0)?.matmul(&wp.t()?)?)?;
+        Ok(self.h2.forward(&y.broadcast_add(&g)?.relu()?)?.relu()?)
+    }
+
+    /// Fine outputs `[R, BINS, FINE]` of head features `h` (`[R, head]`).
+    fn fine(&self, h: &Tensor) -> Result<Tensor> {
+        let r = h.dim(0)?;
+        Ok(self.fine.forward(h)?.reshape((r, BINS, FINE))?)
     }
 }
+
+/// Head features of some of one cloud's points, from [`C2fModel::scores`]: the
+/// fine outputs of the points a caller decodes come from [`C2fModel::fine_at`],
+/// so that a proposal computes them for a few hundred (point, bin) pairs, not
+/// for all 2,048 points × 48 bins.
+pub struct C2fHidden(Tensor);
 
 /// Checkpoint metadata, next to the safetensors file.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -196,14 +247,38 @@ impl C2fModel {
         Ok((Tensor::from_vec(f, (n, IN_FEATURES), &Device::Cpu)?.to_dtype(DType::F32)?, idx))
     }
 
-    /// Scores (sigmoid) `[N, BINS]` and fine outputs `[N, BINS, FINE]` of one cloud, as vectors.
+    /// Scores (sigmoid) `[N, BINS]` and fine outputs `[N, BINS, FINE]` of one cloud, as vectors
+    /// (the inference path of [`Self::scores`] and [`Self::fine_at`] over every point).
     pub fn predict(&self, index: &crate::grasp::CloudIndex) -> Result<(Vec<f32>, Vec<f32>)> {
+        let all: Vec<u32> = (0..index.points.len() as u32).collect();
+        let (s, hidden) = self.scores(index, &all)?;
+        Ok((s, self.fine_at(&hidden, &all)?))
+    }
+
+    /// Scores (sigmoid) `[rows.len(), BINS]` of the cloud's points `rows`, and
+    /// their head features for [`Self::fine_at`]. The network sees the whole
+    /// cloud; only the head is limited to `rows` (a policy skips the table).
+    pub fn scores(&self, index: &crate::grasp::CloudIndex, rows: &[u32]) -> Result<(Vec<f32>, C2fHidden)> {
+        let n = index.points.len();
+        if let Some(&bad) = rows.iter().find(|&&r| r as usize >= n) {
+            return Err(AgentError::Data(format!("row {bad} of a {n}-point cloud")));
+        }
         let (f, idx) = self.inputs(index, 0)?;
-        let n = idx.len();
-        let idx = Tensor::from_vec(idx, n, &Device::Cpu)?;
-        let (s, fine) = self.net.forward(&f, &idx, 1)?;
-        let s = candle_nn::ops::sigmoid(&s)?;
-        Ok((s.flatten_all()?.to_vec1()?, fine.flatten_all()?.to_vec1()?))
+        let m = idx.len();
+        let idx = Tensor::from_vec(idx, m, &Device::Cpu)?;
+        let h = self.net.hidden_at(&f, &idx, &Tensor::from_vec(rows.to_vec(), rows.len(), &Device::Cpu)?)?;
+        let s = candle_nn::ops::sigmoid(&self.net.score.forward(&h)?)?;
+        Ok((s.flatten_all()?.to_vec1()?, C2fHidden(h)))
+    }
+
+    /// Fine outputs `[at.len(), BINS, FINE]` of the points at positions `at`
+    /// of the `rows` given to [`Self::scores`].
+    pub fn fine_at(&self, hidden: &C2fHidden, at: &[u32]) -> Result<Vec<f32>> {
+        let r = hidden.0.dim(0)?;
+        if let Some(&bad) = at.iter().find(|&&a| a as usize >= r) {
+            return Err(AgentError::Data(format!("position {bad} of {r} scored points")));
+        }
+        let rows = hidden.0.index_select(&Tensor::from_vec(at.to_vec(), at.len(), &Device::Cpu)?, 0)?;
+        Ok(self.net.fine(&rows)?.flatten_all()?.to_vec1()?)
     }
 }
-

@@ -5,7 +5,7 @@ use odip_env::cell::ReachEnvelope;
 use odip_env::physics::GripperParameters;
 use odip_env::Observation;
 
-use super::bins::{axis_from_roll, bin_direction, BINS};
+use super::bins::{decode, BINS};
 use super::net::{C2fModel, FINE};
 use crate::error::Result;
 use crate::grasp::gripper_shape::GripperShape;
@@ -43,8 +43,10 @@ impl GraspPolicy for C2fPolicy {
         validate_cloud(&obs.cloud)?;
         let cam = obs.n_camera.world_from_camera.translation.vector;
         let index = CloudIndex::new(&obs.cloud, 12, Point3::from(cam));
-        let (scores, fine) = self.model.predict(&index)?;
-        let mut order: Vec<usize> = (0..scores.len()).filter(|&q| index.points[q / BINS].z > self.table_z + 0.004).collect();
+        // grasps are decoded on the objects only: the head runs on the points above the table
+        let rows: Vec<u32> = (0..index.points.len() as u32).filter(|&i| index.points[i as usize].z > self.table_z + 0.004).collect();
+        let (scores, hidden) = self.model.scores(&index, &rows)?;
+        let mut order: Vec<usize> = (0..scores.len()).collect();
         let take = self.decode.min(order.len());
         if take == 0 {
             return Ok(Vec::new());
@@ -52,9 +54,16 @@ impl GraspPolicy for C2fPolicy {
         order.select_nth_unstable_by(take - 1, |&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
         order.truncate(take);
         order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+        // fine outputs only for the points decoded
+        let mut at: Vec<u32> = order.iter().map(|&q| (q / BINS) as u32).collect();
+        at.sort_unstable();
+        at.dedup();
+        let fine = self.model.fine_at(&hidden, &at)?;
         let p = self.shape.params();
         let lim = envelope.xy_half;
         let mut near = Vec::new();
+        // the points a collision check needs: those in the hand's bounding ball
+        let (ball_centre, ball_r) = self.shape.bounding_ball(2.0 * self.shape.margin);
         // grasp NMS as the grasps are decoded, best first: a grasp a kept one
         // suppresses needs no collision check, and decoding stops once enough are kept
         // (the same grasps as decoding all `decode` and suppressing after)
@@ -63,23 +72,24 @@ impl GraspPolicy for C2fPolicy {
             if nms.is_full() {
                 break;
             }
-            let (i, b) = (q / BINS, q % BINS);
-            let f = &fine[q * FINE..(q + 1) * FINE];
-            let a = bin_direction(b);
-            let x = axis_from_roll(&a, f[3], f[4]);
+            let (r, b) = (q / BINS, q % BINS);
+            let i = rows[r] as usize;
+            let k = at.binary_search(&(r as u32)).expect("decoded points have fine outputs");
+            let f = &fine[(k * BINS + b) * FINE..(k * BINS + b + 1) * FINE];
+            let (a, x) = decode(b, [f[3], f[4]], f[5]);
             let rot = rotation_from_axes(&a, &x);
             let mut pos = index.points[i] + nalgebra::Vector3::new(f[0], f[1], f[2]) * 0.02;
             pos.x = pos.x.clamp(-lim, lim);
             pos.y = pos.y.clamp(-lim, lim);
             pos.z = pos.z.max(self.table_z + 0.003 + p.tip_beyond_tcp * (-a.z)).min(self.table_z + envelope.z_max);
-            let width = (f[5] * p.max_opening + 0.01).clamp(0.02, p.max_opening);
+            let width = (f[6] * p.max_opening + 0.01).clamp(0.02, p.max_opening);
             if nms.suppresses(&action_pose(&action_from(pos, &rot, width))) {
                 continue;
             }
             let mut width_ok = Some(width);
             if self.collision_check {
                 let pose = Isometry3::from_parts(Translation3::from(pos.coords), rot);
-                index.radius_unordered(&pos, 0.2, &mut near);
+                index.radius_unordered(&(pose * ball_centre), ball_r, &mut near);
                 let pts = || near.iter().map(|&j| &index.points[j as usize]);
                 width_ok = [width, p.max_opening].into_iter().find(|&w| !self.shape.collides(&pose, w, pts()));
             }

@@ -19,7 +19,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::bins::{bin_of, roll_of, BINS};
+use super::bins::{axis_neighbours, encode, BINS};
 use super::net::{C2fConfig, C2fModel, FINE, IN_FEATURES};
 use crate::error::{AgentError, Result};
 use crate::grasp::pose::action_pose;
@@ -99,6 +99,9 @@ pub struct TrainGraspConfig {
     pub unlabelled_weight: f32,
     /// Radius around a trial's TCP whose points take its label, metres. `0.025` by default.
     pub label_radius: f32,
+    /// Weight of a trial's label in the two bins beside its own in closing-axis
+    /// direction (±15°: a grasp turned that little mostly ends the same). `0.5` by default.
+    pub neighbour_weight: f32,
     /// Held-out fraction (the last samples) for the validation AUC. `0.1` by default.
     pub val_fraction: f32,
     pub seed: u64,
@@ -106,7 +109,7 @@ pub struct TrainGraspConfig {
 
 impl Default for TrainGraspConfig {
     fn default() -> Self {
-        TrainGraspConfig { model: C2fConfig::default(), steps: 3000, max_seconds: 420.0, batch: 1, lr: 1e-3, unlabelled_weight: 0.05, label_radius: 0.025, val_fraction: 0.1, seed: 0 }
+        TrainGraspConfig { model: C2fConfig::default(), steps: 3000, max_seconds: 420.0, batch: 1, lr: 1e-3, unlabelled_weight: 0.05, label_radius: 0.025, neighbour_weight: 0.5, val_fraction: 0.1, seed: 0 }
     }
 }
 
@@ -156,11 +159,11 @@ struct Targets {
     feats: Vec<f32>,
     target: Vec<f32>,
     weight: Vec<f32>,
-    /// `(row·BINS + bin, [offset xyz, cos 2r, sin 2r, width])` of the positives.
+    /// `(row·BINS + bin, [offset xyz, cos φ, sin φ, tilt residual, width])` of the positives.
     fine: Vec<(u32, [f32; FINE])>,
 }
 
-fn targets(p: &Prepared, quarter: u32, unlabelled: f32) -> Targets {
+fn targets(p: &Prepared, quarter: u32, unlabelled: f32, neighbour: f32) -> Targets {
     let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), quarter as f32 * std::f32::consts::FRAC_PI_2);
     let n = p.points.len();
     let mut feats = p.feats.clone();
@@ -175,18 +178,21 @@ fn targets(p: &Prepared, quarter: u32, unlabelled: f32) -> Targets {
         weight[j as usize * BINS..(j as usize + 1) * BINS].fill(1.0);
     }
     let rot = r * p.rot;
-    let (a, x) = (rot * Vector3::z(), rot * Vector3::x());
-    let b = bin_of(&a);
-    let roll = roll_of(&a, &x);
+    let e = encode(&(rot * Vector3::z()), &(rot * Vector3::x()));
     let tcp = r * p.tcp;
+    let label = if p.success { 1.0 } else { 0.0 };
     let mut fine = Vec::new();
     for &j in &p.near {
-        let q = j as usize * BINS + b;
-        weight[q] = 1.0;
+        let row = j as usize * BINS;
+        for b in axis_neighbours(e.bin) {
+            weight[row + b] = neighbour.max(unlabelled);
+            target[row + b] = label;
+        }
+        weight[row + e.bin] = 1.0;
+        target[row + e.bin] = label;
         if p.success {
-            target[q] = 1.0;
             let off = (tcp - r * p.points[j as usize]) / 0.02;
-            fine.push((q as u32, [off.x, off.y, off.z, roll[0], roll[1], p.width / 0.085]));
+            fine.push(((row + e.bin) as u32, [off.x, off.y, off.z, e.azimuth[0], e.azimuth[1], e.tilt_residual, p.width / 0.085]));
         }
     }
     Targets { feats, target, weight, fine }
@@ -230,7 +236,7 @@ pub fn train_c2f(cfg: &TrainGraspConfig, samples: &[GraspSample], mut log: impl 
         let mut rows = 0usize;
         for _ in 0..cfg.batch {
             let p = &train[rng.random_range(0..train.len())];
-            let t = targets(p, rng.random_range(0..4), cfg.unlabelled_weight);
+            let t = targets(p, rng.random_range(0..4), cfg.unlabelled_weight, cfg.neighbour_weight);
             feats.extend(t.feats);
             idx.extend(p.idx.iter().map(|&j| j + rows as u32));
             target.extend(t.target);
@@ -280,7 +286,7 @@ fn validation_auc(model: &C2fModel, val: &[Prepared]) -> Result<Option<f32>> {
         let f = Tensor::from_vec(p.feats.clone(), (n, IN_FEATURES), &Device::Cpu)?;
         let (s, _) = model.net.forward(&f, &Tensor::from_vec(p.idx.clone(), p.idx.len(), &Device::Cpu)?, 1)?;
         let s: Vec<f32> = candle_nn::ops::sigmoid(&s)?.flatten_all()?.to_vec1()?;
-        let b = bin_of(&(p.rot * Vector3::z()));
+        let b = encode(&(p.rot * Vector3::z()), &(p.rot * Vector3::x())).bin;
         let mean = p.near.iter().map(|&j| s[j as usize * BINS + b]).sum::<f32>() / p.near.len() as f32;
         scored.push((mean, p.success));
     }
