@@ -124,3 +124,36 @@ fn the_hands_bounding_ball_loses_no_collision() {
     }
     assert!(hits > 10 && hits < trials, "the poses test both answers: {hits} collisions in {trials}");
 }
+
+/// The neighbour index answers as brute force does — on a pile-like cloud with
+/// negative coordinates and ties on a grid, on a sparse spread (the searched
+/// fallback), where fewer than k points are near — and a far-off point is no panic.
+#[test]
+fn the_neighbour_index_matches_brute_force() {
+    use nalgebra::Point3;
+    use odip_agent::grasp::CloudIndex;
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let grid: Vec<[f32; 3]> = (0..1600).map(|i| [-0.16 + 0.008 * (i % 40) as f32, -0.16 + 0.008 * (i / 40) as f32, 0.0]).collect();
+    let blob: Vec<[f32; 3]> = (0..400).map(|_| [rng.random_range(-0.1..0.05), rng.random_range(-0.05..0.1), rng.random_range(0.0..0.06)]).collect();
+    let sparse: Vec<[f32; 3]> = (0..300).map(|_| [rng.random_range(-30.0..30.0), rng.random_range(-30.0..30.0), rng.random_range(-1.0..1.0)]).collect();
+    let far = vec![[-3e7, -3e7, 0.0], [3e7, 3e7, 0.0], [0.0, 0.0, 0.0], [0.001, 0.0, 0.0], [2.5e9, 0.0, 1.0]];
+    for cloud in [[grid.clone(), blob].concat(), sparse, far] {
+        let index = CloudIndex::new(&cloud, 12, Point3::new(0.0, 0.0, 0.45));
+        let pts: Vec<Point3<f32>> = cloud.iter().map(|p| Point3::from(*p)).collect();
+        let mut got = Vec::new();
+        for (i, c) in pts.iter().enumerate().step_by(7) {
+            for r in [0.005f32, 0.02, 0.03, 0.2] {
+                index.radius(c, r, &mut got);
+                let want: Vec<u32> = (0..pts.len() as u32).filter(|&j| (pts[j as usize] - c).norm_squared() <= r * r).collect();
+                assert_eq!(got, want, "radius {r} around point {i}");
+            }
+            // the k nearest within 3 cm by (distance, index), as the index keeps them
+            let mut d: Vec<(f32, u32)> = (0..pts.len() as u32).map(|j| ((pts[j as usize] - c).norm_squared(), j)).filter(|x| x.0 <= 0.03 * 0.03).collect();
+            d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            d.truncate(12);
+            let want: Vec<u32> = d.iter().map(|x| x.1).collect();
+            assert_eq!(index.neighbours[i], want, "neighbours of point {i}");
+        }
+    }
+}

@@ -35,10 +35,10 @@ struct Grid {
     /// end at `[len]`): a column is found without a search. Empty when that box
     /// has many more columns than the cloud has points (then: binary search).
     columns: Vec<u32>,
-    x0: i32,
-    y0: i32,
-    nx: i32,
-    ny: i32,
+    x0: i64,
+    y0: i64,
+    nx: i64,
+    ny: i64,
 }
 
 impl Grid {
@@ -54,24 +54,25 @@ impl Grid {
             }
             runs.last_mut().expect("pushed above").1 = j as u32 + 1;
         }
-        let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
+        // the bounding box of the occupied columns, in i64: a cloud's far-off point
+        // (cells saturate at i32's ends) must not overflow it
+        let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
         for k in &keys {
-            (x0, y0, x1, y1) = (x0.min(k.0), y0.min(k.1), x1.max(k.0), y1.max(k.1));
+            (x0, y0, x1, y1) = (x0.min(k.0 as i64), y0.min(k.1 as i64), x1.max(k.0 as i64), y1.max(k.1 as i64));
         }
-        let (nx, ny) = if keys.is_empty() { (0, 0) } else { (x1 as i64 - x0 as i64 + 1, y1 as i64 - y0 as i64 + 1) };
+        let (nx, ny) = if keys.is_empty() { (0, 0) } else { (x1 - x0 + 1, y1 - y0 + 1) };
         let mut columns = Vec::new();
-        if (nx as i64) * (ny as i64) <= 4 * points.len().max(64) as i64 {
+        if nx.checked_mul(ny).is_some_and(|n| n <= 4 * points.len().max(64) as i64) {
             // start of column c: the first key at or after it (keys are sorted by column)
             let n = (nx * ny) as usize;
             columns = vec![keys.len() as u32; n + 1];
             for (c, k) in keys.iter().enumerate().rev() {
-                columns[((k.0 - x0) as i64 * ny + (k.1 - y0) as i64) as usize] = c as u32;
+                columns[((k.0 as i64 - x0) * ny + (k.1 as i64 - y0)) as usize] = c as u32;
             }
             for c in (0..n).rev() {
                 columns[c] = columns[c].min(columns[c + 1]);
             }
         }
-        let (nx, ny) = (nx as i32, ny as i32);
         Grid { keys, runs, items, columns, x0, y0, nx, ny }
     }
 
@@ -79,12 +80,12 @@ impl Grid {
     fn column(&self, x: i32, y: i32, z_lo: i32, z_hi: i32) -> impl Iterator<Item = u32> + '_ {
         let start = if self.columns.is_empty() {
             self.keys.partition_point(|k| *k < (x, y, z_lo))
-        } else if x < self.x0 || y < self.y0 || x >= self.x0 + self.nx || y >= self.y0 + self.ny {
-            self.keys.len()
-        } else {
-            let c = ((x - self.x0) * self.ny + (y - self.y0)) as usize;
+        } else if (0..self.nx).contains(&(x as i64 - self.x0)) && (0..self.ny).contains(&(y as i64 - self.y0)) {
+            let c = ((x as i64 - self.x0) * self.ny + (y as i64 - self.y0)) as usize;
             let (a, b) = (self.columns[c] as usize, self.columns[c + 1] as usize);
             a + self.keys[a..b].partition_point(|k| k.2 < z_lo)
+        } else {
+            self.keys.len()
         };
         self.keys[start..]
             .iter()
@@ -134,8 +135,9 @@ impl CloudIndex {
         out.clear();
         let (lo, hi) = (cell_of(&(c - Vector3::repeat(r))), cell_of(&(c + Vector3::repeat(r))));
         let r2 = r * r;
-        let cells = ((hi.0 - lo.0 + 1) as usize) * ((hi.1 - lo.1 + 1) as usize) * ((hi.2 - lo.2 + 1) as usize);
-        if cells > self.grid.keys.len() {
+        let span = |a: i32, b: i32| (b as i64 - a as i64 + 1) as u64;
+        let cells = span(lo.0, hi.0).saturating_mul(span(lo.1, hi.1)).saturating_mul(span(lo.2, hi.2));
+        if cells > self.grid.keys.len() as u64 {
             // a wide query: scanning the points beats visiting mostly empty cells
             out.extend((0..self.points.len() as u32).filter(|&j| (self.points[j as usize] - c).norm_squared() <= r2));
             return;

@@ -7,8 +7,8 @@
 //! gripper is symmetric) — so that a score tells apart a grasp across a box
 //! from one along it. The third, the **azimuth** φ of the tilt, is regressed
 //! as `(cos φ, sin φ)`, and θ's place inside its bin as a residual:
-//! `a = (sin θ cos φ, sin θ sin φ, −cos θ)`, and `x` is the horizontal unit
-//! vector perpendicular to `a` whose horizontal part points along ψ.
+//! `a = (sin θ cos φ, sin θ sin φ, −cos θ)`, and `x` is the unit vector
+//! perpendicular to `a` whose horizontal part points along ψ.
 //!
 //! (The first grid binned the approach direction, `(θ, φ)`, and regressed the
 //! roll about it: near vertical, where almost every grasp is, φ means little

@@ -282,3 +282,59 @@ impl C2fModel {
         Ok(self.net.fine(&rows)?.flatten_all()?.to_vec1()?)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grasp::CloudIndex;
+    use nalgebra::Point3;
+
+    fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap()
+    }
+
+    /// A small pile: a table grid and a block, 1,000 points.
+    fn cloud() -> Vec<[f32; 3]> {
+        let mut c: Vec<[f32; 3]> = (0..900).map(|i| [-0.12 + 0.008 * (i % 30) as f32, -0.12 + 0.008 * (i / 30) as f32, 0.0]).collect();
+        c.extend((0..100).map(|i| [0.01 + 0.003 * (i % 10) as f32, -0.02 + 0.003 * (i / 10) as f32, 0.03 + 0.0005 * (i % 7) as f32]));
+        c
+    }
+
+    /// The factorised EdgeConv equals the per-edge formula `MLP([f_i, f_j − f_i])`.
+    #[test]
+    fn edgeconv_factorisation_is_the_per_edge_formula() {
+        let model = C2fModel::new(&C2fConfig::default(), 5).unwrap();
+        let index = CloudIndex::new(&cloud(), 12, Point3::new(0.0, 0.0, 0.45));
+        let (f, idx) = model.inputs(&index, 0).unwrap();
+        let n = idx.len();
+        let idx = Tensor::from_vec(idx, n, &Device::Cpu).unwrap();
+        let (e, k) = (&model.net.e1, model.config().k);
+        let fast = e.forward(&f, &idx, k).unwrap();
+        let (p, c) = f.dims2().unwrap();
+        let fj = f.index_select(&idx, 0).unwrap();
+        let fi = f.unsqueeze(1).unwrap().broadcast_as((p, k, c)).unwrap().reshape((p * k, c)).unwrap();
+        let edge = Tensor::cat(&[&fi, &(fj - &fi).unwrap()], 1).unwrap();
+        let h = e.l2.forward(&e.l1.forward(&edge).unwrap().relu().unwrap()).unwrap().relu().unwrap();
+        let slow = h.reshape((p, k, h.dim(1).unwrap())).unwrap().max(1).unwrap();
+        assert!(max_abs_diff(&fast, &slow) < 1e-5, "EdgeConv differs by {}", max_abs_diff(&fast, &slow));
+    }
+
+    /// The inference path (head on some rows, the global feature's share as one row)
+    /// equals the training path at those rows.
+    #[test]
+    fn inference_head_is_the_training_head() {
+        let model = C2fModel::new(&C2fConfig::default(), 6).unwrap();
+        let index = CloudIndex::new(&cloud(), 12, Point3::new(0.0, 0.0, 0.45));
+        let (f, idx) = model.inputs(&index, 0).unwrap();
+        let n = idx.len();
+        let idx = Tensor::from_vec(idx, n, &Device::Cpu).unwrap();
+        let full = model.net.hidden(&f, &idx, 1).unwrap();
+        let rows: Vec<u32> = vec![0, 17, 899, 900, 950, 999];
+        let rows_t = Tensor::from_vec(rows.clone(), rows.len(), &Device::Cpu).unwrap();
+        let part = model.net.hidden_at(&f, &idx, &rows_t).unwrap();
+        let want = full.index_select(&rows_t, 0).unwrap();
+        let d = max_abs_diff(&part, &want);
+        let scale = want.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+        assert!(scale > 0.0 && d <= 1e-5 * (1.0 + scale), "head features differ by {d} (scale {scale})");
+    }
+}

@@ -45,6 +45,9 @@ impl GraspPolicy for C2fPolicy {
         let index = CloudIndex::new(&obs.cloud, 12, Point3::from(cam));
         // grasps are decoded on the objects only: the head runs on the points above the table
         let rows: Vec<u32> = (0..index.points.len() as u32).filter(|&i| index.points[i as usize].z > self.table_z + 0.004).collect();
+        if rows.is_empty() {
+            return Ok(Vec::new()); // nothing above the table: nothing to grasp
+        }
         let (scores, hidden) = self.model.scores(&index, &rows)?;
         let mut order: Vec<usize> = (0..scores.len()).collect();
         let take = self.decode.min(order.len());
