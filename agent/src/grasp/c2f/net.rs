@@ -300,14 +300,19 @@ mod tests {
         c
     }
 
-    /// The factorised EdgeConv equals the per-edge formula `MLP([f_i, f_j − f_i])`.
-    #[test]
-    fn edgeconv_factorisation_is_the_per_edge_formula() {
-        let model = C2fModel::new(&C2fConfig::default(), 5).unwrap();
+    /// A model of `seed` and its inputs (features, neighbour rows) for [`cloud`].
+    fn model_and_inputs(seed: u64) -> (C2fModel, Tensor, Tensor) {
+        let model = C2fModel::new(&C2fConfig::default(), seed).unwrap();
         let index = CloudIndex::new(&cloud(), 12, Point3::new(0.0, 0.0, 0.45));
         let (f, idx) = model.inputs(&index, 0).unwrap();
         let n = idx.len();
-        let idx = Tensor::from_vec(idx, n, &Device::Cpu).unwrap();
+        (model, f, Tensor::from_vec(idx, n, &Device::Cpu).unwrap())
+    }
+
+    /// The factorised EdgeConv equals the per-edge formula `MLP([f_i, f_j − f_i])`.
+    #[test]
+    fn edgeconv_factorisation_is_the_per_edge_formula() {
+        let (model, f, idx) = model_and_inputs(5);
         let (e, k) = (&model.net.e1, model.config().k);
         let fast = e.forward(&f, &idx, k).unwrap();
         let (p, c) = f.dims2().unwrap();
@@ -323,11 +328,7 @@ mod tests {
     /// equals the training path at those rows.
     #[test]
     fn inference_head_is_the_training_head() {
-        let model = C2fModel::new(&C2fConfig::default(), 6).unwrap();
-        let index = CloudIndex::new(&cloud(), 12, Point3::new(0.0, 0.0, 0.45));
-        let (f, idx) = model.inputs(&index, 0).unwrap();
-        let n = idx.len();
-        let idx = Tensor::from_vec(idx, n, &Device::Cpu).unwrap();
+        let (model, f, idx) = model_and_inputs(6);
         let full = model.net.hidden(&f, &idx, 1).unwrap();
         let rows: Vec<u32> = vec![0, 17, 899, 900, 950, 999];
         let rows_t = Tensor::from_vec(rows.clone(), rows.len(), &Device::Cpu).unwrap();
