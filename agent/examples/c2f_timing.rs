@@ -7,7 +7,7 @@
 //! (`default-malloc`: skip [`odip_agent::keep_freed_memory`], as the CLI does not;
 //! `--model`: a checkpoint instead of the shipped one).
 use nalgebra::Point3;
-use odip_agent::grasp::{C2fModel, C2fPolicy, CloudIndex, GraspPolicy};
+use odip_agent::grasp::{C2fModel, C2fPolicy, CloudIndex, GraspPolicy, INDEX_K};
 use odip_env::{Category, Cell, CellConfig, ResetOptions};
 use std::time::Instant;
 
@@ -33,10 +33,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let cam = Point3::from(obs.n_camera.world_from_camera.translation.vector);
         for _ in 0..REPEAT {
             let t = Instant::now();
-            let index = std::hint::black_box(CloudIndex::new(&obs.cloud, 12, cam));
+            let index = std::hint::black_box(CloudIndex::new(&obs.cloud, INDEX_K, cam));
             t_index += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let rows: Vec<u32> = (0..index.points.len() as u32).filter(|&j| index.points[j as usize].z > policy.table_z + 0.004).collect();
+            let rows = policy.rows(&index);
             std::hint::black_box(policy.model.scores(&index, &rows)?);
             t_net += t.elapsed().as_secs_f64();
             let t = Instant::now();

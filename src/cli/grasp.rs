@@ -127,14 +127,11 @@ pub struct TrainGraspArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Neighbours of each point in the network's EdgeConv graph (1–12; fewer is faster).
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = odip_agent::grasp::INDEX_K)]
     pub k: usize,
 }
 
 pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
-    if !(1..=12).contains(&a.k) {
-        anyhow::bail!("--k {} is not in 1..=12 (the neighbour index keeps 12)", a.k);
-    }
     let mut samples = Vec::new();
     for d in &a.data {
         samples.extend(load_samples(d)?);

@@ -45,6 +45,6 @@ mod net;
 mod policy;
 pub mod train;
 
-pub use net::{C2fConfig, C2fHidden, C2fModel, FINE};
+pub use net::{C2fConfig, C2fHidden, C2fModel, FINE, INDEX_K};
 pub use policy::C2fPolicy;
 pub use train::{load_samples, save_samples, train_c2f, GraspSample, TrainGraspConfig, TrainGraspReport};

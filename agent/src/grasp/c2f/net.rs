@@ -30,6 +30,13 @@ impl Default for C2fConfig {
     }
 }
 
+/// Neighbours per point the C2F neighbour index keeps (within 3 cm): the most a
+/// [`C2fConfig::k`] can use.
+pub const INDEX_K: usize = 12;
+/// Points at most this far above the table top are the table: no grasp is decoded
+/// there, and in training they are negatives in every bin. Metres.
+pub const ON_TABLE: f32 = 0.004;
+
 /// Outputs per (point, bin) after the score: offset xyz, the tilt's azimuth as
 /// (cos φ, sin φ), the tilt residual, width (see [`bins`](super::bins)).
 pub const FINE: usize = 7;
@@ -185,6 +192,9 @@ fn paths(path: &Path) -> (PathBuf, PathBuf) {
 impl C2fModel {
     /// A freshly initialised model; the same seed gives bit-identical weights.
     pub fn new(cfg: &C2fConfig, seed: u64) -> Result<Self> {
+        if !(1..=INDEX_K).contains(&cfg.k) {
+            return Err(AgentError::Data(format!("C2F config k = {} is not in 1..={INDEX_K} (the neighbour index keeps {INDEX_K})", cfg.k)));
+        }
         let varmap = VarMap::new();
         let net = C2fNet::new(cfg, seeded_var_builder(&varmap, seed))?;
         Ok(C2fModel { varmap, net, config: cfg.clone() })
@@ -303,7 +313,7 @@ mod tests {
     /// A model of `seed` and its inputs (features, neighbour rows) for [`cloud`].
     fn model_and_inputs(seed: u64) -> (C2fModel, Tensor, Tensor) {
         let model = C2fModel::new(&C2fConfig::default(), seed).unwrap();
-        let index = CloudIndex::new(&cloud(), 12, Point3::new(0.0, 0.0, 0.45));
+        let index = CloudIndex::new(&cloud(), INDEX_K, Point3::new(0.0, 0.0, 0.45));
         let (f, idx) = model.inputs(&index, 0).unwrap();
         let n = idx.len();
         (model, f, Tensor::from_vec(idx, n, &Device::Cpu).unwrap())

@@ -6,7 +6,7 @@ use odip_env::physics::GripperParameters;
 use odip_env::Observation;
 
 use super::bins::{decode, BINS};
-use super::net::{C2fModel, FINE};
+use super::net::{C2fModel, FINE, INDEX_K, ON_TABLE};
 use crate::error::Result;
 use crate::grasp::gripper_shape::GripperShape;
 use crate::grasp::policy::{GraspCandidate, GraspPolicy};
@@ -34,6 +34,14 @@ impl C2fPolicy {
     }
 }
 
+impl C2fPolicy {
+    /// The points grasps are decoded at (those above the table), on which the network's
+    /// head runs: the `rows` of [`C2fModel::scores`].
+    pub fn rows(&self, index: &CloudIndex) -> Vec<u32> {
+        (0..index.points.len() as u32).filter(|&i| index.points[i as usize].z > self.table_z + ON_TABLE).collect()
+    }
+}
+
 impl GraspPolicy for C2fPolicy {
     fn name(&self) -> &str {
         "learned"
@@ -42,9 +50,8 @@ impl GraspPolicy for C2fPolicy {
     fn propose(&mut self, obs: &Observation, envelope: &ReachEnvelope) -> Result<Vec<GraspCandidate>> {
         validate_cloud(&obs.cloud)?;
         let cam = obs.n_camera.world_from_camera.translation.vector;
-        let index = CloudIndex::new(&obs.cloud, 12, Point3::from(cam));
-        // grasps are decoded on the objects only: the head runs on the points above the table
-        let rows: Vec<u32> = (0..index.points.len() as u32).filter(|&i| index.points[i as usize].z > self.table_z + 0.004).collect();
+        let index = CloudIndex::new(&obs.cloud, INDEX_K, Point3::from(cam));
+        let rows = self.rows(&index);
         if rows.is_empty() {
             return Ok(Vec::new()); // nothing above the table: nothing to grasp
         }

@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::bins::{axis_neighbours, encode, BINS};
-use super::net::{C2fConfig, C2fModel, FINE, IN_FEATURES};
+use super::net::{C2fConfig, C2fModel, FINE, INDEX_K, IN_FEATURES, ON_TABLE};
 use crate::error::{AgentError, Result};
 use crate::grasp::pose::action_pose;
 use crate::grasp::CloudIndex;
@@ -143,14 +143,14 @@ struct Prepared {
 fn prepare(model: &C2fModel, s: &GraspSample, radius: f32) -> Result<Prepared> {
     crate::grasp::validate_cloud(&s.cloud)?;
     // the N-table camera looks down from 0.45 m over the tray centre
-    let index = CloudIndex::new(&s.cloud, 12, Point3::new(0.0, 0.0, 0.45));
+    let index = CloudIndex::new(&s.cloud, INDEX_K, Point3::new(0.0, 0.0, 0.45));
     let (f, idx) = model.inputs(&index, 0)?;
     let pose = action_pose(&s.action);
     let tcp = Point3::from(pose.translation.vector);
     let mut near = Vec::new();
     index.radius_unordered(&tcp, radius, &mut near);
-    near.retain(|&j| index.points[j as usize].z > 0.004);
-    let table = (0..index.points.len() as u32).filter(|&j| index.points[j as usize].z <= 0.004).collect();
+    near.retain(|&j| index.points[j as usize].z > ON_TABLE);
+    let table = (0..index.points.len() as u32).filter(|&j| index.points[j as usize].z <= ON_TABLE).collect();
     Ok(Prepared { points: index.points.clone(), feats: f.flatten_all()?.to_vec1()?, idx, near, table, tcp, rot: pose.rotation, width: s.action.width, success: s.success })
 }
 
