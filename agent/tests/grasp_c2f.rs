@@ -1,10 +1,11 @@
 //! The learned C2F grasp detector: checkpoints round-trip exactly, the
 //! orientation bins encode and decode grasps, and training runs and lowers
-//! the loss on a toy set.
+//! the loss on a toy set (the network's and the quality head's).
 
 use nalgebra::{Point3, Vector3};
 use odip_agent::grasp::c2f_testing::{axis_neighbours, decode, encode, AXIS_BINS, BINS};
-use odip_agent::grasp::{action_from, rotation_from_axes, train_c2f, C2fConfig, C2fModel, CloudIndex, GraspSample, TrainGraspConfig};
+use odip_agent::grasp::quality::{grasp_features, HeightField, QUALITY_FEATURES};
+use odip_agent::grasp::{action_from, action_pose, rotation_from_axes, train_c2f, train_c2f_from, C2fConfig, C2fModel, CloudIndex, GraspSample, TrainGraspConfig};
 
 /// A tray floor of 1,600 points with a 3 × 3 × 3 cm block at (0.05, 0.02).
 fn toy_cloud(shift: f32) -> Vec<[f32; 3]> {
@@ -91,6 +92,15 @@ fn bins_encode_and_decode() {
     let down = -Vector3::z();
     let (b0, b90) = (encode(&down, &Vector3::x()).bin, encode(&down, &Vector3::y()).bin);
     assert_eq!((b0 as isize - b90 as isize).unsigned_abs(), AXIS_BINS / 2);
+    // the steepest decodable grasp stays inside the 80° envelope after the round trip
+    // through an action's quaternion and every turn about its approach (the policy's sweep)
+    let (a, x) = decode(BINS - 1, [0.6, -0.8], 0.5);
+    for t in 0..AXIS_BINS {
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), t as f32 * std::f32::consts::PI / AXIS_BINS as f32);
+        let action = action_from(Point3::new(0.0, 0.0, 0.05), &(rotation_from_axes(&a, &x) * turn), 0.05);
+        let tilt = (-(action_pose(&action).rotation * Vector3::z()).z).acos().to_degrees();
+        assert!(tilt < 80.0, "turn {t}: tilt {tilt}");
+    }
     // the half-turn symmetry: x and −x are one bin; neighbours wrap
     assert_eq!(encode(&down, &-Vector3::y()).bin, b90);
     assert_eq!(axis_neighbours(0), [1, AXIS_BINS - 1]);
@@ -106,9 +116,29 @@ fn training_lowers_the_loss_on_a_toy_set() {
             GraspSample { cloud: toy_cloud(0.0), action: action_from(pos, &rot, 0.06), success: good, category: 0 }
         })
         .collect();
-    let cfg = TrainGraspConfig { model: C2fConfig { edge: [8, 16], point: 16, head: 16, ..Default::default() }, steps: 100, batch: 1, val_fraction: 0.0, lr: 3e-3, ..Default::default() };
-    let (_, report) = train_c2f(&cfg, &samples, |_| {}).unwrap();
+    let cfg = TrainGraspConfig { model: C2fConfig { edge: [8, 16], point: 16, head: 16, ..Default::default() }, steps: 100, batch: 1, val_fraction: 0.0, lr: 3e-3, quality_steps: 1000, quality_batch: 32, ..Default::default() };
+    let (model, report) = train_c2f(&cfg, &samples, |_| {}).unwrap();
     assert_eq!(report.steps, 100);
     let (first, last) = (report.losses[0].1, report.losses[1].1);
     assert!(first.is_finite() && last < first, "focal loss {first} -> {last}");
+    // the quality head learns the toy set too: the block's grasp above the floor's
+    let (qf, ql) = (report.quality_losses[0].1, report.quality_losses[1].1);
+    assert!(qf.is_finite() && ql < qf, "quality loss {qf} -> {ql}");
+    let q = model.quality(&[trial_features(&samples[0]), trial_features(&samples[1])]).unwrap();
+    assert!(q[0] > 0.5 && q[1] < 0.5, "quality of the good and the bad grasp: {q:?}");
+
+    // from a checkpoint with no network steps, the network stays bit for bit and the quality head goes on
+    let index = CloudIndex::new(&toy_cloud(0.0), 12, Point3::new(0.0, 0.0, 0.45));
+    let before = model.predict(&index).unwrap();
+    let flipped: Vec<GraspSample> = samples.iter().map(|s| GraspSample { success: !s.success, ..s.clone() }).collect();
+    let (again, report) = train_c2f_from(model, &TrainGraspConfig { steps: 0, ..cfg }, &flipped, |_| {}).unwrap();
+    assert_eq!(report.steps, 0);
+    assert_eq!(again.predict(&index).unwrap(), before, "no network steps: the same network");
+    let q = again.quality(&[trial_features(&samples[0]), trial_features(&samples[1])]).unwrap();
+    assert!(q[0] < 0.5 && q[1] > 0.5, "the quality head learned the flipped labels: {q:?}");
+}
+
+fn trial_features(s: &GraspSample) -> [f32; QUALITY_FEATURES] {
+    let pts: Vec<Point3<f32>> = s.cloud.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
+    grasp_features(&HeightField::new(&pts), &action_pose(&s.action), s.action.width)
 }

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use nalgebra::Vector3;
-use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, GraspCandidate, GraspSample, TrainGraspConfig};
+use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, train_c2f_from, C2fModel, C2fPolicy, GraspCandidate, GraspSample, TrainGraspConfig};
 use odip_agent::{AntipodalPolicy, GraspPolicy, RandomPolicy, TopDownPolicy};
 use odip_env::image::RgbImage;
 use odip_env::{Category, Cell, CellConfig, Observation, ResetOptions};
@@ -43,6 +43,12 @@ pub struct GraspDataArgs {
     /// Share of the trials `--learned` proposes (the rest are split as without it).
     #[arg(long, default_value_t = 0.5)]
     pub learned_share: f32,
+    /// (point, bin) pairs `--learned` decodes per proposal (default: the policy's, 1000).
+    #[arg(long)]
+    pub learned_decode: Option<usize>,
+    /// Grasps `--learned` shortlists for its fine stage (default: the policy's, 64).
+    #[arg(long)]
+    pub learned_shortlist: Option<usize>,
 }
 
 /// Runs the antipodal (50 %), top-down (35 %) and random (15 %) proposers in
@@ -55,7 +61,12 @@ pub fn data(a: GraspDataArgs) -> anyhow::Result<()> {
     }
     let cfg = grasp_cell_config();
     let mut learned = match &a.learned {
-        Some(path) => Some(make_policy("learned", Some(path), &cfg, a.seed)?),
+        Some(path) => {
+            let mut p = C2fPolicy::new(C2fModel::load(path)?, cfg.gripper.clone());
+            p.decode = a.learned_decode.unwrap_or(p.decode);
+            p.shortlist = a.learned_shortlist.unwrap_or(p.shortlist);
+            Some(p)
+        }
         None => None,
     };
     let mut cell = Cell::new(cfg.clone()).context("opening the cell")?;
@@ -78,7 +89,7 @@ pub fn data(a: GraspDataArgs) -> anyhow::Result<()> {
             let mut u: f32 = rng.random();
             anti.seed = rng.random();
             let mut policy: Option<&mut dyn GraspPolicy> = None;
-            if let Some(l) = learned.as_deref_mut() {
+            if let Some(l) = learned.as_mut() {
                 if u < a.learned_share {
                     policy = Some(l);
                 } else {
@@ -129,6 +140,10 @@ pub struct TrainGraspArgs {
     /// Neighbours of each point in the network's EdgeConv graph (1–12; fewer is faster).
     #[arg(long, default_value_t = odip_agent::grasp::INDEX_K)]
     pub k: usize,
+    /// Start from this checkpoint (its network config; `--k` is then ignored). With
+    /// `--steps 0` only the quality head trains, e.g. on trials of the checkpoint's own proposals.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
 }
 
 pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
@@ -138,19 +153,23 @@ pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
     }
     let model = odip_agent::grasp::C2fConfig { k: a.k, ..Default::default() };
     let cfg = TrainGraspConfig { model, steps: a.steps, max_seconds: a.max_seconds, seed: a.seed, ..Default::default() };
-    let (model, report) = train_c2f(&cfg, &samples, |s| println!("{s}"))?;
+    let (model, report) = match &a.init {
+        Some(path) => train_c2f_from(C2fModel::load(path)?, &cfg, &samples, |s| println!("{s}"))?,
+        None => train_c2f(&cfg, &samples, |s| println!("{s}"))?,
+    };
     if let Some(dir) = a.out.parent() {
         std::fs::create_dir_all(dir)?;
     }
     model.save(&a.out)?;
     std::fs::write(a.out.with_extension("report.json"), serde_json::to_string_pretty(&report)?)?;
     println!(
-        "{} steps in {:.0} s on {} trials ({} successes); held-out AUC {}; checkpoint {}",
+        "{} steps in {:.0} s on {} trials ({} successes); held-out AUC {} (quality head {}); checkpoint {}",
         report.steps,
         report.seconds,
         report.train_samples,
         report.positives,
         report.val_auc.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into()),
+        report.quality_val_auc.map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into()),
         a.out.with_extension("safetensors").display()
     );
     Ok(())

@@ -52,10 +52,13 @@ pub fn encode(a: &Vector3<f32>, x: &Vector3<f32>) -> Encoded {
 }
 
 /// Approach and closing axis of bin `bin` with its fine part `(cos φ, sin φ)`
-/// (need not be normalised) and tilt residual (clamped to its bin).
+/// (need not be normalised) and tilt residual (clamped to its bin, and the tilt to
+/// 79.75°).
 pub fn decode(bin: usize, azimuth: [f32; 2], tilt_residual: f32) -> (Vector3<f32>, Vector3<f32>) {
     let (ti, ai) = (bin / AXIS_BINS, bin % AXIS_BINS);
-    let theta = ((ti as f32 + 0.5 + tilt_residual.clamp(-0.5, 0.5)) * tilt_width()).clamp(0.0, TILT_MAX_DEG.to_radians());
+    // a quarter degree short of the envelope's limit, so that rounding in the
+    // quaternion of the action (or a turn about the approach) cannot cross it
+    let theta = ((ti as f32 + 0.5 + tilt_residual.clamp(-0.5, 0.5)) * tilt_width()).clamp(0.0, (TILT_MAX_DEG - 0.25).to_radians());
     let phi = azimuth[1].atan2(azimuth[0]);
     let a = Vector3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), -theta.cos());
     let psi = (ai as f32 + 0.5) * std::f32::consts::PI / AXIS_BINS as f32;

@@ -37,14 +37,27 @@
 //!   outputs are computed for the points of the top-scoring (point, bin)
 //!   pairs only; those pairs are decoded best first, each checked against
 //!   the cloud points in the swept gripper's bounding ball (the same check as
-//!   the antipodal sampler), with grasp NMS at 5° and 2 cm as they come.
+//!   the antipodal sampler), with grasp NMS at 5° and 2 cm as they come, until
+//!   64 are kept.
+//! * **Fine stage** ([`quality`]): at each kept grasp's TCP, the 12
+//!   closing-axis directions that clear the cloud are all scored by a small
+//!   quality MLP over the heights of the cloud where the fingers go (along
+//!   and across the closing axis, at and around each finger), and the best
+//!   16 after NMS are returned, ranked by it. Why: the backbone's receptive
+//!   field (≈ 3 cm) is smaller than the hand, and its score at a trial's
+//!   grasp predicts the outcome no better than the TCP's height (AUC 0.69);
+//!   the quality features reach 0.90 on the same held-out trials. The head is
+//!   trained on the executed trials and then on trials of its own proposals
+//!   (three rounds, see `models/grasp/README.md`): first-attempt success on
+//!   dense test piles went from 58.5 % (coarse score only) to 75.9 %.
 //! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
 //!   made it and what it measured), compiled in: [`C2fModel::shipped`].
 pub mod bins;
 mod net;
 mod policy;
+pub mod quality;
 pub mod train;
 
 pub use net::{C2fConfig, C2fHidden, C2fModel, FINE, INDEX_K};
 pub use policy::C2fPolicy;
-pub use train::{load_samples, save_samples, train_c2f, GraspSample, TrainGraspConfig, TrainGraspReport};
+pub use train::{load_samples, save_samples, train_c2f, train_c2f_from, GraspSample, TrainGraspConfig, TrainGraspReport};

@@ -7,6 +7,7 @@ use candle_nn::{linear, Linear, Module, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
 use super::bins::BINS;
+use super::quality::{QualityHead, QUALITY_FEATURES};
 use crate::detect::init::seeded_var_builder;
 use crate::error::{AgentError, Result};
 
@@ -178,6 +179,7 @@ struct Meta {
 pub struct C2fModel {
     pub varmap: VarMap,
     pub(crate) net: C2fNet,
+    pub(crate) quality: QualityHead,
     config: C2fConfig,
 }
 
@@ -197,7 +199,9 @@ impl C2fModel {
         }
         let varmap = VarMap::new();
         let net = C2fNet::new(cfg, seeded_var_builder(&varmap, seed))?;
-        Ok(C2fModel { varmap, net, config: cfg.clone() })
+        // its own names (`quality.*`), so the network's initial weights are those of a model without it
+        let quality = QualityHead::new(seeded_var_builder(&varmap, seed).pp("quality"))?;
+        Ok(C2fModel { varmap, net, quality, config: cfg.clone() })
     }
 
     pub fn config(&self) -> &C2fConfig {
@@ -279,6 +283,12 @@ impl C2fModel {
         let h = self.net.hidden_at(&f, &idx, &Tensor::from_vec(rows.to_vec(), rows.len(), &Device::Cpu)?)?;
         let s = candle_nn::ops::sigmoid(&self.net.score.forward(&h)?)?;
         Ok((s.flatten_all()?.to_vec1()?, C2fHidden(h)))
+    }
+
+    /// The quality head's probability that each grasp holds, from its
+    /// [`grasp_features`](super::quality::grasp_features).
+    pub fn quality(&self, features: &[[f32; QUALITY_FEATURES]]) -> Result<Vec<f32>> {
+        self.quality.probabilities(features)
     }
 
     /// Fine outputs `[at.len(), BINS, FINE]` of the points at positions `at`

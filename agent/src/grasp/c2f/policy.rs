@@ -1,28 +1,33 @@
 //! [`C2fPolicy`]: a trained [`C2fModel`] behind the [`GraspPolicy`] trait.
 
-use nalgebra::{Isometry3, Point3, Translation3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use odip_env::cell::ReachEnvelope;
 use odip_env::physics::GripperParameters;
 use odip_env::Observation;
 
-use super::bins::{decode, BINS};
+use super::bins::{decode, AXIS_BINS, BINS};
+use super::quality::{grasp_features, HeightField};
 use super::net::{C2fModel, FINE, INDEX_K, ON_TABLE};
 use crate::error::Result;
 use crate::grasp::gripper_shape::GripperShape;
 use crate::grasp::policy::{GraspCandidate, GraspPolicy};
-use crate::grasp::pose::{action_from, action_pose, rotation_from_axes, GraspNms};
+use crate::grasp::pose::{action_from, action_pose, grasp_nms, rotation_from_axes, GraspNms};
 use crate::grasp::top_down::validate_cloud;
 use crate::grasp::CloudIndex;
 
 /// Decodes the top (point, bin) scores of a [`C2fModel`] into grasps.
 pub struct C2fPolicy {
     pub model: C2fModel,
-    /// (point, bin) pairs decoded per proposal, best score first. `300` by default.
+    /// (point, bin) pairs decoded per proposal, best score first. `1000` by default.
     pub decode: usize,
     /// Drop decoded grasps whose swept gripper hits the cloud. `true` by default.
     pub collision_check: bool,
     /// Candidates returned after NMS. `16` by default.
     pub candidates: usize,
+    /// Grasps kept by the coarse score (after NMS and the collision check) whose TCPs the
+    /// fine stage tries in every closing-axis direction; the quality head ranks them
+    /// all, and the best [`Self::candidates`] after NMS are returned. `64` by default.
+    pub shortlist: usize,
     /// Height of the table top, metres. `0.0` by default.
     pub table_z: f32,
     shape: GripperShape,
@@ -30,7 +35,7 @@ pub struct C2fPolicy {
 
 impl C2fPolicy {
     pub fn new(model: C2fModel, params: GripperParameters) -> Self {
-        C2fPolicy { model, decode: 300, collision_check: true, candidates: 16, table_z: 0.0, shape: GripperShape::new(params) }
+        C2fPolicy { model, decode: 1000, collision_check: true, candidates: 16, shortlist: 64, table_z: 0.0, shape: GripperShape::new(params) }
     }
 }
 
@@ -77,7 +82,7 @@ impl GraspPolicy for C2fPolicy {
         // grasp NMS as the grasps are decoded, best first: a grasp a kept one
         // suppresses needs no collision check, and decoding stops once enough are kept
         // (the same grasps as decoding all `decode` and suppressing after)
-        let mut nms = GraspNms::new(0.02, 5f32.to_radians(), self.candidates);
+        let mut nms = GraspNms::new(0.02, 5f32.to_radians(), self.shortlist);
         for q in order {
             if nms.is_full() {
                 break;
@@ -107,6 +112,39 @@ impl GraspPolicy for C2fPolicy {
                 nms.keep(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
             }
         }
-        Ok(nms.into_kept())
+        // the fine stage: at each kept grasp's TCP, every closing-axis direction (15° apart,
+        // about its approach) that clears the cloud, all scored by the quality head
+        let shortlist = nms.into_kept();
+        let mut kept = Vec::with_capacity(shortlist.len() * AXIS_BINS);
+        // the hand's bounding ball is centred on its approach axis (the hand is symmetric),
+        // so every turn about that axis needs the points of one ball
+        let on_axis = ball_centre.x.abs() < 1e-6 && ball_centre.y.abs() < 1e-6;
+        for c in shortlist {
+            let pose = action_pose(&c.action);
+            kept.push(c.clone());
+            if self.collision_check && on_axis {
+                index.radius_unordered(&(pose * ball_centre), ball_r, &mut near);
+            }
+            for t in 1..AXIS_BINS {
+                let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), t as f32 * std::f32::consts::PI / AXIS_BINS as f32);
+                let v = pose * turn;
+                if self.collision_check {
+                    if !on_axis {
+                        index.radius_unordered(&(v * ball_centre), ball_r, &mut near);
+                    }
+                    if self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
+                        continue;
+                    }
+                }
+                kept.push(GraspCandidate { action: action_from(Point3::from(v.translation.vector), &v.rotation, c.action.width), score: c.score });
+            }
+        }
+        let hf = HeightField::new(&index.points);
+        let feats: Vec<_> = kept.iter().map(|c| grasp_features(&hf, &action_pose(&c.action), c.action.width)).collect();
+        for (c, q) in kept.iter_mut().zip(self.model.quality(&feats)?) {
+            c.score = q;
+        }
+        let kept = grasp_nms(kept, 0.02, 5f32.to_radians(), self.candidates);
+        Ok(kept)
     }
 }

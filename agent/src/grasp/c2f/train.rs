@@ -20,6 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::bins::{axis_neighbours, encode, BINS};
+use super::quality::{grasp_features, mirrored, HeightField, QUALITY_FEATURES};
 use super::net::{C2fConfig, C2fModel, FINE, INDEX_K, IN_FEATURES, ON_TABLE};
 use crate::error::{AgentError, Result};
 use crate::grasp::pose::action_pose;
@@ -104,12 +105,16 @@ pub struct TrainGraspConfig {
     pub neighbour_weight: f32,
     /// Held-out fraction (the last samples) for the validation AUC. `0.1` by default.
     pub val_fraction: f32,
+    /// Optimiser steps of the quality head (after the network's). `3000` by default.
+    pub quality_steps: usize,
+    /// Grasps a quality-head step (each trial mirrored four ways). `256` by default.
+    pub quality_batch: usize,
     pub seed: u64,
 }
 
 impl Default for TrainGraspConfig {
     fn default() -> Self {
-        TrainGraspConfig { model: C2fConfig::default(), steps: 3000, max_seconds: 420.0, batch: 1, lr: 1e-3, unlabelled_weight: 0.05, label_radius: 0.025, neighbour_weight: 0.5, val_fraction: 0.1, seed: 0 }
+        TrainGraspConfig { model: C2fConfig::default(), steps: 3000, max_seconds: 420.0, batch: 1, lr: 1e-3, unlabelled_weight: 0.05, label_radius: 0.025, neighbour_weight: 0.5, val_fraction: 0.1, quality_steps: 3000, quality_batch: 256, seed: 0 }
     }
 }
 
@@ -125,6 +130,12 @@ pub struct TrainGraspReport {
     pub losses: Vec<(usize, f32, f32)>,
     /// Held-out AUC of the trial's mean score (at its points and bin) against its outcome.
     pub val_auc: Option<f32>,
+    /// Held-out AUC of the quality head's probability for the trial's grasp.
+    #[serde(default)]
+    pub quality_val_auc: Option<f32>,
+    /// `(step, loss)` of the quality head every 500 steps (means over those steps).
+    #[serde(default)]
+    pub quality_losses: Vec<(usize, f32)>,
 }
 
 /// A sample prepared once: features, graph, the rows near the TCP and on the table.
@@ -210,9 +221,16 @@ fn focal_loss(logits: &Tensor, target: &Tensor, weight: &Tensor, positives: usiz
     Ok((l / positives.max(1) as f64)?)
 }
 
-/// Trains a C2F model on executed grasp trials (the last `val_fraction` held out).
-pub fn train_c2f(cfg: &TrainGraspConfig, samples: &[GraspSample], mut log: impl FnMut(&str)) -> Result<(C2fModel, TrainGraspReport)> {
-    let model = C2fModel::new(&cfg.model, cfg.seed)?;
+/// Trains a C2F model on executed grasp trials (the last `val_fraction` held out):
+/// `cfg.steps` steps of the network, then `cfg.quality_steps` of the quality head.
+pub fn train_c2f(cfg: &TrainGraspConfig, samples: &[GraspSample], log: impl FnMut(&str)) -> Result<(C2fModel, TrainGraspReport)> {
+    train_c2f_from(C2fModel::new(&cfg.model, cfg.seed)?, cfg, samples, log)
+}
+
+/// [`train_c2f`] starting from `model`'s weights (its config, not `cfg.model`, sizes
+/// the network). With `cfg.steps` 0 the network stays as it is and only the quality
+/// head goes on learning, e.g. from trials its own proposals produced.
+pub fn train_c2f_from(model: C2fModel, cfg: &TrainGraspConfig, samples: &[GraspSample], mut log: impl FnMut(&str)) -> Result<(C2fModel, TrainGraspReport)> {
     let t0 = Instant::now();
     let prepared: Vec<Prepared> = samples.iter().map(|s| prepare(&model, s, cfg.label_radius)).collect::<Result<_>>()?;
     let n_val = ((samples.len() as f32 * cfg.val_fraction) as usize).min(samples.len().saturating_sub(1));
@@ -273,9 +291,74 @@ pub fn train_c2f(cfg: &TrainGraspConfig, samples: &[GraspSample], mut log: impl 
             (acc_f, acc_r, acc_n) = (0.0, 0.0, 0);
         }
     }
-    report.seconds = start.elapsed().as_secs_f64();
     report.val_auc = validation_auc(&model, val)?;
+    log(&format!("network: held-out AUC {:?}", report.val_auc));
+    let features: Vec<[f32; QUALITY_FEATURES]> = samples.iter().map(trial_features).collect();
+    let labels: Vec<f32> = samples.iter().map(|s| s.success as u8 as f32).collect();
+    report.quality_losses = train_quality(&model, cfg, &features[..n_train], &labels[..n_train], &mut log)?;
+    report.quality_val_auc = auc(&model.quality(&features[n_train..])?.into_iter().zip(samples[n_train..].iter().map(|s| s.success)).collect::<Vec<_>>());
+    log(&format!("quality head: held-out AUC {:?}", report.quality_val_auc));
+    report.seconds = start.elapsed().as_secs_f64();
     Ok((model, report))
+}
+
+/// The quality features of a trial's own grasp on the cloud it saw.
+fn trial_features(s: &GraspSample) -> [f32; QUALITY_FEATURES] {
+    let pts: Vec<Point3<f32>> = s.cloud.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
+    grasp_features(&HeightField::new(&pts), &action_pose(&s.action), s.action.width)
+}
+
+/// Adam on binary cross-entropy over minibatches of trials, each drawn in one of its
+/// four mirror images. Returns the mean loss every 500 steps.
+fn train_quality(model: &C2fModel, cfg: &TrainGraspConfig, features: &[[f32; QUALITY_FEATURES]], labels: &[f32], log: &mut impl FnMut(&str)) -> Result<Vec<(usize, f32)>> {
+    let vars: Vec<_> = {
+        let data = model.varmap.data().lock().map_err(|_| AgentError::Data("poisoned variable map".into()))?;
+        let mut named: Vec<_> = data.iter().filter(|(k, _)| k.starts_with("quality.")).map(|(k, v)| (k.clone(), v.clone())).collect();
+        named.sort_by(|a, b| a.0.cmp(&b.0));
+        named.into_iter().map(|(_, v)| v).collect()
+    };
+    let mut opt = AdamW::new(vars, ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x9a11);
+    let (mut acc, mut n, mut out) = (0.0f32, 0usize, Vec::new());
+    let dev = &Device::Cpu;
+    for step in 0..cfg.quality_steps {
+        let mut x = Vec::with_capacity(cfg.quality_batch * QUALITY_FEATURES);
+        let mut y = Vec::with_capacity(cfg.quality_batch);
+        for _ in 0..cfg.quality_batch {
+            let i = rng.random_range(0..features.len());
+            let m: u8 = rng.random_range(0..4);
+            x.extend(mirrored(&features[i], m & 1 == 1, m & 2 == 2));
+            y.push(labels[i]);
+        }
+        let logits = model.quality.forward(&Tensor::from_vec(x, (cfg.quality_batch, QUALITY_FEATURES), dev)?)?;
+        let t = Tensor::from_vec(y, cfg.quality_batch, dev)?;
+        let loss = ((logits.relu()? - (&logits * &t)?)? + (logits.abs()?.neg()?.exp()? + 1.0)?.log()?)?.mean_all()?;
+        opt.backward_step(&loss)?;
+        acc += loss.to_scalar::<f32>()?;
+        n += 1;
+        if (step + 1) % 500 == 0 {
+            out.push((step + 1, acc / n as f32));
+            log(&format!("quality step {:>5}  loss {:.4}", step + 1, acc / n as f32));
+            (acc, n) = (0.0, 0);
+        }
+    }
+    Ok(out)
+}
+
+/// Area under the ROC curve of `(score, positive)` pairs (ties count half); `None`
+/// without both classes.
+fn auc(scored: &[(f32, bool)]) -> Option<f32> {
+    let (pos, neg) = (scored.iter().filter(|s| s.1).count(), scored.iter().filter(|s| !s.1).count());
+    if pos == 0 || neg == 0 {
+        return None;
+    }
+    let mut wins = 0.0f64;
+    for a in scored.iter().filter(|s| s.1) {
+        for b in scored.iter().filter(|s| !s.1) {
+            wins += if a.0 > b.0 { 1.0 } else if a.0 == b.0 { 0.5 } else { 0.0 };
+        }
+    }
+    Some((wins / (pos * neg) as f64) as f32)
 }
 
 /// AUC of each held-out trial's mean score (at its labelled points and bin) against its outcome.
@@ -290,15 +373,5 @@ fn validation_auc(model: &C2fModel, val: &[Prepared]) -> Result<Option<f32>> {
         let mean = p.near.iter().map(|&j| s[j as usize * BINS + b]).sum::<f32>() / p.near.len() as f32;
         scored.push((mean, p.success));
     }
-    let (pos, neg) = (scored.iter().filter(|s| s.1).count(), scored.iter().filter(|s| !s.1).count());
-    if pos == 0 || neg == 0 {
-        return Ok(None);
-    }
-    let mut wins = 0.0f32;
-    for a in scored.iter().filter(|s| s.1) {
-        for b in scored.iter().filter(|s| !s.1) {
-            wins += if a.0 > b.0 { 1.0 } else if a.0 == b.0 { 0.5 } else { 0.0 };
-        }
-    }
-    Ok(Some(wins / (pos * neg) as f32))
+    Ok(auc(&scored))
 }
