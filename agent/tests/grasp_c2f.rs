@@ -140,5 +140,5 @@ fn training_lowers_the_loss_on_a_toy_set() {
 
 fn trial_features(s: &GraspSample) -> [f32; QUALITY_FEATURES] {
     let pts: Vec<Point3<f32>> = s.cloud.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
-    grasp_features(&HeightField::new(&pts), &action_pose(&s.action), s.action.width)
+    grasp_features(&HeightField::new(&pts, 0.0), &action_pose(&s.action), s.action.width)
 }

@@ -46,10 +46,11 @@
 //!   16 after NMS are returned, ranked by it. Why: the backbone's receptive
 //!   field (≈ 3 cm) is smaller than the hand, and its score at a trial's
 //!   grasp predicts the outcome no better than the TCP's height (AUC 0.69);
-//!   the quality features reach 0.90 on the same held-out trials. The head is
+//!   the quality head reaches 0.91 on the same held-out trials. The head is
 //!   trained on the executed trials and then on trials of its own proposals
 //!   (three rounds, see `models/grasp/README.md`): first-attempt success on
-//!   dense test piles went from 58.5 % (coarse score only) to 75.9 %.
+//!   dense test piles went from 58.5 % (coarse score only, 2 piles a
+//!   category) to 75.9 % (4 piles a category, the same first seeds).
 //! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
 //!   made it and what it measured), compiled in: [`C2fModel::shipped`].
 pub mod bins;

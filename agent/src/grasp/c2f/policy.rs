@@ -139,7 +139,7 @@ impl GraspPolicy for C2fPolicy {
                 kept.push(GraspCandidate { action: action_from(Point3::from(v.translation.vector), &v.rotation, c.action.width), score: c.score });
             }
         }
-        let hf = HeightField::new(&index.points);
+        let hf = HeightField::new(&index.points, self.table_z);
         let feats: Vec<_> = kept.iter().map(|c| grasp_features(&hf, &action_pose(&c.action), c.action.width)).collect();
         for (c, q) in kept.iter_mut().zip(self.model.quality(&feats)?) {
             c.score = q;

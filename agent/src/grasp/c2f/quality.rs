@@ -11,13 +11,16 @@
 //! TCP, and the highest point within 8 mm of 25 spots on a cross along the
 //! closing axis and across it (0 to 6 cm out, both ways), of the two finger
 //! spots and of four spots around each finger's footprint (its two edges, just
-//! outside and just inside its pad), each relative to the TCP. Trained on the same executed trials as the
-//! network (each trial's own grasp and outcome, mirrored both ways, since the
-//! gripper is symmetric), it is what the policy ranks by.
+//! outside and just inside its pad), each relative to the TCP. It is trained on
+//! executed trials (each trial's own grasp and outcome, mirrored both ways, since
+//! the gripper is symmetric): first the network's, then trials of the policy's own
+//! proposals. The policy ranks by it.
 //!
-//! Measured on the shipped trials (10 % held out): the network's score at a
-//! trial's points and bin has an AUC of 0.69 against the outcome, the same as the
-//! TCP's height alone; these features reach 0.88–0.90 (see `models/grasp/README.md`).
+//! Measured on held-out trials of the hand-written proposers (10 %): the network's
+//! score at a trial's points and bin has an AUC of 0.686 against the outcome, the
+//! TCP's height alone 0.687, the quality head 0.906. On the shipped checkpoint's
+//! held-out trials, on-policy ones and harder to tell apart, the head has 0.823
+//! (see `models/grasp/README.md`).
 
 use candle_core::{Device, Tensor};
 use candle_nn::{linear, Linear, Module, VarBuilder};
@@ -40,6 +43,10 @@ const FINGER_HALF_WIDTH: f32 = 0.011;
 const FINGER_REACH: f32 = 0.008;
 const HIDDEN: usize = 64;
 
+/// Points farther than this from the cloud's median in x or y are left out of a
+/// [`HeightField`] (stray points; the cell's tray is 0.35 m across), metres.
+const FIELD_HALF_SPAN: f32 = 2.0;
+
 /// The cloud's points in 8 mm columns, for the highest point within a disc.
 pub struct HeightField {
     origin: Vector2<f32>,
@@ -47,28 +54,43 @@ pub struct HeightField {
     ny: usize,
     /// Per column, the heights and xy of its points.
     cells: Vec<Vec<[f32; 3]>>,
+    /// The table top: the height where there are no points.
+    floor: f32,
     top: f32,
 }
 
 impl HeightField {
-    pub fn new(points: &[Point3<f32>]) -> Self {
-        let finite = points.iter().filter(|p| p.x.is_finite() && p.y.is_finite() && p.z.is_finite());
+    /// The field of `points` over a table at height `floor`. Non-finite points, and
+    /// those more than 2 m from the median in x or y, are left out.
+    pub fn new(points: &[Point3<f32>], floor: f32) -> Self {
+        let finite: Vec<&Point3<f32>> = points.iter().filter(|p| p.x.is_finite() && p.y.is_finite() && p.z.is_finite()).collect();
+        let empty = HeightField { origin: Vector2::zeros(), nx: 0, ny: 0, cells: Vec::new(), floor, top: floor };
+        if finite.is_empty() {
+            return empty;
+        }
+        let median = |f: fn(&Point3<f32>) -> f32| {
+            let mut v: Vec<f32> = finite.iter().map(|p| f(p)).collect();
+            let m = v.len() / 2;
+            *v.select_nth_unstable_by(m, f32::total_cmp).1
+        };
+        let centre = Vector2::new(median(|p| p.x), median(|p| p.y));
+        let kept: Vec<&Point3<f32>> = finite.into_iter().filter(|p| (p.x - centre.x).abs() <= FIELD_HALF_SPAN && (p.y - centre.y).abs() <= FIELD_HALF_SPAN).collect();
         let (mut lo, mut hi) = (Vector2::repeat(f32::MAX), Vector2::repeat(f32::MIN));
-        let mut top = 0.0f32;
-        for p in finite.clone() {
+        let mut top = floor;
+        for p in &kept {
             lo = lo.inf(&p.xy().coords);
             hi = hi.sup(&p.xy().coords);
             top = top.max(p.z);
         }
-        if lo.x > hi.x {
-            return HeightField { origin: Vector2::zeros(), nx: 0, ny: 0, cells: Vec::new(), top };
+        if kept.is_empty() {
+            return empty;
         }
-        // a cloud spread over kilometres would ask for too many columns: clamp
-        let nx = (((hi.x - lo.x) / SPOT_RADIUS) as usize + 1).min(4096);
-        let ny = (((hi.y - lo.y) / SPOT_RADIUS) as usize + 1).min(4096);
+        // at most 4 m / 8 mm + 1 = 501 columns a side
+        let nx = ((hi.x - lo.x) / SPOT_RADIUS) as usize + 1;
+        let ny = ((hi.y - lo.y) / SPOT_RADIUS) as usize + 1;
         let mut cells = vec![Vec::new(); nx * ny];
-        let mut hf = HeightField { origin: lo, nx, ny, cells: Vec::new(), top };
-        for p in finite {
+        let mut hf = HeightField { origin: lo, nx, ny, cells: Vec::new(), floor, top };
+        for p in kept {
             let (i, j) = hf.cell(p.x, p.y);
             cells[j * nx + i].push([p.x, p.y, p.z]);
         }
@@ -82,15 +104,20 @@ impl HeightField {
         (i, j)
     }
 
-    /// The highest point of the cloud (at least 0, the table).
+    /// The highest point of the cloud (at least the table's height).
     pub fn top(&self) -> f32 {
         self.top
     }
 
-    /// The highest z of the points less than 8 mm from `(x, y)` in the plane, or 0
-    /// (the table) where there are none or all are lower.
+    /// The height of the table the field was built over.
+    pub fn floor(&self) -> f32 {
+        self.floor
+    }
+
+    /// The highest z of the points less than 8 mm from `(x, y)` in the plane, or the
+    /// table's height where there are none or all are lower.
     pub fn max_near(&self, x: f32, y: f32) -> f32 {
-        let mut best = 0.0f32;
+        let mut best = self.floor;
         if self.nx == 0 {
             return best;
         }
@@ -118,7 +145,8 @@ impl HeightField {
 }
 
 /// The [`QUALITY_FEATURES`] numbers of a grasp at `pose` (TCP frame: x the closing
-/// axis, z the approach) opened to `width`.
+/// axis, z the approach) opened to `width`. Heights are relative to the TCP, and the
+/// TCP's own to the field's table.
 pub fn grasp_features(hf: &HeightField, pose: &Isometry3<f32>, width: f32) -> [f32; QUALITY_FEATURES] {
     let tcp = pose.translation.vector;
     let x = pose.rotation * Vector3::x();
@@ -128,7 +156,7 @@ pub fn grasp_features(hf: &HeightField, pose: &Isometry3<f32>, width: f32) -> [f
     let across = Vector2::new(-along.y, along.x);
     let rel = |dx: Vector2<f32>| (hf.max_near(tcp.x + dx.x, tcp.y + dx.y) - tcp.z) / HEIGHT_UNIT;
     let mut f = [0.0f32; QUALITY_FEATURES];
-    f[0] = tcp.z / HEIGHT_UNIT;
+    f[0] = (tcp.z - hf.floor()) / HEIGHT_UNIT;
     f[1] = (-a.z).clamp(-1.0, 1.0).acos();
     f[2] = width / 0.085;
     f[3] = (hf.top() - tcp.z) / HEIGHT_UNIT;
@@ -224,19 +252,30 @@ mod tests {
         for _ in 0..3000 {
             pts.push(Point3::new(r() * 0.3 - 0.15, r() * 0.3 - 0.15, r() * 0.1 - 0.01));
         }
-        let hf = HeightField::new(&pts);
+        let hf = HeightField::new(&pts, 0.0);
         for _ in 0..500 {
             let (x, y) = (r() * 0.4 - 0.2, r() * 0.4 - 0.2);
             let brute = pts.iter().filter(|p| (p.x - x).powi(2) + (p.y - y).powi(2) < SPOT_RADIUS * SPOT_RADIUS).map(|p| p.z).fold(0.0f32, f32::max);
             assert_eq!(hf.max_near(x, y), brute, "at ({x}, {y})");
         }
         assert_eq!(hf.top(), pts.iter().map(|p| p.z).fold(0.0f32, f32::max));
+        // stray points far off, huge or not finite, change nothing near the pile
+        let mut stray = pts.clone();
+        stray.extend([Point3::new(-1000.0, 3.0, 5.0), Point3::new(1e30, -1e30, 0.0), Point3::new(f32::NAN, 0.0, 0.0), Point3::new(0.0, f32::INFINITY, 0.0)]);
+        let hs = HeightField::new(&stray, 0.0);
+        for (x, y) in [(0.0, 0.0), (0.1, -0.05), (-0.12, 0.13)] {
+            assert_eq!(hs.max_near(x, y), hf.max_near(x, y));
+        }
+        // a raised table: the floor where there are no points, and at least the top
+        let raised = HeightField::new(&pts, 0.5);
+        assert_eq!((raised.max_near(5.0, 5.0), raised.top()), (0.5, 0.5));
+        assert_eq!(HeightField::new(&[], 0.1).max_near(0.0, 0.0), 0.1);
     }
 
     #[test]
     fn mirroring_twice_is_the_identity_and_swaps_the_fingers() {
         let pts: Vec<Point3<f32>> = (0..400).map(|i| Point3::new((i % 20) as f32 * 0.005, (i / 20) as f32 * 0.005, (i % 7) as f32 * 0.004)).collect();
-        let hf = HeightField::new(&pts);
+        let hf = HeightField::new(&pts, 0.0);
         let pose = Isometry3::translation(0.04, 0.05, 0.01);
         let f = grasp_features(&hf, &pose, 0.06);
         assert_eq!(mirrored(&mirrored(&f, true, true), true, true), f);

@@ -305,12 +305,16 @@ pub fn train_c2f_from(model: C2fModel, cfg: &TrainGraspConfig, samples: &[GraspS
 /// The quality features of a trial's own grasp on the cloud it saw.
 fn trial_features(s: &GraspSample) -> [f32; QUALITY_FEATURES] {
     let pts: Vec<Point3<f32>> = s.cloud.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
-    grasp_features(&HeightField::new(&pts), &action_pose(&s.action), s.action.width)
+    // the cell's table top is at z = 0
+    grasp_features(&HeightField::new(&pts, 0.0), &action_pose(&s.action), s.action.width)
 }
 
 /// Adam on binary cross-entropy over minibatches of trials, each drawn in one of its
 /// four mirror images. Returns the mean loss every 500 steps.
 fn train_quality(model: &C2fModel, cfg: &TrainGraspConfig, features: &[[f32; QUALITY_FEATURES]], labels: &[f32], log: &mut impl FnMut(&str)) -> Result<Vec<(usize, f32)>> {
+    if cfg.quality_steps > 0 && cfg.quality_batch == 0 {
+        return Err(AgentError::Data(format!("quality_batch is 0 with {} quality steps", cfg.quality_steps)));
+    }
     let vars: Vec<_> = {
         let data = model.varmap.data().lock().map_err(|_| AgentError::Data("poisoned variable map".into()))?;
         let mut named: Vec<_> = data.iter().filter(|(k, _)| k.starts_with("quality.")).map(|(k, v)| (k.clone(), v.clone())).collect();
