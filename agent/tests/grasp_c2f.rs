@@ -4,7 +4,6 @@
 
 use nalgebra::{Point3, Vector3};
 use odip_agent::grasp::c2f_testing::{axis_neighbours, decode, encode, AXIS_BINS, BINS};
-use odip_agent::grasp::quality::{grasp_features, HeightField, QUALITY_FEATURES};
 use odip_agent::grasp::{action_from, action_pose, rotation_from_axes, train_c2f, train_c2f_from, C2fConfig, C2fModel, CloudIndex, GraspSample, TrainGraspConfig};
 
 /// A tray floor of 1,600 points with a 3 × 3 × 3 cm block at (0.05, 0.02).
@@ -124,7 +123,7 @@ fn training_lowers_the_loss_on_a_toy_set() {
     // the quality head learns the toy set too: the block's grasp above the floor's
     let (qf, ql) = (report.quality_losses[0].1, report.quality_losses[1].1);
     assert!(qf.is_finite() && ql < qf, "quality loss {qf} -> {ql}");
-    let q = model.quality(&[trial_features(&samples[0]), trial_features(&samples[1])]).unwrap();
+    let q = model.quality(&[samples[0].quality_features(), samples[1].quality_features()]).unwrap();
     assert!(q[0] > 0.5 && q[1] < 0.5, "quality of the good and the bad grasp: {q:?}");
 
     // from a checkpoint with no network steps, the network stays bit for bit and the quality head goes on
@@ -134,11 +133,6 @@ fn training_lowers_the_loss_on_a_toy_set() {
     let (again, report) = train_c2f_from(model, &TrainGraspConfig { steps: 0, ..cfg }, &flipped, |_| {}).unwrap();
     assert_eq!(report.steps, 0);
     assert_eq!(again.predict(&index).unwrap(), before, "no network steps: the same network");
-    let q = again.quality(&[trial_features(&samples[0]), trial_features(&samples[1])]).unwrap();
+    let q = again.quality(&[samples[0].quality_features(), samples[1].quality_features()]).unwrap();
     assert!(q[0] < 0.5 && q[1] > 0.5, "the quality head learned the flipped labels: {q:?}");
-}
-
-fn trial_features(s: &GraspSample) -> [f32; QUALITY_FEATURES] {
-    let pts: Vec<Point3<f32>> = s.cloud.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
-    grasp_features(&HeightField::new(&pts, 0.0), &action_pose(&s.action), s.action.width)
 }

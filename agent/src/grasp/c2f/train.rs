@@ -36,6 +36,15 @@ pub struct GraspSample {
     pub category: u8,
 }
 
+impl GraspSample {
+    /// The quality-head features of the trial's own grasp on the cloud it saw.
+    pub fn quality_features(&self) -> [f32; QUALITY_FEATURES] {
+        let pts: Vec<Point3<f32>> = self.cloud.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
+        // the cell's table top is at z = 0
+        grasp_features(&HeightField::new(&pts, 0.0), &action_pose(&self.action), self.action.width)
+    }
+}
+
 /// Writes samples (all with clouds of one size) to a safetensors file.
 pub fn save_samples(samples: &[GraspSample], path: impl AsRef<Path>) -> Result<()> {
     let path = path.as_ref();
@@ -209,11 +218,16 @@ fn targets(p: &Prepared, quarter: u32, unlabelled: f32, neighbour: f32) -> Targe
     Targets { feats, target, weight, fine }
 }
 
+/// Binary cross-entropy of logits against targets, element-wise, from basic ops
+/// (whose gradients candle has): relu(s) − s·t + log(1 + exp(−|s|)).
+fn bce_with_logits(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
+    Ok(((logits.relu()? - (logits * target)?)? + (logits.abs()?.neg()?.exp()? + 1.0)?.log()?)?)
+}
+
 /// Focal loss (α 0.25, γ 2) summed with weights, over the number of positives (at least 1).
 fn focal_loss(logits: &Tensor, target: &Tensor, weight: &Tensor, positives: usize) -> Result<Tensor> {
     let p = candle_nn::ops::sigmoid(logits)?;
-    // BCE with logits from basic ops: relu(s) − s·t + log(1 + exp(−|s|))
-    let ce = ((logits.relu()? - (logits * target)?)? + (logits.abs()?.neg()?.exp()? + 1.0)?.log()?)?;
+    let ce = bce_with_logits(logits, target)?;
     let pt = ((&p * target)? + ((1.0 - &p)? * (1.0 - target)?)?)?;
     let modulating = (1.0 - pt)?.sqr()?;
     let alpha = ((target * 0.25)? + ((1.0 - target)? * 0.75)?)?;
@@ -293,20 +307,13 @@ pub fn train_c2f_from(model: C2fModel, cfg: &TrainGraspConfig, samples: &[GraspS
     }
     report.val_auc = validation_auc(&model, val)?;
     log(&format!("network: held-out AUC {:?}", report.val_auc));
-    let features: Vec<[f32; QUALITY_FEATURES]> = samples.iter().map(trial_features).collect();
+    let features: Vec<[f32; QUALITY_FEATURES]> = samples.iter().map(GraspSample::quality_features).collect();
     let labels: Vec<f32> = samples.iter().map(|s| s.success as u8 as f32).collect();
     report.quality_losses = train_quality(&model, cfg, &features[..n_train], &labels[..n_train], &mut log)?;
     report.quality_val_auc = auc(&model.quality(&features[n_train..])?.into_iter().zip(samples[n_train..].iter().map(|s| s.success)).collect::<Vec<_>>());
     log(&format!("quality head: held-out AUC {:?}", report.quality_val_auc));
     report.seconds = start.elapsed().as_secs_f64();
     Ok((model, report))
-}
-
-/// The quality features of a trial's own grasp on the cloud it saw.
-fn trial_features(s: &GraspSample) -> [f32; QUALITY_FEATURES] {
-    let pts: Vec<Point3<f32>> = s.cloud.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect();
-    // the cell's table top is at z = 0
-    grasp_features(&HeightField::new(&pts, 0.0), &action_pose(&s.action), s.action.width)
 }
 
 /// Adam on binary cross-entropy over minibatches of trials, each drawn in one of its
@@ -336,7 +343,7 @@ fn train_quality(model: &C2fModel, cfg: &TrainGraspConfig, features: &[[f32; QUA
         }
         let logits = model.quality.forward(&Tensor::from_vec(x, (cfg.quality_batch, QUALITY_FEATURES), dev)?)?;
         let t = Tensor::from_vec(y, cfg.quality_batch, dev)?;
-        let loss = ((logits.relu()? - (&logits * &t)?)? + (logits.abs()?.neg()?.exp()? + 1.0)?.log()?)?.mean_all()?;
+        let loss = bce_with_logits(&logits, &t)?.mean_all()?;
         opt.backward_step(&loss)?;
         acc += loss.to_scalar::<f32>()?;
         n += 1;
