@@ -114,6 +114,12 @@ fn the_hands_bounding_ball_loses_no_collision() {
         let inside: Vec<Point3<f32>> = cloud.iter().filter(|p| (*p - centre).norm() <= r).copied().collect();
         let all = shape.collides(&tcp, opening, cloud.iter());
         assert_eq!(shape.collides(&tcp, opening, inside.iter()), all, "pose {tcp:?} opening {opening}");
+        // and so does the hand's box at this pose, for this opening and the widest
+        let (lo, hi) = shape.world_aabb(&tcp, &[opening, params.max_opening], 2.0 * shape.margin);
+        let in_box = |p: &&Point3<f32>| (0..3).all(|a| lo[a] <= p[a] && p[a] <= hi[a]);
+        for o in [opening, params.max_opening] {
+            assert_eq!(shape.collides(&tcp, o, cloud.iter().filter(in_box)), shape.collides(&tcp, o, cloud.iter()), "box at opening {o}");
+        }
         hits += all as usize;
         trials += 1;
         // and a point just outside the hand's boxes is inside the ball
@@ -154,6 +160,16 @@ fn the_neighbour_index_matches_brute_force() {
             d.truncate(12);
             let want: Vec<u32> = d.iter().map(|x| x.1).collect();
             assert_eq!(index.neighbours[i], want, "neighbours of point {i}");
+            // the points of a box around it, thin, tall, empty or all-covering
+            for (lo, hi) in [(-0.02f32, 0.02f32), (-0.004, 0.09), (0.01, -0.01), (-1e9, 1e9)] {
+                let (lo, hi) = (c + nalgebra::Vector3::new(lo, lo / 2.0, lo * 3.0), c + nalgebra::Vector3::new(hi, hi / 2.0, hi * 3.0));
+                let inside = |p: &Point3<f32>| (0..3).all(|a| lo[a] <= p[a] && p[a] <= hi[a]);
+                let mut got: Vec<[u32; 3]> = index.aabb_points(lo, hi).map(|p| p.coords.map(f32::to_bits).into()).collect();
+                let mut want: Vec<[u32; 3]> = pts.iter().filter(|p| inside(p)).map(|p| p.coords.map(f32::to_bits).into()).collect();
+                got.sort_unstable();
+                want.sort_unstable();
+                assert_eq!(got, want, "box {lo:?}..{hi:?} around point {i}");
+            }
         }
     }
 }

@@ -5,7 +5,12 @@
 //! the occupied cells sorted by `(x, y, z)`: a radius query binary-searches one
 //! column of cells per `(x, y)` and reads its `z` run. (The first version hashed every
 //! cell of the query box, 343 lookups a 3 cm query: 45 ms to index a dense pile's
-//! cloud; see `examples/c2f_timing.rs`.)
+//! cloud; see `examples/c2f_timing.rs`.) Beside it, the points by `(x, y)` column,
+//! sorted by height, in one array: the k-nearest search and the collision checks' box
+//! queries ([`CloudIndex::aabb_points`]) read a slice per column. (The cell runs cost
+//! a search per column, and the grid's rule for a query over more cells than are
+//! occupied, a scan of every point, sent each hand-sized query to the scan: 22 µs a
+//! collision check, most of the learned policy's decoding.)
 
 use nalgebra::{Matrix3, Point3, Vector3};
 
@@ -22,6 +27,59 @@ pub struct CloudIndex {
     /// The up to `k` nearest neighbours of each point within 3 cm (itself first), nearest first.
     pub neighbours: Vec<Vec<u32>>,
     grid: Grid,
+    stacks: Stacks,
+}
+
+/// The points by `(x, y)` column (the grid's cells), each column's points by height,
+/// in one array: a box query reads a slice per column (the grid's cell runs cost a
+/// search per column, a tall box's columns most of the time).
+struct Stacks {
+    /// Point indices by (column, z, index).
+    items: Vec<u32>,
+    /// Their heights, in the same order.
+    z: Vec<f32>,
+    /// `items[start[c]..start[c + 1]]` are column `c`'s (`c = (x − x0)·ny + (y − y0)`);
+    /// empty when the cloud's box has many more columns than points (then: a scan).
+    start: Vec<u32>,
+    x0: i64,
+    y0: i64,
+    nx: i64,
+    ny: i64,
+}
+
+impl Stacks {
+    fn new(points: &[Point3<f32>]) -> Stacks {
+        let col = |p: &Point3<f32>| {
+            let c = cell_of(p);
+            (c.0 as i64, c.1 as i64)
+        };
+        let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+        for p in points {
+            let (x, y) = col(p);
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        let (nx, ny) = if points.is_empty() { (0, 0) } else { (x1 - x0 + 1, y1 - y0 + 1) };
+        let empty = Stacks { items: Vec::new(), z: Vec::new(), start: Vec::new(), x0, y0, nx: 0, ny: 0 };
+        if points.iter().any(|p| !p.z.is_finite()) || nx.checked_mul(ny).is_none_or(|n| n > 4 * points.len().max(64) as i64) {
+            return empty;
+        }
+        let key = |i: u32| {
+            let (x, y) = col(&points[i as usize]);
+            ((x - x0) * ny + (y - y0)) as usize
+        };
+        let mut items: Vec<u32> = (0..points.len() as u32).collect();
+        items.sort_by(|&a, &b| key(a).cmp(&key(b)).then(points[a as usize].z.total_cmp(&points[b as usize].z)).then(a.cmp(&b)));
+        let n = (nx * ny) as usize;
+        let mut start = vec![0u32; n + 1];
+        for &i in &items {
+            start[key(i) + 1] += 1;
+        }
+        for c in 0..n {
+            start[c + 1] += start[c];
+        }
+        let z = items.iter().map(|&i| points[i as usize].z).collect();
+        Stacks { items, z, start, x0, y0, nx, ny }
+    }
 }
 
 /// The occupied cells, sorted, each with its points (ascending indices).
@@ -105,7 +163,8 @@ impl CloudIndex {
     pub fn new(cloud: &[[f32; 3]], k: usize, viewpoint: Point3<f32>) -> CloudIndex {
         let points: Vec<Point3<f32>> = cloud.iter().map(|p| Point3::from(*p)).collect();
         let grid = Grid::new(&points);
-        let mut index = CloudIndex { points, normals: Vec::new(), curvature: Vec::new(), neighbours: Vec::new(), grid };
+        let stacks = Stacks::new(&points);
+        let mut index = CloudIndex { points, normals: Vec::new(), curvature: Vec::new(), neighbours: Vec::new(), grid, stacks };
         let mut nb = Vec::new();
         let (mut normals, mut curv, mut neighbours) = (Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()));
         for i in 0..index.points.len() {
@@ -149,14 +208,70 @@ impl CloudIndex {
         }
     }
 
+    /// The points inside the axis-aligned box `lo..=hi`, lazily (a caller that stops
+    /// at the first point it wants, a collision check, reads few columns), each once,
+    /// by column then height: deterministic.
+    pub fn aabb_points<'a>(&'a self, lo: Point3<f32>, hi: Point3<f32>) -> impl Iterator<Item = &'a Point3<f32>> + 'a {
+        let st = &self.stacks;
+        let inside = move |p: &&Point3<f32>| (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y) && (lo.z..=hi.z).contains(&p.z);
+        // the box's columns clipped to the cloud's; without column stacks, or for a box
+        // over more columns than the cloud has points, a scan of the points
+        let (a, b) = (cell_of(&lo), cell_of(&hi));
+        let (xa, xb) = ((a.0 as i64 - st.x0).max(0), (b.0 as i64 - st.x0).min(st.nx - 1));
+        let (ya, yb) = ((a.1 as i64 - st.y0).max(0), (b.1 as i64 - st.y0).min(st.ny - 1));
+        let columns = if xb < xa || yb < ya { 0 } else { ((xb - xa + 1) as u64).saturating_mul((yb - ya + 1) as u64) };
+        let scan = st.start.is_empty() || columns > self.points.len() as u64;
+        let all = scan.then(|| self.points.iter()).into_iter().flatten();
+        let cols = (!scan && columns > 0).then(|| (xa..=xb).flat_map(move |x| (ya..=yb).map(move |y| (x * st.ny + y) as usize))).into_iter().flatten();
+        let by_column = cols.flat_map(move |c| {
+            let (s, e) = (st.start[c] as usize, st.start[c + 1] as usize);
+            let from = s + st.z[s..e].partition_point(|&z| z < lo.z);
+            st.items[from..e].iter().zip(&st.z[from..e]).take_while(move |(_, &z)| z <= hi.z).map(move |(&j, _)| &self.points[j as usize])
+        });
+        all.chain(by_column).filter(inside)
+    }
+
+    /// The points within `r` of `c` (the set of [`Self::radius_unordered`], in another
+    /// order: by column, then height) in `out` (cleared first), read from the column
+    /// stacks.
+    fn ball_by_stacks(&self, c: &Point3<f32>, r: f32, out: &mut Vec<u32>) {
+        out.clear();
+        let r2 = r * r;
+        let st = &self.stacks;
+        let (a, b) = (cell_of(&(c - Vector3::repeat(r))), cell_of(&(c + Vector3::repeat(r))));
+        let (xa, xb) = ((a.0 as i64 - st.x0).max(0), (b.0 as i64 - st.x0).min(st.nx - 1));
+        let (ya, yb) = ((a.1 as i64 - st.y0).max(0), (b.1 as i64 - st.y0).min(st.ny - 1));
+        let columns = if xb < xa || yb < ya { 0 } else { ((xb - xa + 1) as u64).saturating_mul((yb - ya + 1) as u64) };
+        if st.start.is_empty() || columns > self.points.len() as u64 {
+            out.extend((0..self.points.len() as u32).filter(|&j| (self.points[j as usize] - c).norm_squared() <= r2));
+            return;
+        }
+        let (zlo, zhi) = (c.z - r, c.z + r);
+        for x in xa..=xb {
+            for y in ya..=yb {
+                let col = (x * st.ny + y) as usize;
+                let (s, e) = (st.start[col] as usize, st.start[col + 1] as usize);
+                let from = s + st.z[s..e].partition_point(|&z| z < zlo);
+                for (&j, &z) in st.items[from..e].iter().zip(&st.z[from..e]) {
+                    if z > zhi {
+                        break;
+                    }
+                    if (self.points[j as usize] - c).norm_squared() <= r2 {
+                        out.push(j);
+                    }
+                }
+            }
+        }
+    }
+
     /// The `k` nearest neighbours of point `i` within `r_max` (itself included), nearest first.
     pub fn knn(&self, i: usize, k: usize, r_max: f32, out: &mut Vec<u32>) {
         let c = self.points[i];
         // a smaller ball first: when it holds k points, no point outside it can be
         // among the k nearest, so the answer is the same and the search cheaper
-        self.radius_unordered(&c, r_max * (2.0 / 3.0), out);
+        self.ball_by_stacks(&c, r_max * (2.0 / 3.0), out);
         if out.len() < k {
-            self.radius_unordered(&c, r_max, out);
+            self.ball_by_stacks(&c, r_max, out);
         }
         // the k smallest by (distance, index), then only those sorted: a dense pile has
         // a few hundred points within 3 cm

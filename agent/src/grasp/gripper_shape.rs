@@ -67,6 +67,24 @@ impl GripperShape {
         (centre, r + pad)
     }
 
+    /// The world axis-aligned box (lowest, highest corner) holding the swept hand at
+    /// `tcp` at each of `openings`, grown by `pad`: no point outside it is within
+    /// `pad` of the hand at those openings. Tighter than [`Self::bounding_ball`] for one
+    /// pose (a top-down hand's box is a tenth of the ball's columns).
+    pub fn world_aabb(&self, tcp: &Isometry3<f32>, openings: &[f32], pad: f32) -> (Point3<f32>, Point3<f32>) {
+        let (mut lo, mut hi) = (Vector3::repeat(f32::MAX), Vector3::repeat(f32::MIN));
+        for &o in openings {
+            for (pose, c) in self.boxes(o) {
+                let h = c.half_extents;
+                for i in 0..8 {
+                    let p = tcp * (pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
+                    (lo, hi) = (lo.inf(&p.coords), hi.sup(&p.coords));
+                }
+            }
+        }
+        (Point3::from(lo - Vector3::repeat(pad)), Point3::from(hi + Vector3::repeat(pad)))
+    }
+
     /// Clearance of the gripper at `tcp` (world) opened to `opening`: the
     /// smallest distance from a point of `points` to the hand, capped at
     /// `cap`; `None` when some point is within [`GripperShape::margin`] of it.

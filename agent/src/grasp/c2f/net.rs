@@ -76,6 +76,59 @@ impl EdgeConv {
         let h = self.l2.forward(&e.reshape((p * k, co))?.relu()?)?;
         Ok(h.reshape((p, k, co))?.max(1)?.relu()?)
     }
+
+    /// [`Self::forward`] for inference (no gradients), the same bits: the gather, the
+    /// sum and the ReLU before the second linear are one pass over plain slices, and so
+    /// are the max over the neighbours and the ReLU after it, where candle makes a
+    /// tensor of each step (those passes took most of the network's time, not the
+    /// matrix products). `idx`: `[P·k]` neighbour rows of `f`.
+    fn forward_infer(&self, f: &Tensor, idx: &[u32], k: usize) -> Result<Tensor> {
+        let (p, c) = f.dims2()?;
+        if idx.len() != p * k {
+            return Err(AgentError::Data(format!("{} neighbour rows for {p} points of {k} neighbours", idx.len())));
+        }
+        if let Some(&bad) = idx.iter().find(|&&j| j as usize >= p) {
+            return Err(AgentError::Data(format!("neighbour row {bad} of {p} points")));
+        }
+        let w = self.l1.weight();
+        let (wa, wb) = (w.narrow(1, 0, c)?, w.narrow(1, c, c)?);
+        let own = f.matmul(&(wa - &wb)?.t()?)?;
+        let own = match self.l1.bias() {
+            Some(b) => own.broadcast_add(b)?,
+            None => own,
+        };
+        let co = own.dim(1)?;
+        let own: Vec<f32> = own.flatten_all()?.to_vec1()?;
+        let other: Vec<f32> = f.matmul(&wb.t()?)?.flatten_all()?.to_vec1()?;
+        let mut e = Vec::with_capacity(p * k * co);
+        for (i, mine) in own.chunks_exact(co).enumerate() {
+            for &j in &idx[i * k..(i + 1) * k] {
+                let theirs = &other[j as usize * co..(j as usize + 1) * co];
+                e.extend(theirs.iter().zip(mine).map(|(&a, &b)| (a + b).max(0.0)));
+            }
+        }
+        // the second linear without its bias: rounding is monotone, so the max over the
+        // neighbours plus the bias is the max of the neighbours plus the bias, bit for bit
+        let e = Tensor::from_vec(e, (p * k, co), f.device())?;
+        let h: Vec<f32> = e.matmul(&self.l2.weight().t()?)?.flatten_all()?.to_vec1()?;
+        let bias: Vec<f32> = match self.l2.bias() {
+            Some(b) => b.to_vec1()?,
+            None => vec![0.0; co],
+        };
+        let mut out = Vec::with_capacity(p * co);
+        let mut m = vec![0f32; co];
+        for edges in h.chunks_exact(k * co) {
+            m.copy_from_slice(&edges[..co]);
+            for edge in edges.chunks_exact(co).skip(1) {
+                for (m, &v) in m.iter_mut().zip(edge) {
+                    // candle's max keeps the first of equal values: a select, not f32::max
+                    *m = if v > *m { v } else { *m };
+                }
+            }
+            out.extend(m.iter().zip(&bias).map(|(&m, &b)| (m + b).max(0.0)));
+        }
+        Ok(Tensor::from_vec(out, (p, co), f.device())?)
+    }
 }
 
 /// EdgeConv backbone and per-point coarse/fine head.
@@ -128,6 +181,16 @@ impl C2fNet {
         Ok((local, pw))
     }
 
+    /// [`Self::backbone`] for inference, the same bits ([`EdgeConv::forward_infer`]).
+    fn backbone_infer(&self, feats: &Tensor, idx: &[u32]) -> Result<(Tensor, Tensor)> {
+        let k = self.cfg.k;
+        let f1 = self.e1.forward_infer(feats, idx, k)?;
+        let f2 = self.e2.forward_infer(&f1, idx, k)?;
+        let local = Tensor::cat(&[&f1, &f2], 1)?;
+        let pw = self.pw.forward(&local)?.relu()?;
+        Ok((local, pw))
+    }
+
     /// The head's features `[B·N, head]`, from which score and fine outputs are read.
     fn hidden(&self, feats: &Tensor, idx: &Tensor, b: usize) -> Result<Tensor> {
         let (local, pw) = self.backbone(feats, idx)?;
@@ -142,8 +205,8 @@ impl C2fNet {
     /// backbone and the global feature see every point, the head runs on `rows`,
     /// and the global feature's share of the first head layer (the same for every
     /// point) is computed once. The same function as `hidden`, not the same bits.
-    fn hidden_at(&self, feats: &Tensor, idx: &Tensor, rows: &Tensor) -> Result<Tensor> {
-        let (local, pw) = self.backbone(feats, idx)?;
+    fn hidden_at(&self, feats: &Tensor, idx: &[u32], rows: &Tensor) -> Result<Tensor> {
+        let (local, pw) = self.backbone_infer(feats, idx)?;
         let (nl, c) = (local.dim(1)?, pw.dim(1)?);
         let w = self.h1.weight();
         let (wl, wp, wg) = (w.narrow(1, 0, nl)?, w.narrow(1, nl, c)?, w.narrow(1, nl + c, c)?);
@@ -278,8 +341,6 @@ impl C2fModel {
             return Err(AgentError::Data(format!("row {bad} of a {n}-point cloud")));
         }
         let (f, idx) = self.inputs(index, 0)?;
-        let m = idx.len();
-        let idx = Tensor::from_vec(idx, m, &Device::Cpu)?;
         let h = self.net.hidden_at(&f, &idx, &Tensor::from_vec(rows.to_vec(), rows.len(), &Device::Cpu)?)?;
         let s = candle_nn::ops::sigmoid(&self.net.score.forward(&h)?)?;
         Ok((s.flatten_all()?.to_vec1()?, C2fHidden(h)))
@@ -344,6 +405,23 @@ mod tests {
         assert!(max_abs_diff(&fast, &slow) < 1e-5, "EdgeConv differs by {}", max_abs_diff(&fast, &slow));
     }
 
+    /// The inference EdgeConv gives the training one's values bit for bit, on both layers.
+    #[test]
+    fn inference_edgeconv_is_the_training_one_bit_for_bit() {
+        let (model, f, idx) = model_and_inputs(7);
+        let k = model.config().k;
+        let rows: Vec<u32> = idx.to_vec1().unwrap();
+        let train1 = model.net.e1.forward(&f, &idx, k).unwrap();
+        let infer1 = model.net.e1.forward_infer(&f, &rows, k).unwrap();
+        let bits = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap().into_iter().map(f32::to_bits).collect::<Vec<_>>();
+        assert_eq!(bits(&train1), bits(&infer1));
+        assert_eq!(bits(&model.net.e2.forward(&train1, &idx, k).unwrap()), bits(&model.net.e2.forward_infer(&infer1, &rows, k).unwrap()));
+        assert!(model.net.e1.forward_infer(&f, &rows[1..], k).is_err(), "a short neighbour list is an error");
+        let mut bad = rows.clone();
+        bad[3] = f.dim(0).unwrap() as u32;
+        assert!(model.net.e1.forward_infer(&f, &bad, k).is_err(), "a row past the points is an error");
+    }
+
     /// The inference path (head on some rows, the global feature's share as one row)
     /// equals the training path at those rows.
     #[test]
@@ -352,7 +430,7 @@ mod tests {
         let full = model.net.hidden(&f, &idx, 1).unwrap();
         let rows: Vec<u32> = vec![0, 17, 899, 900, 950, 999];
         let rows_t = Tensor::from_vec(rows.clone(), rows.len(), &Device::Cpu).unwrap();
-        let part = model.net.hidden_at(&f, &idx, &rows_t).unwrap();
+        let part = model.net.hidden_at(&f, &idx.to_vec1::<u32>().unwrap(), &rows_t).unwrap();
         let want = full.index_select(&rows_t, 0).unwrap();
         let d = max_abs_diff(&part, &want);
         let scale = want.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();

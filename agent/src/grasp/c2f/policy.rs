@@ -76,8 +76,7 @@ impl GraspPolicy for C2fPolicy {
         let fine = self.model.fine_at(&hidden, &at)?;
         let p = self.shape.params();
         let lim = envelope.xy_half;
-        let mut near = Vec::new();
-        // the points a collision check needs: those in the hand's bounding ball
+        // the points the fine stage's checks need: those in the hand's bounding ball
         let (ball_centre, ball_r) = self.shape.bounding_ball(2.0 * self.shape.margin);
         // grasp NMS as the grasps are decoded, best first: a grasp a kept one
         // suppresses needs no collision check, and decoding stops once enough are kept
@@ -104,9 +103,10 @@ impl GraspPolicy for C2fPolicy {
             let mut width_ok = Some(width);
             if self.collision_check {
                 let pose = Isometry3::from_parts(Translation3::from(pos.coords), rot);
-                index.radius_unordered(&(pose * ball_centre), ball_r, &mut near);
-                let pts = || near.iter().map(|&j| &index.points[j as usize]);
-                width_ok = [width, p.max_opening].into_iter().find(|&w| !self.shape.collides(&pose, w, pts()));
+                // the points of the hand's box, read lazily: most decoded grasps collide,
+                // and the check stops at the first point in the way
+                let (lo, hi) = self.shape.world_aabb(&pose, &[width, p.max_opening], 2.0 * self.shape.margin);
+                width_ok = [width, p.max_opening].into_iter().find(|&w| !self.shape.collides(&pose, w, index.aabb_points(lo, hi)));
             }
             if let Some(w) = width_ok {
                 nms.keep(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
@@ -116,6 +116,13 @@ impl GraspPolicy for C2fPolicy {
         // about its approach) that clears the cloud, all scored by the quality head
         let shortlist = nms.into_kept();
         let mut kept = Vec::with_capacity(shortlist.len() * AXIS_BINS);
+        // the points of the ball (read from its box), copied: each is read by 11 turns
+        let mut near_points = Vec::new();
+        let ball = |c: Point3<f32>, near: &mut Vec<Point3<f32>>| {
+            near.clear();
+            let (lo, hi) = (c - Vector3::repeat(ball_r), c + Vector3::repeat(ball_r));
+            near.extend(index.aabb_points(lo, hi).filter(|q| (*q - c).norm_squared() <= ball_r * ball_r).copied());
+        };
         // the hand's bounding ball is centred on its approach axis (the hand is symmetric),
         // so every turn about that axis needs the points of one ball
         let on_axis = ball_centre.x.abs() < 1e-6 && ball_centre.y.abs() < 1e-6;
@@ -123,16 +130,16 @@ impl GraspPolicy for C2fPolicy {
             let pose = action_pose(&c.action);
             kept.push(c.clone());
             if self.collision_check && on_axis {
-                index.radius_unordered(&(pose * ball_centre), ball_r, &mut near);
+                ball(pose * ball_centre, &mut near_points);
             }
             for t in 1..AXIS_BINS {
                 let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), t as f32 * std::f32::consts::PI / AXIS_BINS as f32);
                 let v = pose * turn;
                 if self.collision_check {
                     if !on_axis {
-                        index.radius_unordered(&(v * ball_centre), ball_r, &mut near);
+                        ball(v * ball_centre, &mut near_points);
                     }
-                    if self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
+                    if self.shape.collides(&v, c.action.width, near_points.iter()) {
                         continue;
                     }
                 }
