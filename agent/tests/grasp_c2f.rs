@@ -130,9 +130,37 @@ fn training_lowers_the_loss_on_a_toy_set() {
     let index = CloudIndex::new(&toy_cloud(0.0), 12, Point3::new(0.0, 0.0, 0.45));
     let before = model.predict(&index).unwrap();
     let flipped: Vec<GraspSample> = samples.iter().map(|s| GraspSample { success: !s.success, ..s.clone() }).collect();
-    let (again, report) = train_c2f_from(model, &TrainGraspConfig { steps: 0, ..cfg }, &flipped, |_| {}).unwrap();
+    let (again, report) = train_c2f_from(model, &TrainGraspConfig { steps: 0, ..cfg.clone() }, &flipped, |_| {}).unwrap();
     assert_eq!(report.steps, 0);
     assert_eq!(again.predict(&index).unwrap(), before, "no network steps: the same network");
     let q = again.quality(&[samples[0].quality_features(), samples[1].quality_features()]).unwrap();
     assert!(q[0] < 0.5 && q[1] > 0.5, "the quality head learned the flipped labels: {q:?}");
+
+    // an ensemble: two fresh heads beside the trained one, all trained on the first labels
+    assert!(C2fModel::new(&C2fConfig { quality_heads: 0, ..cfg.model.clone() }, 0).is_err(), "no quality head is an error");
+    let grown = again.with_quality_heads(3, 1).unwrap();
+    assert_eq!(grown.config().quality_heads, 3);
+    let (ens, report) = train_c2f_from(grown, &TrainGraspConfig { steps: 0, ..cfg }, &samples, |_| {}).unwrap();
+    assert_eq!(ens.predict(&index).unwrap(), before, "adding heads leaves the network as it was");
+    let feats = [samples[0].quality_features(), samples[1].quality_features()];
+    let heads = ens.quality_per_head(&feats).unwrap();
+    assert_eq!(heads.len(), 3);
+    assert_eq!(report.quality_head_val_aucs.len(), 3);
+    for (h, q) in heads.iter().enumerate() {
+        assert!(q[0] > 0.5 && q[1] < 0.5, "head {h} learned the labels: {q:?}");
+    }
+    assert_ne!(heads[1], heads[2], "fresh heads start from their own weights");
+    // the ensemble's probability lies between its heads' (the sigmoid of the mean logit)
+    let q = ens.quality(&feats).unwrap();
+    for r in 0..2 {
+        let (lo, hi) = heads.iter().map(|h| h[r]).fold((1.0f32, 0.0f32), |(a, b), v| (a.min(v), b.max(v)));
+        assert!(lo <= q[r] && q[r] <= hi, "row {r}: {} outside its heads' {lo}..{hi}", q[r]);
+    }
+    let dir = std::env::temp_dir().join(format!("odip_c2f_ens_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    ens.save(dir.join("m")).unwrap();
+    let loaded = C2fModel::load(dir.join("m")).unwrap();
+    assert_eq!(loaded.quality(&feats).unwrap(), q, "a loaded ensemble scores bit-identically");
+    assert!(loaded.with_quality_heads(2, 0).is_err(), "heads are not dropped");
+    std::fs::remove_dir_all(&dir).ok();
 }

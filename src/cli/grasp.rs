@@ -144,6 +144,11 @@ pub struct TrainGraspArgs {
     /// `--steps 0` only the quality head trains, e.g. on trials of the checkpoint's own proposals.
     #[arg(long)]
     pub init: Option<PathBuf>,
+    /// Quality heads of the fine stage (an ensemble ranked by their mean logit). With
+    /// `--init`, heads are added to the checkpoint's, freshly initialised; default: 1,
+    /// or the checkpoint's.
+    #[arg(long)]
+    pub quality_heads: Option<usize>,
 }
 
 pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
@@ -151,10 +156,14 @@ pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
     for d in &a.data {
         samples.extend(load_samples(d)?);
     }
-    let model = odip_agent::grasp::C2fConfig { k: a.k, ..Default::default() };
+    let model = odip_agent::grasp::C2fConfig { k: a.k, quality_heads: a.quality_heads.unwrap_or(1), ..Default::default() };
     let cfg = TrainGraspConfig { model, steps: a.steps, max_seconds: a.max_seconds, seed: a.seed, ..Default::default() };
     let (model, report) = match &a.init {
-        Some(path) => train_c2f_from(C2fModel::load(path)?, &cfg, &samples, |s| println!("{s}"))?,
+        Some(path) => {
+            let init = C2fModel::load(path)?;
+            let heads = a.quality_heads.unwrap_or(init.config().quality_heads);
+            train_c2f_from(init.with_quality_heads(heads, a.seed)?, &cfg, &samples, |s| println!("{s}"))?
+        }
         None => train_c2f(&cfg, &samples, |s| println!("{s}"))?,
     };
     if let Some(dir) = a.out.parent() {

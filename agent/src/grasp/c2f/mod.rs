@@ -36,8 +36,8 @@
 //!   only (the backbone and the global feature see them all), the fine
 //!   outputs are computed for the points of the top-scoring (point, bin)
 //!   pairs only; those pairs are decoded best first, each checked against
-//!   the cloud points in the swept gripper's bounding ball (the same check as
-//!   the antipodal sampler), with grasp NMS at 5° and 2 cm as they come, until
+//!   the cloud points in the swept gripper's box (the same check as the
+//!   antipodal sampler, stopping at the first point in the way), with grasp NMS at 5° and 2 cm as they come, until
 //!   64 are kept.
 //! * **Fine stage** ([`quality`]): at each kept grasp's TCP, the 12
 //!   closing-axis directions that clear the cloud are all scored by a small
@@ -48,9 +48,11 @@
 //!   grasp predicts the outcome no better than the TCP's height (AUC 0.69);
 //!   the quality head reaches 0.91 on the same held-out trials. The head is
 //!   trained on the executed trials and then on trials of its own proposals
-//!   (three rounds, see `models/grasp/README.md`): first-attempt success on
-//!   dense test piles went from 58.5 % (coarse score only, 2 piles a
-//!   category) to 75.9 % (4 piles a category, the same first seeds).
+//!   (four rounds, see `models/grasp/README.md`); the shipped checkpoint ranks
+//!   by an ensemble of four such heads (the sigmoid of their mean logit):
+//!   first-attempt success on dense test piles went from 58.5 % (coarse score
+//!   only, 2 piles a category) to 75.9 % (one head) and 81.1 % (the ensemble; 4
+//!   piles a category, the same first seeds).
 //! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
 //!   made it and what it measured), compiled in: [`C2fModel::shipped`].
 pub mod bins;

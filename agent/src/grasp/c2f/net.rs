@@ -23,11 +23,24 @@ pub struct C2fConfig {
     pub point: usize,
     /// Width of the head MLP. `96` by default.
     pub head: usize,
+    /// Quality heads of the fine stage, an ensemble: their mean logit ranks the
+    /// grasps. `1` by default (and in checkpoints written before there could be more).
+    #[serde(default = "one")]
+    pub quality_heads: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// candle-nn's sigmoid, the same bits.
+fn sigmoid(x: f32) -> f32 {
+    ((-x).exp() + 1.0).recip()
 }
 
 impl Default for C2fConfig {
     fn default() -> Self {
-        C2fConfig { k: 12, edge: [24, 48], point: 96, head: 96 }
+        C2fConfig { k: 12, edge: [24, 48], point: 96, head: 96, quality_heads: 1 }
     }
 }
 
@@ -242,7 +255,8 @@ struct Meta {
 pub struct C2fModel {
     pub varmap: VarMap,
     pub(crate) net: C2fNet,
-    pub(crate) quality: QualityHead,
+    /// The quality heads: the first's variables are `quality.*`, head `i`'s `quality.{i}.*`.
+    pub(crate) quality: Vec<QualityHead>,
     config: C2fConfig,
 }
 
@@ -262,9 +276,32 @@ impl C2fModel {
         }
         let varmap = VarMap::new();
         let net = C2fNet::new(cfg, seeded_var_builder(&varmap, seed))?;
-        // its own names (`quality.*`), so the network's initial weights are those of a model without it
-        let quality = QualityHead::new(seeded_var_builder(&varmap, seed).pp("quality"))?;
-        Ok(C2fModel { varmap, net, quality, config: cfg.clone() })
+        if cfg.quality_heads == 0 {
+            return Err(AgentError::Data("C2F config quality_heads = 0: the fine stage needs at least one".into()));
+        }
+        let mut model = C2fModel { varmap, net, quality: Vec::new(), config: C2fConfig { quality_heads: 0, ..cfg.clone() } };
+        model.add_quality_heads(cfg.quality_heads, seed)?;
+        Ok(model)
+    }
+
+    /// Grows the quality ensemble to `heads`, freshly initialised ones (seeded by
+    /// `seed` and their names) after those it has; fewer than it has is an error.
+    pub fn with_quality_heads(mut self, heads: usize, seed: u64) -> Result<Self> {
+        if heads < self.quality.len() {
+            return Err(AgentError::Data(format!("{heads} quality heads asked of a model with {}: heads are added, not dropped", self.quality.len())));
+        }
+        self.add_quality_heads(heads, seed)?;
+        Ok(self)
+    }
+
+    fn add_quality_heads(&mut self, heads: usize, seed: u64) -> Result<()> {
+        for i in self.quality.len()..heads {
+            // their own names, so the network's initial weights are those of a model without them
+            let name = if i == 0 { "quality".to_string() } else { format!("quality.{i}") };
+            self.quality.push(QualityHead::new(seeded_var_builder(&self.varmap, seed).pp(name))?);
+        }
+        self.config.quality_heads = heads;
+        Ok(())
     }
 
     pub fn config(&self) -> &C2fConfig {
@@ -348,8 +385,21 @@ impl C2fModel {
 
     /// The quality head's probability that each grasp holds, from its
     /// [`grasp_features`](super::quality::grasp_features).
+    /// With several heads, the sigmoid of their mean logit.
     pub fn quality(&self, features: &[[f32; QUALITY_FEATURES]]) -> Result<Vec<f32>> {
-        self.quality.probabilities(features)
+        let mut sum = vec![0f32; features.len()];
+        for head in &self.quality {
+            for (s, l) in sum.iter_mut().zip(head.logits(features)?) {
+                *s += l;
+            }
+        }
+        let n = self.quality.len() as f32;
+        Ok(sum.into_iter().map(|s| sigmoid(s / n)).collect())
+    }
+
+    /// Each quality head's own probabilities, `[head][row]`.
+    pub fn quality_per_head(&self, features: &[[f32; QUALITY_FEATURES]]) -> Result<Vec<Vec<f32>>> {
+        self.quality.iter().map(|h| Ok(h.logits(features)?.into_iter().map(sigmoid).collect())).collect()
     }
 
     /// Fine outputs `[at.len(), BINS, FINE]` of the points at positions `at`

@@ -14,7 +14,10 @@
 //! outside and just inside its pad), each relative to the TCP. It is trained on
 //! executed trials (each trial's own grasp and outcome, mirrored both ways, since
 //! the gripper is symmetric): first the network's, then trials of the policy's own
-//! proposals. The policy ranks by it.
+//! proposals. The policy ranks by it. A checkpoint may hold several heads
+//! ([`C2fConfig::quality_heads`](super::C2fConfig::quality_heads)), each with its own
+//! initial weights and minibatches; the ensemble's score is the sigmoid of their mean
+//! logit (single heads trained alike differ a lot in the success they give).
 //!
 //! Measured on held-out trials of the hand-written proposers (10 %): the network's
 //! score at a trial's points and bin has an AUC of 0.686 against the outcome, the
@@ -226,14 +229,14 @@ impl QualityHead {
         Ok(self.out.forward(&h)?.squeeze(1)?)
     }
 
-    /// Probabilities of rows of features.
-    pub(crate) fn probabilities(&self, rows: &[[f32; QUALITY_FEATURES]]) -> Result<Vec<f32>> {
+    /// Logits of rows of features.
+    pub(crate) fn logits(&self, rows: &[[f32; QUALITY_FEATURES]]) -> Result<Vec<f32>> {
         if rows.is_empty() {
             return Ok(Vec::new());
         }
         let flat: Vec<f32> = rows.iter().flatten().copied().collect();
         let t = Tensor::from_vec(flat, (rows.len(), QUALITY_FEATURES), &Device::Cpu)?;
-        Ok(candle_nn::ops::sigmoid(&self.forward(&t)?)?.to_vec1()?)
+        Ok(self.forward(&t)?.to_vec1()?)
     }
 }
 

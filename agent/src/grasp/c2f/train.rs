@@ -142,6 +142,9 @@ pub struct TrainGraspReport {
     /// Held-out AUC of the quality head's probability for the trial's grasp.
     #[serde(default)]
     pub quality_val_auc: Option<f32>,
+    /// The same of each quality head alone (the ensemble's members).
+    #[serde(default)]
+    pub quality_head_val_aucs: Vec<Option<f32>>,
     /// `(step, loss)` of the quality head every 500 steps (means over those steps).
     #[serde(default)]
     pub quality_losses: Vec<(usize, f32)>,
@@ -310,7 +313,9 @@ pub fn train_c2f_from(model: C2fModel, cfg: &TrainGraspConfig, samples: &[GraspS
     let features: Vec<[f32; QUALITY_FEATURES]> = samples.iter().map(GraspSample::quality_features).collect();
     let labels: Vec<f32> = samples.iter().map(|s| s.success as u8 as f32).collect();
     report.quality_losses = train_quality(&model, cfg, &features[..n_train], &labels[..n_train], &mut log)?;
-    report.quality_val_auc = auc(&model.quality(&features[n_train..])?.into_iter().zip(samples[n_train..].iter().map(|s| s.success)).collect::<Vec<_>>());
+    let outcomes = || samples[n_train..].iter().map(|s| s.success);
+    report.quality_val_auc = auc(&model.quality(&features[n_train..])?.into_iter().zip(outcomes()).collect::<Vec<_>>());
+    report.quality_head_val_aucs = model.quality_per_head(&features[n_train..])?.into_iter().map(|p| auc(&p.into_iter().zip(outcomes()).collect::<Vec<_>>())).collect();
     log(&format!("quality head: held-out AUC {:?}", report.quality_val_auc));
     report.seconds = start.elapsed().as_secs_f64();
     Ok((model, report))
@@ -332,20 +337,31 @@ fn train_quality(model: &C2fModel, cfg: &TrainGraspConfig, features: &[[f32; QUA
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x9a11);
     let (mut acc, mut n, mut out) = (0.0f32, 0usize, Vec::new());
     let dev = &Device::Cpu;
+    // each head its own minibatches (one stream, drawn head after head) and its own
+    // initial weights: the ensemble's members differ as bagged models do
+    let heads = model.quality.len() as f32;
     for step in 0..cfg.quality_steps {
-        let mut x = Vec::with_capacity(cfg.quality_batch * QUALITY_FEATURES);
-        let mut y = Vec::with_capacity(cfg.quality_batch);
-        for _ in 0..cfg.quality_batch {
-            let i = rng.random_range(0..features.len());
-            let m: u8 = rng.random_range(0..4);
-            x.extend(mirrored(&features[i], m & 1 == 1, m & 2 == 2));
-            y.push(labels[i]);
+        let mut loss: Option<Tensor> = None;
+        for head in &model.quality {
+            let mut x = Vec::with_capacity(cfg.quality_batch * QUALITY_FEATURES);
+            let mut y = Vec::with_capacity(cfg.quality_batch);
+            for _ in 0..cfg.quality_batch {
+                let i = rng.random_range(0..features.len());
+                let m: u8 = rng.random_range(0..4);
+                x.extend(mirrored(&features[i], m & 1 == 1, m & 2 == 2));
+                y.push(labels[i]);
+            }
+            let logits = head.forward(&Tensor::from_vec(x, (cfg.quality_batch, QUALITY_FEATURES), dev)?)?;
+            let t = Tensor::from_vec(y, cfg.quality_batch, dev)?;
+            let l = bce_with_logits(&logits, &t)?.mean_all()?;
+            loss = Some(match loss {
+                Some(sum) => (sum + l)?,
+                None => l,
+            });
         }
-        let logits = model.quality.forward(&Tensor::from_vec(x, (cfg.quality_batch, QUALITY_FEATURES), dev)?)?;
-        let t = Tensor::from_vec(y, cfg.quality_batch, dev)?;
-        let loss = bce_with_logits(&logits, &t)?.mean_all()?;
+        let loss = loss.ok_or_else(|| AgentError::Data("a C2F model without quality heads".into()))?;
         opt.backward_step(&loss)?;
-        acc += loss.to_scalar::<f32>()?;
+        acc += loss.to_scalar::<f32>()? / heads;
         n += 1;
         if (step + 1) % 500 == 0 {
             out.push((step + 1, acc / n as f32));
