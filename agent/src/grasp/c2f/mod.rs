@@ -51,7 +51,7 @@
 //!   (four rounds, see `models/grasp/README.md`); the shipped checkpoint ranks
 //!   by an ensemble of four such heads (the sigmoid of their mean logit):
 //!   first-attempt success on dense test piles went from 58.5 % (coarse score
-//!   only, 2 piles a category) to 75.9 % (one head) and 81.1 % (the ensemble; 4
+//!   only, 2 piles a category) to 75.9 % (one head) and 82.9 % (the ensemble; 4
 //!   piles a category, the same first seeds).
 //! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
 //!   made it and what it measured), compiled in: [`C2fModel::shipped`].
