@@ -162,5 +162,13 @@ fn training_lowers_the_loss_on_a_toy_set() {
     let loaded = C2fModel::load(dir.join("m")).unwrap();
     assert_eq!(loaded.quality(&feats).unwrap(), q, "a loaded ensemble scores bit-identically");
     assert!(loaded.with_quality_heads(2, 0).is_err(), "heads are not dropped");
+    // a checkpoint written before there could be several heads (no `quality_heads`) has one
+    let json = std::fs::read_to_string(dir.join("m.json")).unwrap();
+    let old_json = json.replace(",\n    \"quality_heads\": 3", "");
+    assert!(!old_json.contains("quality_heads"), "{old_json}");
+    std::fs::write(dir.join("m.json"), old_json).unwrap();
+    let one = C2fModel::load(dir.join("m")).unwrap();
+    assert_eq!(one.config().quality_heads, 1);
+    assert_eq!(one.quality(&feats).unwrap(), ens.quality_per_head(&feats).unwrap()[0], "its head is the first of the file");
     std::fs::remove_dir_all(&dir).ok();
 }

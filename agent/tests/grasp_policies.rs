@@ -91,10 +91,11 @@ fn invalid_clouds_are_rejected_with_clear_errors() {
     }
 }
 
-/// The hand's bounding ball holds every point a collision check can see: checking
-/// only the points inside it gives the same answers as checking the whole cloud.
+/// The hand's bounding ball, and its box at one pose, hold every point a collision
+/// check can see: checking only the points inside gives the same answers as
+/// checking the whole cloud.
 #[test]
-fn the_hands_bounding_ball_loses_no_collision() {
+fn the_hands_bounding_ball_and_box_lose_no_collision() {
     use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
     use odip_agent::grasp::GripperShape;
     use rand::{Rng, SeedableRng};
@@ -119,6 +120,14 @@ fn the_hands_bounding_ball_loses_no_collision() {
         let in_box = |p: &&Point3<f32>| (0..3).all(|a| lo[a] <= p[a] && p[a] <= hi[a]);
         for o in [opening, params.max_opening] {
             assert_eq!(shape.collides(&tcp, o, cloud.iter().filter(in_box)), shape.collides(&tcp, o, cloud.iter()), "box at opening {o}");
+            // every corner of the hand's boxes grown by the margin lies inside it
+            for (pose, cuboid) in shape.boxes(o) {
+                let h = cuboid.half_extents + Vector3::repeat(shape.margin);
+                for i in 0..8 {
+                    let corner = tcp * (pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
+                    assert!(in_box(&&corner), "a corner of the hand at opening {o} lies outside its box");
+                }
+            }
         }
         hits += all as usize;
         trials += 1;
@@ -144,7 +153,19 @@ fn the_neighbour_index_matches_brute_force() {
     let blob: Vec<[f32; 3]> = (0..400).map(|_| [rng.random_range(-0.1..0.05), rng.random_range(-0.05..0.1), rng.random_range(0.0..0.06)]).collect();
     let sparse: Vec<[f32; 3]> = (0..300).map(|_| [rng.random_range(-30.0..30.0), rng.random_range(-30.0..30.0), rng.random_range(-1.0..1.0)]).collect();
     let far = vec![[-3e7, -3e7, 0.0], [3e7, 3e7, 0.0], [0.0, 0.0, 0.0], [0.001, 0.0, 0.0], [2.5e9, 0.0, 1.0]];
-    for cloud in [[grid.clone(), blob].concat(), sparse, far] {
+    // no points: every query is empty
+    let empty = CloudIndex::new(&[], 12, Point3::new(0.0, 0.0, 0.45));
+    assert_eq!(empty.aabb_points(Point3::new(-5.0, -5.0, -5.0), Point3::new(5.0, 5.0, 5.0)).count(), 0);
+    // a point not finite: left out of every box, and the others are found
+    let mut odd = grid.clone();
+    odd.extend([[f32::NAN, 0.0, 0.0], [0.0, f32::INFINITY, 0.01], [0.01, 0.01, f32::NAN]]);
+    let odd_index = CloudIndex::new(&odd, 12, Point3::new(0.0, 0.0, 0.45));
+    let all = odd_index.aabb_points(Point3::new(-1.0, -1.0, -1.0), Point3::new(1.0, 1.0, 1.0)).count();
+    assert_eq!(all, grid.len(), "the finite points, each once");
+    // a point straight above another at a rounded distance of exactly 3 cm (0.25 ulp
+    // over it in height): a neighbour, as by brute force
+    let tie = vec![[0.0, 0.0, -0.025], [0.0, 0.0, f32::from_bits((0.03f32 - 0.025f32).to_bits() + 1)]];
+    for cloud in [[grid.clone(), blob].concat(), sparse, far, tie] {
         let index = CloudIndex::new(&cloud, 12, Point3::new(0.0, 0.0, 0.45));
         let pts: Vec<Point3<f32>> = cloud.iter().map(|p| Point3::from(*p)).collect();
         let mut got = Vec::new();

@@ -39,7 +39,8 @@ struct Stacks {
     /// Their heights, in the same order.
     z: Vec<f32>,
     /// `items[start[c]..start[c + 1]]` are column `c`'s (`c = (x − x0)·ny + (y − y0)`);
-    /// empty when the cloud's box has many more columns than points (then: a scan).
+    /// empty when the cloud is, has a height that is not finite, or its box has many
+    /// more columns than points (then queries scan the points).
     start: Vec<u32>,
     x0: i64,
     y0: i64,
@@ -59,8 +60,8 @@ impl Stacks {
             (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
         }
         let (nx, ny) = if points.is_empty() { (0, 0) } else { (x1 - x0 + 1, y1 - y0 + 1) };
-        let empty = Stacks { items: Vec::new(), z: Vec::new(), start: Vec::new(), x0, y0, nx: 0, ny: 0 };
-        if points.iter().any(|p| !p.z.is_finite()) || nx.checked_mul(ny).is_none_or(|n| n > 4 * points.len().max(64) as i64) {
+        let empty = Stacks { items: Vec::new(), z: Vec::new(), start: Vec::new(), x0: 0, y0: 0, nx: 0, ny: 0 };
+        if points.is_empty() || points.iter().any(|p| !p.z.is_finite()) || nx.checked_mul(ny).is_none_or(|n| n > 4 * points.len().max(64) as i64) {
             return empty;
         }
         let key = |i: u32| {
@@ -210,7 +211,8 @@ impl CloudIndex {
 
     /// The points inside the axis-aligned box `lo..=hi`, lazily (a caller that stops
     /// at the first point it wants, a collision check, reads few columns), each once,
-    /// by column then height: deterministic.
+    /// in a deterministic order: by column then height, or by index when the query
+    /// scans (no column stacks, or a box over more columns than the cloud has points).
     pub fn aabb_points<'a>(&'a self, lo: Point3<f32>, hi: Point3<f32>) -> impl Iterator<Item = &'a Point3<f32>> + 'a {
         let st = &self.stacks;
         let inside = move |p: &&Point3<f32>| (lo.x..=hi.x).contains(&p.x) && (lo.y..=hi.y).contains(&p.y) && (lo.z..=hi.z).contains(&p.z);
@@ -231,14 +233,17 @@ impl CloudIndex {
         all.chain(by_column).filter(inside)
     }
 
-    /// The points within `r` of `c` (the set of [`Self::radius_unordered`], in another
-    /// order: by column, then height) in `out` (cleared first), read from the column
-    /// stacks.
+    /// The points within `r` of `c` (by the distance test of a scan of every point) in
+    /// `out` (cleared first), read from the column stacks: by column, then height.
     fn ball_by_stacks(&self, c: &Point3<f32>, r: f32, out: &mut Vec<u32>) {
         out.clear();
         let r2 = r * r;
         let st = &self.stacks;
-        let (a, b) = (cell_of(&(c - Vector3::repeat(r))), cell_of(&(c + Vector3::repeat(r))));
+        // the columns and heights read are the ball's box grown by 0.1 mm, so that a point
+        // whose rounded distance is exactly r is not cut by the window: the distance
+        // test alone decides (for clouds within ~100 m of the origin)
+        let w = r + 1e-4;
+        let (a, b) = (cell_of(&(c - Vector3::repeat(w))), cell_of(&(c + Vector3::repeat(w))));
         let (xa, xb) = ((a.0 as i64 - st.x0).max(0), (b.0 as i64 - st.x0).min(st.nx - 1));
         let (ya, yb) = ((a.1 as i64 - st.y0).max(0), (b.1 as i64 - st.y0).min(st.ny - 1));
         let columns = if xb < xa || yb < ya { 0 } else { ((xb - xa + 1) as u64).saturating_mul((yb - ya + 1) as u64) };
@@ -246,7 +251,7 @@ impl CloudIndex {
             out.extend((0..self.points.len() as u32).filter(|&j| (self.points[j as usize] - c).norm_squared() <= r2));
             return;
         }
-        let (zlo, zhi) = (c.z - r, c.z + r);
+        let (zlo, zhi) = (c.z - w, c.z + w);
         for x in xa..=xb {
             for y in ya..=yb {
                 let col = (x * st.ny + y) as usize;

@@ -120,8 +120,8 @@ impl EdgeConv {
                 e.extend(theirs.iter().zip(mine).map(|(&a, &b)| (a + b).max(0.0)));
             }
         }
-        // the second linear without its bias: rounding is monotone, so the max over the
-        // neighbours plus the bias is the max of the neighbours plus the bias, bit for bit
+        // the second linear without its bias, added after the max: rounding is monotone,
+        // so max_t (h_t + b) = (max_t h_t) + b bit for bit
         let e = Tensor::from_vec(e, (p * k, co), f.device())?;
         let h: Vec<f32> = e.matmul(&self.l2.weight().t()?)?.flatten_all()?.to_vec1()?;
         let bias: Vec<f32> = match self.l2.bias() {

@@ -22,8 +22,8 @@
 //! Measured on held-out trials of the hand-written proposers (10 %): the network's
 //! score at a trial's points and bin has an AUC of 0.686 against the outcome, the
 //! TCP's height alone 0.687, the quality head 0.906. On the shipped checkpoint's
-//! held-out trials, on-policy ones and harder to tell apart, the head has 0.823
-//! (see `models/grasp/README.md`).
+//! held-out trials, on-policy ones and harder to tell apart, its four heads have
+//! 0.834–0.844 and their ensemble 0.853 (see `models/grasp/README.md`).
 
 use candle_core::{Device, Tensor};
 use candle_nn::{linear, Linear, Module, VarBuilder};

@@ -139,7 +139,7 @@ pub struct TrainGraspReport {
     pub losses: Vec<(usize, f32, f32)>,
     /// Held-out AUC of the trial's mean score (at its points and bin) against its outcome.
     pub val_auc: Option<f32>,
-    /// Held-out AUC of the quality head's probability for the trial's grasp.
+    /// Held-out AUC of the quality heads' probability (the ensemble's) for the trial's grasp.
     #[serde(default)]
     pub quality_val_auc: Option<f32>,
     /// The same of each quality head alone (the ensemble's members).
