@@ -35,6 +35,10 @@ use super::pose::{action_from, grasp_nms, rotation_from_axes};
 use super::top_down::validate_cloud;
 use crate::error::Result;
 
+/// Points farther than this from a pair's middle are left out of its collision checks,
+/// metres (a hand's reach from its TCP).
+const NEAR: f32 = 0.2;
+
 /// Tunables of [`AntipodalPolicy`].
 pub struct AntipodalPolicy {
     /// Height of the table top, metres. `0.0` by default.
@@ -159,7 +163,6 @@ impl AntipodalPolicy {
         let max_w = p.max_opening;
         let lim = envelope.xy_half;
         let mut out = Vec::new();
-        let mut near = Vec::new();
         for pair in pairs {
             let (pa, pb) = (index.points[pair.a], index.points[pair.b]);
             let closing = pb - pa;
@@ -171,7 +174,6 @@ impl AntipodalPolicy {
                 continue; // a nearly vertical closing line: no approach within reach
             }
             let mid = Point3::from((pa.coords + pb.coords) / 2.0);
-            index.radius(&mid, 0.2, &mut near);
             let mut best: Option<GraspCandidate> = None;
             for tilt_deg in [0.0f32, 25.0, -25.0, 50.0, -50.0] {
                 let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(x), tilt_deg.to_radians());
@@ -193,7 +195,12 @@ impl AntipodalPolicy {
                     if width > max_w + 1e-6 {
                         continue;
                     }
-                    let Some(clear) = self.shape.clearance(&pose, width, near.iter().map(|&j| &index.points[j as usize]), 0.01) else { continue };
+                    // the points within 20 cm of the pair's middle that can be within the
+                    // 1 cm cap of the hand: those of its box grown by the cap (and 0.1 mm
+                    // for rounding); the clearance is a minimum, the same in any order
+                    let (lo, hi) = self.shape.world_aabb(&pose, &[width], 0.01 + 1e-4);
+                    let near = index.aabb_points(lo, hi).filter(|q| (*q - mid).norm_squared() <= NEAR * NEAR);
+                    let Some(clear) = self.shape.clearance(&pose, width, near, 0.01) else { continue };
                     let height = ((mid.z - self.table_z) / 0.1).min(1.0);
                     let score = pair.anti + 0.6 * vert + 0.4 * (clear / 0.01) + 0.5 * height;
                     if best.as_ref().is_none_or(|b| score > b.score) {
