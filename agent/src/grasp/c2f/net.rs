@@ -67,14 +67,11 @@ impl EdgeConv {
         Ok(EdgeConv { l1: linear(2 * c_in, c_out, vb.pp("l1"))?, l2: linear(c_out, c_out, vb.pp("l2"))? })
     }
 
-    /// `f`: `[P, C]`, `idx`: `[P·k]` neighbour rows of `f` → `[P, C_out]`.
-    ///
-    /// The first linear over the edge feature `[f_i, f_j − f_i]` is
-    /// `W·[f_i, f_j − f_i] = (W_a − W_b)·f_i + W_b·f_j` (`W = [W_a, W_b]`), so it is
-    /// applied to the `P` points, not the `P·k` edges, and the edges gather the
-    /// two projections: k× fewer multiply-adds there, the same function.
-    fn forward(&self, f: &Tensor, idx: &Tensor, k: usize) -> Result<Tensor> {
-        let (p, c) = f.dims2()?;
+    /// The first linear's two per-point projections of `f` (`[P, C]`): the point's own
+    /// share `(W_a − W_b)·f_i + bias` and the share it gives its neighbours `W_b·f_j`
+    /// (see [`Self::forward`]), each `[P, C_out]`.
+    fn projections(&self, f: &Tensor) -> Result<(Tensor, Tensor)> {
+        let c = f.dim(1)?;
         let w = self.l1.weight();
         let (wa, wb) = (w.narrow(1, 0, c)?, w.narrow(1, c, c)?);
         let own = f.matmul(&(wa - &wb)?.t()?)?;
@@ -82,7 +79,18 @@ impl EdgeConv {
             Some(b) => own.broadcast_add(b)?,
             None => own,
         };
-        let other = f.matmul(&wb.t()?)?;
+        Ok((own, f.matmul(&wb.t()?)?))
+    }
+
+    /// `f`: `[P, C]`, `idx`: `[P·k]` neighbour rows of `f` → `[P, C_out]`.
+    ///
+    /// The first linear over the edge feature `[f_i, f_j − f_i]` is
+    /// `W·[f_i, f_j − f_i] = (W_a − W_b)·f_i + W_b·f_j` (`W = [W_a, W_b]`), so it is
+    /// applied to the `P` points, not the `P·k` edges, and the edges gather the
+    /// two projections: k× fewer multiply-adds there, the same function.
+    fn forward(&self, f: &Tensor, idx: &Tensor, k: usize) -> Result<Tensor> {
+        let p = f.dim(0)?;
+        let (own, other) = self.projections(f)?;
         let co = own.dim(1)?;
         let e = other.index_select(idx, 0)?.reshape((p, k, co))?.broadcast_add(&own.unsqueeze(1)?)?;
         // max over the neighbours, then the ReLU: the same values (ReLU is monotone), k× fewer
@@ -96,23 +104,17 @@ impl EdgeConv {
     /// tensor of each step (those passes took most of the network's time, not the
     /// matrix products). `idx`: `[P·k]` neighbour rows of `f`.
     fn forward_infer(&self, f: &Tensor, idx: &[u32], k: usize) -> Result<Tensor> {
-        let (p, c) = f.dims2()?;
+        let p = f.dim(0)?;
         if idx.len() != p * k {
             return Err(AgentError::Data(format!("{} neighbour rows for {p} points of {k} neighbours", idx.len())));
         }
         if let Some(&bad) = idx.iter().find(|&&j| j as usize >= p) {
             return Err(AgentError::Data(format!("neighbour row {bad} of {p} points")));
         }
-        let w = self.l1.weight();
-        let (wa, wb) = (w.narrow(1, 0, c)?, w.narrow(1, c, c)?);
-        let own = f.matmul(&(wa - &wb)?.t()?)?;
-        let own = match self.l1.bias() {
-            Some(b) => own.broadcast_add(b)?,
-            None => own,
-        };
+        let (own, other) = self.projections(f)?;
         let co = own.dim(1)?;
         let own: Vec<f32> = own.flatten_all()?.to_vec1()?;
-        let other: Vec<f32> = f.matmul(&wb.t()?)?.flatten_all()?.to_vec1()?;
+        let other: Vec<f32> = other.flatten_all()?.to_vec1()?;
         let mut e = Vec::with_capacity(p * k * co);
         for (i, mine) in own.chunks_exact(co).enumerate() {
             for &j in &idx[i * k..(i + 1) * k] {
