@@ -235,7 +235,9 @@ impl CloudIndex {
 
     /// The points within `r` of `c` (by the distance test of a scan of every point) in
     /// `out` (cleared first), read from the column stacks: by column, then height.
-    fn ball_by_stacks(&self, c: &Point3<f32>, r: f32, out: &mut Vec<u32>) {
+    /// Faster than [`Self::radius_unordered`] for balls over many cells; its order is
+    /// another.
+    pub fn ball_by_stacks(&self, c: &Point3<f32>, r: f32, out: &mut Vec<u32>) {
         out.clear();
         let r2 = r * r;
         let st = &self.stacks;

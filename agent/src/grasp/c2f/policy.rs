@@ -116,13 +116,7 @@ impl GraspPolicy for C2fPolicy {
         // about its approach) that clears the cloud, all scored by the quality head
         let shortlist = nms.into_kept();
         let mut kept = Vec::with_capacity(shortlist.len() * AXIS_BINS);
-        // the points of the ball (read from its box), copied: each is read by 11 turns
-        let mut near_points = Vec::new();
-        let ball = |c: Point3<f32>, near: &mut Vec<Point3<f32>>| {
-            near.clear();
-            let (lo, hi) = (c - Vector3::repeat(ball_r), c + Vector3::repeat(ball_r));
-            near.extend(index.aabb_points(lo, hi).filter(|q| (*q - c).norm_squared() <= ball_r * ball_r).copied());
-        };
+        let mut near = Vec::new();
         // the hand's bounding ball is centred on its approach axis (the hand is symmetric),
         // so every turn about that axis needs the points of one ball
         let on_axis = ball_centre.x.abs() < 1e-6 && ball_centre.y.abs() < 1e-6;
@@ -130,16 +124,16 @@ impl GraspPolicy for C2fPolicy {
             let pose = action_pose(&c.action);
             kept.push(c.clone());
             if self.collision_check && on_axis {
-                ball(pose * ball_centre, &mut near_points);
+                index.ball_by_stacks(&(pose * ball_centre), ball_r, &mut near);
             }
             for t in 1..AXIS_BINS {
                 let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), t as f32 * std::f32::consts::PI / AXIS_BINS as f32);
                 let v = pose * turn;
                 if self.collision_check {
                     if !on_axis {
-                        ball(v * ball_centre, &mut near_points);
+                        index.ball_by_stacks(&(v * ball_centre), ball_r, &mut near);
                     }
-                    if self.shape.collides(&v, c.action.width, near_points.iter()) {
+                    if self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
                         continue;
                     }
                 }
