@@ -56,6 +56,7 @@
 //! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
 //!   made it and what it measured), compiled in: [`C2fModel::shipped`].
 pub mod bins;
+mod kernel;
 mod net;
 mod policy;
 pub mod quality;

@@ -7,6 +7,7 @@ use candle_nn::{linear, Linear, Module, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
 use super::bins::BINS;
+use super::kernel;
 use super::quality::{QualityHead, QUALITY_FEATURES};
 use crate::detect::init::seeded_var_builder;
 use crate::error::{AgentError, Result};
@@ -98,11 +99,10 @@ impl EdgeConv {
         Ok(h.reshape((p, k, co))?.max(1)?.relu()?)
     }
 
-    /// [`Self::forward`] for inference (no gradients), the same bits: the gather, the
-    /// sum and the ReLU before the second linear are one pass over plain slices, and so
-    /// are the max over the neighbours and the ReLU after it, where candle makes a
-    /// tensor of each step (those passes took most of the network's time, not the
-    /// matrix products). `idx`: `[P·k]` neighbour rows of `f`.
+    /// [`Self::forward`] for inference (no gradients), the same bits: after the first
+    /// linear's projections, the gather, the sum, the ReLU, the second linear and the max
+    /// over the neighbours are one fused pass ([`kernel::edge_max`], AVX2 and FMA), or,
+    /// on other CPUs, [`Self::edge_max_candle`]. `idx`: `[P·k]` neighbour rows of `f`.
     fn forward_infer(&self, f: &Tensor, idx: &[u32], k: usize) -> Result<Tensor> {
         let p = f.dim(0)?;
         if idx.len() != p * k {
@@ -115,6 +115,25 @@ impl EdgeConv {
         let co = own.dim(1)?;
         let own: Vec<f32> = own.flatten_all()?.to_vec1()?;
         let other: Vec<f32> = other.flatten_all()?.to_vec1()?;
+        let bias: Vec<f32> = match self.l2.bias() {
+            Some(b) => b.to_vec1()?,
+            None => vec![0.0; co],
+        };
+        let w: Vec<f32> = self.l2.weight().flatten_all()?.to_vec1()?;
+        let out = match kernel::edge_max(&own, &other, idx, k, &w, &bias) {
+            Some(out) => out,
+            None => self.edge_max_candle(&own, &other, idx, k, &bias)?,
+        };
+        Ok(Tensor::from_vec(out, (p, co), f.device())?)
+    }
+
+    /// [`kernel::edge_max`] with candle's matrix product: the gather, the sum and the
+    /// ReLU before the second linear are one pass over plain slices, and so are the max
+    /// over the neighbours and the ReLU after it, where candle would make a tensor of
+    /// each step. Rows `co` wide.
+    fn edge_max_candle(&self, own: &[f32], other: &[f32], idx: &[u32], k: usize, bias: &[f32]) -> Result<Vec<f32>> {
+        let co = bias.len();
+        let p = own.len() / co;
         let mut e = Vec::with_capacity(p * k * co);
         for (i, mine) in own.chunks_exact(co).enumerate() {
             for &j in &idx[i * k..(i + 1) * k] {
@@ -124,12 +143,8 @@ impl EdgeConv {
         }
         // the second linear without its bias, added after the max: rounding is monotone,
         // so max_t (h_t + b) = (max_t h_t) + b bit for bit
-        let e = Tensor::from_vec(e, (p * k, co), f.device())?;
+        let e = Tensor::from_vec(e, (p * k, co), &Device::Cpu)?;
         let h: Vec<f32> = e.matmul(&self.l2.weight().t()?)?.flatten_all()?.to_vec1()?;
-        let bias: Vec<f32> = match self.l2.bias() {
-            Some(b) => b.to_vec1()?,
-            None => vec![0.0; co],
-        };
         let mut out = Vec::with_capacity(p * co);
         let mut m = vec![0f32; co];
         for edges in h.chunks_exact(k * co) {
@@ -140,9 +155,9 @@ impl EdgeConv {
                     *m = if v > *m { v } else { *m };
                 }
             }
-            out.extend(m.iter().zip(&bias).map(|(&m, &b)| (m + b).max(0.0)));
+            out.extend(m.iter().zip(bias).map(|(&m, &b)| (m + b).max(0.0)));
         }
-        Ok(Tensor::from_vec(out, (p, co), f.device())?)
+        Ok(out)
     }
 }
 
@@ -472,6 +487,29 @@ mod tests {
         let mut bad = rows.clone();
         bad[3] = f.dim(0).unwrap() as u32;
         assert!(model.net.e1.forward_infer(&f, &bad, k).is_err(), "a row past the points is an error");
+    }
+
+    /// The fused kernel gives the candle fallback's bits, on both layers' widths (where
+    /// the CPU has AVX2 and FMA; elsewhere the kernel declines and the fallback runs).
+    #[test]
+    fn fused_edge_kernel_is_candle_bit_for_bit() {
+        let (model, f, idx) = model_and_inputs(8);
+        let k = model.config().k;
+        let rows: Vec<u32> = idx.to_vec1().unwrap();
+        let f1 = model.net.e1.forward_infer(&f, &rows, k).unwrap();
+        for (e, x) in [(&model.net.e1, &f), (&model.net.e2, &f1)] {
+            let (own, other) = e.projections(x).unwrap();
+            let own: Vec<f32> = own.flatten_all().unwrap().to_vec1().unwrap();
+            let other: Vec<f32> = other.flatten_all().unwrap().to_vec1().unwrap();
+            let bias: Vec<f32> = e.l2.bias().unwrap().to_vec1().unwrap();
+            let w: Vec<f32> = e.l2.weight().flatten_all().unwrap().to_vec1().unwrap();
+            let slow = e.edge_max_candle(&own, &other, &rows, k, &bias).unwrap();
+            assert!(slow.iter().any(|&v| v > 0.0), "a layer with no active output tests little");
+            match kernel::edge_max(&own, &other, &rows, k, &w, &bias) {
+                Some(fast) => assert_eq!(fast.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), slow.iter().map(|v| v.to_bits()).collect::<Vec<_>>()),
+                None => assert!(!kernel::available(), "the kernel declined on a CPU with AVX2 and FMA"),
+            }
+        }
     }
 
     /// The inference path (head on some rows, the global feature's share as one row)

@@ -1,0 +1,132 @@
+//! The inference EdgeConv's second half as one fused pass: for each point `i`,
+//! each of its `k` edges' `relu(own_i + other_j)`, times the second linear's
+//! weights, and the max over the edges, then the bias and the ReLU. No edge
+//! tensor is written: the edges' features live in registers.
+//!
+//! Candle multiplies the `[P·k, C]` edge matrix at 12–17 GFLOP/s on one core
+//! here (measured: the matrices are thin, `C` is 24 or 48), and the edge matrix
+//! and its product (4.7 MB each for the second layer) go through memory. This
+//! kernel keeps each edge's `C` outputs in AVX registers: the network's time in
+//! a proposal fell from about 27 ms to 18 ms (`c2f_timing`, one thread). Each output is the same sequence of fused multiply-adds over the
+//! input channels, in order from zero, that candle's `gemm` performs, so the
+//! result is the same bits (checked by `EdgeConv`'s tests against the training
+//! path). It needs AVX2 and FMA, detected at run time; elsewhere
+//! [`edge_max`] returns `None` and the caller uses candle.
+
+/// Whether this CPU runs the kernel (AVX2 and FMA).
+pub(super) fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// `out[i] = relu(max_t (relu(own_i + other_{idx[i·k+t]}) · Wᵀ) + bias)`, each
+/// row `C` wide (`C` = 24 or 48); `w` is the linear's `[C_out, C_in]` weight
+/// (row-major, as candle stores it). `None` where the CPU lacks AVX2/FMA or
+/// `C` is another width. The caller has checked `idx` against the rows.
+pub(super) fn edge_max(own: &[f32], other: &[f32], idx: &[u32], k: usize, w: &[f32], bias: &[f32]) -> Option<Vec<f32>> {
+    let c = bias.len();
+    if c == 0 || k == 0 || own.len() % c != 0 || other.len() % c != 0 || w.len() != c * c || idx.len() != own.len() / c * k {
+        return None;
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if available() {
+            // the weights transposed to [C_in, C_out], so an input channel's row of weights is contiguous
+            let mut wt = vec![0f32; c * c];
+            for o in 0..c {
+                for i in 0..c {
+                    wt[i * c + o] = w[o * c + i];
+                }
+            }
+            // SAFETY: AVX2 and FMA are present (checked just above).
+            return match c {
+                24 => Some(unsafe { edge_max_fma::<24>(own, other, idx, k, &wt, bias) }),
+                48 => Some(unsafe { edge_max_fma::<48>(own, other, idx, k, &wt, bias) }),
+                _ => None,
+            };
+        }
+    }
+    None
+}
+
+/// [`edge_max`] for a width of `C`, compiled for AVX2 and FMA. Plain Rust over
+/// fixed-size arrays: the compiler keeps `acc` and `m` in registers and turns
+/// the `mul_add`s into vector FMAs.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn edge_max_fma<const C: usize>(own: &[f32], other: &[f32], idx: &[u32], k: usize, wt: &[f32], bias: &[f32]) -> Vec<f32> {
+    let p = own.len() / C;
+    let mut out = vec![0f32; p * C];
+    let mut e = [0f32; C];
+    for (i, (mine, dst)) in own.chunks_exact(C).zip(out.chunks_exact_mut(C)).enumerate() {
+        let mut m = [0f32; C];
+        for (t, &j) in idx[i * k..(i + 1) * k].iter().enumerate() {
+            let theirs = &other[j as usize * C..(j as usize + 1) * C];
+            for ((e, &a), &b) in e.iter_mut().zip(theirs).zip(mine) {
+                *e = (a + b).max(0.0);
+            }
+            let mut acc = [0f32; C];
+            for (&x, row) in e.iter().zip(wt.chunks_exact(C)) {
+                for (acc, &w) in acc.iter_mut().zip(row) {
+                    *acc = x.mul_add(w, *acc);
+                }
+            }
+            if t == 0 {
+                m = acc;
+            } else {
+                for (m, &v) in m.iter_mut().zip(&acc) {
+                    // candle's max keeps the first of equal values: a select, not f32::max
+                    *m = if v > *m { v } else { *m };
+                }
+            }
+        }
+        for ((d, &m), &b) in dst.iter_mut().zip(&m).zip(bias) {
+            *d = (m + b).max(0.0);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unsupported_shapes_are_declined() {
+        // an edge list of the wrong length
+        assert!(edge_max(&[0.0; 48], &[0.0; 48], &[0, 0], 1, &[0.0; 48 * 48], &[0.0; 48]).is_none());
+        // no channels, no neighbours
+        assert!(edge_max(&[], &[], &[], 1, &[], &[]).is_none());
+        assert!(edge_max(&[0.0; 48], &[0.0; 48], &[], 0, &[0.0; 48 * 48], &[0.0; 48]).is_none());
+        // a width the kernel is not built for
+        assert!(edge_max(&[0.0; 16], &[0.0; 16], &[0], 1, &[0.0; 16 * 16], &[0.0; 16]).is_none());
+        // a weight of the wrong size
+        assert!(edge_max(&[0.0; 24], &[0.0; 24], &[0], 1, &[0.0; 24], &[0.0; 24]).is_none());
+    }
+
+    #[test]
+    fn a_point_takes_the_max_over_its_edges_then_the_bias_and_relu() {
+        if !available() {
+            return; // nothing to check: the kernel declines and candle computes it
+        }
+        // width 24, identity weights: the output is relu(max_t relu(own + other_j) + bias)
+        let c = 24;
+        let mut w = vec![0f32; c * c];
+        for i in 0..c {
+            w[i * c + i] = 1.0;
+        }
+        let own = vec![0.5f32; c];
+        let other: Vec<f32> = (0..3 * c).map(|v| (v / c) as f32 - 1.0).collect(); // rows of -1, 0, 1
+        let bias: Vec<f32> = (0..c).map(|o| if o % 2 == 0 { -2.0 } else { 0.25 }).collect();
+        let out = edge_max(&own, &other, &[0, 2, 1], 3, &w, &bias).expect("width 24 is supported");
+        for (o, &v) in out.iter().enumerate() {
+            // edges: relu(-0.5) = 0, relu(1.5) = 1.5, relu(0.5) = 0.5; max 1.5
+            assert_eq!(v, (1.5 + bias[o]).max(0.0), "output {o}");
+        }
+    }
+}
