@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release --example gor_episode`
 
-use odip_agent::{GraspPolicy, TopDownPolicy};
+use odip_agent::{GraspPolicy, RetryRule, TopDownPolicy};
 use odip_env::{Category, Cell, CellConfig, ResetOptions};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -13,13 +13,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut obs, info) = cell.reset(42, &ResetOptions { category: Some(Category::Can), pile_size: None })?;
     println!("pile of {} cans settled in {:.2} s simulated", info.pile_size, info.settle_time_s);
     let mut policy = TopDownPolicy::default();
-    let (mut records, mut misses, mut steps) = (0, 0, 0);
+    let (mut records, mut steps) = (0, 0);
+    // after a miss, the best candidate away from the grasps that missed
+    let mut retry = RetryRule::default();
     while steps < 30 {
         let candidates = policy.propose(&obs, cell.envelope())?;
-        let Some(c) = candidates.get(misses % candidates.len().max(1)) else { break };
+        let Some(c) = retry.choose(&candidates) else { break };
         let out = cell.step(&c.action)?;
         steps += 1;
-        misses = if out.info.grasp_success { 0 } else { misses + 1 };
+        retry.record(c, out.info.grasp_success);
         if let Some(rec) = &out.record {
             records += 1;
             assert_eq!(rec.category, Category::Can);

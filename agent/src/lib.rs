@@ -15,4 +15,4 @@ pub mod selftrain;
 
 pub use error::{AgentError, Result};
 pub use malloc::keep_freed_memory;
-pub use grasp::{AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, TopDownPolicy};
+pub use grasp::{AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, RetryRule, TopDownPolicy};

@@ -5,7 +5,7 @@
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
-use odip_agent::{GraspPolicy, TopDownPolicy};
+use odip_agent::{GraspPolicy, RetryRule, TopDownPolicy};
 use odip_env::cell::{top_down_rotation, Randomization, Scene};
 use odip_env::dataset::{generate, DatasetKind};
 use odip_env::render::{Camera, Intrinsics};
@@ -195,15 +195,15 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     let t_all = Instant::now();
     for ep in 0..a.reps.max(1) {
         let (mut obs, _) = cell.reset(ep as u64, &ResetOptions::default())?;
-        let mut misses = 0;
+        let mut retry = RetryRule::default();
         for _ in 0..8 {
             let c = policy.propose(&obs, cell.envelope())?;
-            let Some(c) = c.get(misses % c.len().max(1)) else { break };
+            let Some(c) = retry.choose(&c) else { break };
             let t = Instant::now();
             let out = cell.step(&c.action)?;
             gor.push(t.elapsed().as_secs_f64());
             labels += out.record.is_some() as usize;
-            misses = if out.info.grasp_success { 0 } else { misses + 1 };
+            retry.record(c, out.info.grasp_success);
             obs = out.observation;
             if out.terminated {
                 break;

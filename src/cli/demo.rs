@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use odip_agent::{GraspPolicy, TopDownPolicy};
+use odip_agent::{GraspPolicy, RetryRule, TopDownPolicy};
 use odip_env::cell::GroundTruth;
 use odip_env::{Category, Cell, CellConfig, ResetOptions};
 
@@ -36,13 +36,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let mut policy = TopDownPolicy::default();
     let mut rows = Vec::new();
     let (mut attempts, mut labels, mut ious) = (0, 0, Vec::new());
-    let mut misses = 0;
+    let mut retry = RetryRule::default();
     for _ in 0..a.max_steps {
         let cands = policy.propose(&obs, cell.envelope())?;
-        // after a miss the pile is often unchanged: try the next-best candidate
-        let Some(c) = cands.get(misses % cands.len().max(1)) else { break };
+        // after a miss the pile is often unchanged: try the best grasp away from the misses
+        let Some(c) = retry.choose(&cands) else { break };
         let out = cell.step(&c.action)?;
-        misses = if out.info.grasp_success { 0 } else { misses + 1 };
+        retry.record(c, out.info.grasp_success);
         attempts += 1;
         if let Some(iou) = out.info.one_shot_iou {
             ious.push(iou);

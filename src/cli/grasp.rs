@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use nalgebra::Vector3;
 use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, train_c2f_from, C2fModel, C2fPolicy, GraspCandidate, GraspSample, TrainGraspConfig};
-use odip_agent::{AntipodalPolicy, GraspPolicy, RandomPolicy, TopDownPolicy};
+use odip_agent::{AntipodalPolicy, GraspPolicy, RandomPolicy, RetryRule, TopDownPolicy};
 use odip_env::image::RgbImage;
 use odip_env::{Category, Cell, CellConfig, Observation, ResetOptions};
 use rand::{Rng, SeedableRng};
@@ -201,6 +201,11 @@ pub struct GraspEvalArgs {
     /// Attempts allowed per pile, as a multiple of its size.
     #[arg(long, default_value_t = 2.0)]
     pub attempt_cap: f32,
+    /// After a miss, try the best candidate farther than this (metres, in the
+    /// table's plane) from every miss since the last success; 0 takes the next
+    /// candidate of the fresh proposal instead (see `RetryRule`).
+    #[arg(long, default_value_t = 0.04)]
+    pub retry_radius: f32,
     /// Folder for the results JSON and the proposal pictures.
     #[arg(long, default_value = "out/grasp_eval")]
     pub out: PathBuf,
@@ -271,7 +276,7 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                 t.piles += 1;
                 t.objects += info.pile_size;
                 let cap = (a.attempt_cap * info.pile_size as f32).ceil() as usize;
-                let mut misses = 0;
+                let mut retry = RetryRule::new(a.retry_radius);
                 for attempt in 0..cap {
                     let t0 = Instant::now();
                     let cands = policy.propose(&obs, cell.envelope())?;
@@ -279,19 +284,15 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                     if attempt == 0 && p == 0 {
                         draw_proposals(&obs, &cands, 8).save_png(a.out.join(format!("{name}_{}.png", cat.name())))?;
                     }
-                    let Some(c) = cands.get(misses % cands.len().max(1)) else { break };
+                    let Some(c) = retry.choose(&cands) else { break };
                     let out = cell.step(&c.action)?;
                     t.attempts += 1;
-                    if misses == 0 {
+                    if retry.misses() == 0 {
                         t.first_attempts += 1;
                         t.first_successes += out.info.grasp_success as usize;
                     }
-                    if out.info.grasp_success {
-                        t.successes += 1;
-                        misses = 0;
-                    } else {
-                        misses += 1;
-                    }
+                    t.successes += out.info.grasp_success as usize;
+                    retry.record(c, out.info.grasp_success);
                     obs = out.observation;
                     if out.terminated {
                         t.cleared_piles += 1;

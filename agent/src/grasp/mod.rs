@@ -8,6 +8,7 @@ mod gripper_shape;
 mod policy;
 mod pose;
 mod random;
+mod retry;
 mod top_down;
 
 pub use antipodal::AntipodalPolicy;
@@ -19,6 +20,7 @@ pub use gripper_shape::GripperShape;
 pub use policy::{GraspCandidate, GraspPolicy};
 pub use pose::{action_from, action_pose, grasp_angle, grasp_nms, rotation_from_axes, GraspNms};
 pub use random::RandomPolicy;
+pub use retry::RetryRule;
 pub use top_down::{validate_cloud, TopDownPolicy, MIN_CLOUD_POINTS};
 
 /// The orientation-bin encoding, exposed for tests only.

@@ -3,7 +3,7 @@ use odip_env::cell::{GroundTruth, Table};
 use odip_env::{Category, Cell, GorRecord, ResetOptions};
 
 use crate::error::{AgentError, Result};
-use crate::grasp::GraspPolicy;
+use crate::grasp::{GraspPolicy, RetryRule};
 
 /// A 64-bit mix of seed parts (splitmix64 on each), so that every GOR, round and test
 /// set draws from its own stream and a resumed run draws exactly what a fresh one would.
@@ -33,8 +33,9 @@ pub struct CollectedGor {
 }
 
 /// Runs GOR attempts on fresh piles of `category` until one completes: each pile is
-/// reset with `mix(seed_parts ++ [reset])`; on a pile, after a miss the policy's next
-/// candidate is tried (the pile is often unchanged), up to `max_attempts` grasps.
+/// reset with `mix(seed_parts ++ [reset])`; on a pile, after a miss the [`RetryRule`]
+/// picks the best candidate away from the misses (the pile is often unchanged), up to
+/// `max_attempts` grasps.
 /// Fails (naming the category and policy) after `max_resets` piles without a GOR.
 pub fn collect_gor(
     cell: &mut Cell,
@@ -50,12 +51,12 @@ pub fn collect_gor(
         parts.push(reset as u64);
         let seed = mix(&parts);
         let (mut obs, _) = cell.reset(seed, &ResetOptions { category: Some(category), pile_size: None })?;
-        let mut misses = 0;
+        let mut retry = RetryRule::default();
         for attempt in 0..max_attempts {
             // evaluation only: the truth of the image the robot picks from now
             let truth = cell.privileged_ground_truth(Table::N)?;
             let cands = policy.propose(&obs, cell.envelope())?;
-            let Some(c) = cands.get(misses % cands.len().max(1)) else { break };
+            let Some(c) = retry.choose(&cands) else { break };
             let out = cell.step(&c.action)?;
             total_attempts += 1;
             if let Some(record) = out.record {
@@ -68,7 +69,7 @@ pub fn collect_gor(
                     one_shot_iou: out.info.one_shot_iou,
                 });
             }
-            misses = if out.info.grasp_success { 0 } else { misses + 1 };
+            retry.record(c, out.info.grasp_success);
             obs = out.observation;
             if out.terminated || out.truncated {
                 break;
