@@ -58,8 +58,8 @@ def run(
             observation dict of ``odip/GorCell-v0`` (``udo_rgb``, ``udo_depth``, ``cloud``,
             ...); the policy returns one action or a sequence / 2-D array of actions, best
             first (after a miss the run tries the best one more than 4 cm from the grasps
-            that missed, or the next one when none is), or ``None`` / ``[]`` for
-            "nothing to grasp" (the pile is reset). An action is 4 values
+            that missed since the last success, or the next one when none is), or
+            ``None`` / ``[]`` for "nothing to grasp" (the pile is reset). An action is 4 values
             ``(x, y, yaw, width)`` for a top-down grasp (z from the depth image) or 8
             values ``(x, y, z, qw, qx, qy, qz, width)`` for a full pose, either optionally
             followed by a release point ``(release_x, release_y)``.

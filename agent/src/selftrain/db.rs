@@ -172,6 +172,20 @@ impl Database {
         }
     }
 
+    /// [`Self::pin_meta`] for a setting that decides how GORs are collected and that
+    /// older runs did not record: a database that already holds GORs but not `key`
+    /// was collected under the setting's earlier value, so it is refused too.
+    pub fn pin_gor_meta(&mut self, key: &str, value: &str) -> Result<()> {
+        if self.meta(key)?.is_none() && self.row_counts()?[0] > 0 {
+            return Err(AgentError::Data(format!(
+                "{}: this run's GORs were collected before {key} was recorded (by an older odip, under another rule); \
+                 resuming would mix the two: use another --out",
+                self.path.display()
+            )));
+        }
+        self.pin_meta(key, value)
+    }
+
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -465,6 +479,14 @@ mod tests {
         db.pin_meta("grasp_policy", "top-down").unwrap();
         let e = db.pin_meta("grasp_policy", "random").unwrap_err().to_string();
         assert!(e.contains("\"top-down\"") && e.contains("\"random\""), "{e}");
+        // a GOR setting: pinned on a run without GORs, refused when GORs predate it
+        db.pin_gor_meta("retry_radius", "0.04").unwrap();
+        db.pin_gor_meta("retry_radius", "0.04").unwrap();
+        assert!(db.pin_gor_meta("retry_radius", "0").is_err());
+        db.insert_gor(&new_gor(&img, &sup, 0)).unwrap();
+        db.pin_gor_meta("retry_radius", "0.04").unwrap();
+        let e = db.pin_gor_meta("other_rule", "x").unwrap_err().to_string();
+        assert!(e.contains("other_rule") && e.contains("empty.db") && e.contains("another --out"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -25,7 +25,7 @@ use crate::detect::{
 };
 use crate::error::{AgentError, Result};
 use crate::eval::{CocoAnnotation, CocoCategory, CocoDataset, CocoImage};
-use crate::grasp::GraspPolicy;
+use crate::grasp::{GraspPolicy, RetryRule};
 
 /// Which training data a chain of rounds uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -176,6 +176,8 @@ impl<'a> SelfTrainer<'a> {
         let json = serde_json::to_string(&preset).map_err(|e| AgentError::Data(e.to_string()))?;
         let mut db = Database::open(out.join(DB_FILE), &json)?;
         db.pin_meta("grasp_policy", policy.name())?;
+        // the rule for the next grasp after a miss decides which GORs a run collects
+        db.pin_gor_meta("retry_radius", &RetryRule::default().radius().to_string())?;
         Ok(SelfTrainer { preset, out, db, policy, observer, cell: None, f0: None, tests: None, threads: 2, record_truth: true, did_work: false })
     }
 

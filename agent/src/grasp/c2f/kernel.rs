@@ -7,13 +7,15 @@
 //! here (measured: the matrices are thin, `C` is 24 or 48), and the edge matrix
 //! and its product (4.7 MB each for the second layer) go through memory. This
 //! kernel keeps each edge's `C` outputs in AVX registers: the network's time in
-//! a proposal fell from about 27 ms to 18 ms (`c2f_timing`, one thread). Each output is the same sequence of fused multiply-adds over the
+//! a proposal fell from a median of 21.5 ms to 14.6 ms (`c2f_timing`, one
+//! thread, five runs of each build in turn). Each output is the same sequence of fused multiply-adds over the
 //! input channels, in order from zero, that candle's `gemm` performs, so the
 //! result is the same bits (checked by `EdgeConv`'s tests against the training
 //! path). It needs AVX2 and FMA, detected at run time; elsewhere
 //! [`edge_max`] returns `None` and the caller uses candle.
 
 /// Whether this CPU runs the kernel (AVX2 and FMA).
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(super) fn available() -> bool {
     #[cfg(target_arch = "x86_64")]
     return std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma");

@@ -52,8 +52,10 @@
 //!   by an ensemble of four such heads (the sigmoid of their mean logit):
 //!   first-attempt success on dense test piles went from 58.5 % (coarse score
 //!   only, 2 piles a category) to 75.9 % (one head) and 82.9 % (the ensemble; 4
-//!   piles a category, the same first seeds), 87.3 % with the
-//!   [`RetryRule`](super::RetryRule) after misses (other piles: 78.0–81.7 %).
+//!   piles a category, the same first seeds); with the
+//!   [`RetryRule`](super::RetryRule) after misses, 87.3 % on those piles, and
+//!   −2.0 to +4.4 points against the old rule over four sets of piles, with
+//!   0.01–0.09 fewer attempts per object.
 //! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
 //!   made it and what it measured), compiled in: [`C2fModel::shipped`].
 pub mod bins;

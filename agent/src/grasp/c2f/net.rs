@@ -122,7 +122,7 @@ impl EdgeConv {
         let w: Vec<f32> = self.l2.weight().flatten_all()?.to_vec1()?;
         let out = match kernel::edge_max(&own, &other, idx, k, &w, &bias) {
             Some(out) => out,
-            None => self.edge_max_candle(&own, &other, idx, k, &bias)?,
+            None => self.edge_max_candle(&own, &other, idx, k, &bias, f.device())?,
         };
         Ok(Tensor::from_vec(out, (p, co), f.device())?)
     }
@@ -131,7 +131,7 @@ impl EdgeConv {
     /// ReLU before the second linear are one pass over plain slices, and so are the max
     /// over the neighbours and the ReLU after it, where candle would make a tensor of
     /// each step. Rows `co` wide.
-    fn edge_max_candle(&self, own: &[f32], other: &[f32], idx: &[u32], k: usize, bias: &[f32]) -> Result<Vec<f32>> {
+    fn edge_max_candle(&self, own: &[f32], other: &[f32], idx: &[u32], k: usize, bias: &[f32], device: &Device) -> Result<Vec<f32>> {
         let co = bias.len();
         let p = own.len() / co;
         let mut e = Vec::with_capacity(p * k * co);
@@ -143,7 +143,7 @@ impl EdgeConv {
         }
         // the second linear without its bias, added after the max: rounding is monotone,
         // so max_t (h_t + b) = (max_t h_t) + b bit for bit
-        let e = Tensor::from_vec(e, (p * k, co), &Device::Cpu)?;
+        let e = Tensor::from_vec(e, (p * k, co), device)?;
         let h: Vec<f32> = e.matmul(&self.l2.weight().t()?)?.flatten_all()?.to_vec1()?;
         let mut out = Vec::with_capacity(p * co);
         let mut m = vec![0f32; co];
@@ -503,7 +503,7 @@ mod tests {
             let other: Vec<f32> = other.flatten_all().unwrap().to_vec1().unwrap();
             let bias: Vec<f32> = e.l2.bias().unwrap().to_vec1().unwrap();
             let w: Vec<f32> = e.l2.weight().flatten_all().unwrap().to_vec1().unwrap();
-            let slow = e.edge_max_candle(&own, &other, &rows, k, &bias).unwrap();
+            let slow = e.edge_max_candle(&own, &other, &rows, k, &bias, &Device::Cpu).unwrap();
             assert!(slow.iter().any(|&v| v > 0.0), "a layer with no active output tests little");
             match kernel::edge_max(&own, &other, &rows, k, &w, &bias) {
                 Some(fast) => assert_eq!(fast.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), slow.iter().map(|v| v.to_bits()).collect::<Vec<_>>()),
