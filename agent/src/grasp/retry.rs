@@ -39,14 +39,9 @@ impl RetryRule {
         self.radius
     }
 
-    /// Misses since the last success (or since [`RetryRule::clear`]).
+    /// Misses since the last success (a fresh pile takes a fresh rule).
     pub fn misses(&self) -> usize {
         self.missed.len()
-    }
-
-    /// Forgets the misses: call it on a fresh pile.
-    pub fn clear(&mut self) {
-        self.missed.clear();
     }
 
     /// The candidate to try from `candidates` (best first); `None` when empty.
