@@ -3,9 +3,10 @@
 //! candle's `GroupNorm` is eight element-wise passes forward (reshape, mean, sub, sqr,
 //! mean, div, mul, add) and about twice that backward, each allocating a full tensor,
 //! plus the ReLU and the residual add; on our trunk they cost more than the gemms. Here
-//! forward is two passes (statistics, then normalise·γ+β (+r), ReLU) and backward three
-//! (statistics, per-channel sums, dx). Statistics are accumulated in f64, one batch item
-//! and group at a time in a fixed order, so results do not depend on thread counts.
+//! forward is two passes (statistics, then normalise·γ+β (+r), ReLU) and backward four
+//! (statistics, the ReLU mask, per-channel sums, dx). Statistics and sums are accumulated
+//! in f64, one batch item and group at a time in a fixed order, so results do not depend
+//! on thread counts.
 //! Checked against numerical gradients in `agent/tests/detect_gradients.rs`.
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
 
@@ -29,6 +30,8 @@ trait Elem: Copy + Default + Send + Sync + 'static {
     fn add(self, o: Self) -> Self;
     /// ReLU when `relu`, else identity.
     fn act(self, relu: bool) -> Self;
+    /// `self` where the ReLU's output `y` is positive, else 0 (the ReLU's backward).
+    fn masked(self, y: Self) -> Self;
 }
 impl Elem for f32 {
     #[inline(always)]
@@ -58,6 +61,14 @@ impl Elem for f32 {
             self
         }
     }
+    #[inline(always)]
+    fn masked(self, y: Self) -> Self {
+        if y <= 0.0 {
+            0.0
+        } else {
+            self
+        }
+    }
 }
 impl Elem for f64 {
     #[inline(always)]
@@ -83,6 +94,14 @@ impl Elem for f64 {
     fn act(self, relu: bool) -> Self {
         if relu {
             self.max(0.0)
+        } else {
+            self
+        }
+    }
+    #[inline(always)]
+    fn masked(self, y: Self) -> Self {
+        if y <= 0.0 {
+            0.0
         } else {
             self
         }
@@ -156,28 +175,55 @@ impl GroupNormAct {
     }
 
     /// `(dx, dgb, dr)` from `x`, the output `y` (for the ReLU mask) and `dy`.
+    ///
+    /// `dz` (`dy` through the ReLU mask, which is also `dr`) is computed once. The
+    /// per-channel sums `Σ dz` and `Σ dz·x̂` are f64 sums in element order, one chain per
+    /// channel as before; four channels run side by side so that eight chains hide the
+    /// adds' latency (the single chain was most of this backward's time), with each sum's
+    /// order, and so its bits, unchanged.
     fn bwd_cpu<T: Elem>(&self, x: &[T], gb: &[T], y: &[T], dy: &[T], d: Dims) -> (Vec<T>, Vec<T>, Vec<T>) {
         let stats = self.stats(x, d);
         let cg = d.c / self.groups;
         let n = (cg * d.hw) as f64;
-        let relu = self.relu;
-        let dz = |i: usize| if relu && y[i].f() <= 0.0 { 0.0 } else { dy[i].f() };
+        let dz: Vec<T> = if self.relu { dy.iter().zip(y).map(|(&g, &v)| g.masked(v)).collect() } else { dy.to_vec() };
         // Per (batch item, channel): Σ dz and Σ dz·x̂.
-        let mut s1 = vec![0f64; d.b * d.c];
-        let mut s2 = vec![0f64; d.b * d.c];
-        for bc in 0..d.b * d.c {
-            let (mean, rstd) = stats[bc / cg];
-            let (mut a, mut bsum) = (0f64, 0f64);
-            for i in bc * d.hw..(bc + 1) * d.hw {
-                let g = dz(i);
-                a += g;
-                bsum += g * (x[i].f() - mean) * rstd;
+        let (bcs, hw) = (d.b * d.c, d.hw);
+        let mut s1 = vec![0f64; bcs];
+        let mut s2 = vec![0f64; bcs];
+        const LANES: usize = 4;
+        let mut bc = 0;
+        while bc < bcs {
+            let lanes = LANES.min(bcs - bc);
+            let (mut mean, mut rstd) = ([0f64; LANES], [0f64; LANES]);
+            for k in 0..lanes {
+                (mean[k], rstd[k]) = stats[(bc + k) / cg];
             }
-            s1[bc] = a;
-            s2[bc] = bsum;
+            let (mut a, mut b) = ([0f64; LANES], [0f64; LANES]);
+            if lanes == LANES {
+                let xs: [&[T]; LANES] = std::array::from_fn(|k| &x[(bc + k) * hw..(bc + k + 1) * hw]);
+                let gs: [&[T]; LANES] = std::array::from_fn(|k| &dz[(bc + k) * hw..(bc + k + 1) * hw]);
+                for i in 0..hw {
+                    for k in 0..LANES {
+                        let g = gs[k][i].f();
+                        a[k] += g;
+                        b[k] += g * (xs[k][i].f() - mean[k]) * rstd[k];
+                    }
+                }
+            } else {
+                for k in 0..lanes {
+                    for i in (bc + k) * hw..(bc + k + 1) * hw {
+                        let g = dz[i].f();
+                        a[k] += g;
+                        b[k] += g * (x[i].f() - mean[k]) * rstd[k];
+                    }
+                }
+            }
+            s1[bc..bc + lanes].copy_from_slice(&a[..lanes]);
+            s2[bc..bc + lanes].copy_from_slice(&b[..lanes]);
+            bc += lanes;
         }
         let mut dgb = vec![0f64; 2 * d.c];
-        for bc in 0..d.b * d.c {
+        for bc in 0..bcs {
             let c = bc % d.c;
             dgb[c] += s2[bc];
             dgb[d.c + c] += s1[bc];
@@ -197,14 +243,14 @@ impl GroupNormAct {
             for j in 0..cg {
                 let bc = bg * cg + j;
                 let g = gb[bc % d.c].f();
-                for i in bc * d.hw..(bc + 1) * d.hw {
-                    let xh = (x[i].f() - mean) * rstd;
-                    dx.push(T::from(rstd * (g * dz(i) - m1 - xh * m2)));
-                }
+                let (xs, gs) = (&x[bc * hw..(bc + 1) * hw], &dz[bc * hw..(bc + 1) * hw]);
+                dx.extend(xs.iter().zip(gs).map(|(&xv, &gv)| {
+                    let xh = (xv.f() - mean) * rstd;
+                    T::from(rstd * (g * gv.f() - m1 - xh * m2))
+                }));
             }
         }
-        let dr: Vec<T> = (0..x.len()).map(|i| T::from(dz(i))).collect();
-        (dx, dgb.into_iter().map(T::from).collect(), dr)
+        (dx, dgb.into_iter().map(T::from).collect(), dz)
     }
 }
 

@@ -1,8 +1,9 @@
 //! Hand-written differentiable ops: an im2col convolution (one gemm forward, col2im in
-//! backward, because candle's stock conv2d backward is ~25× its forward on CPU) and a
-//! layer norm built from basic ops (candle's fused one has no gradient). Each is checked
-//! against numerical gradients in `agent/tests/detect_gradients.rs`.
-use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor, D};
+//! backward, because candle's stock conv2d backward is ~25× its forward on CPU; the whole
+//! convolution is one op, [`Conv2d`], so that candle's autograd adds nothing around its
+//! gemms) and a layer norm built from basic ops (candle's fused one has no gradient).
+//! Each is checked against numerical gradients in `agent/tests/detect_gradients.rs`.
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Storage, Tensor, D};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::error::{AgentError, Result};
@@ -10,8 +11,9 @@ use crate::error::{AgentError, Result};
 static FUSED: AtomicBool = AtomicBool::new(true);
 
 /// Selects the fused kernels (the default: [`super::norm::group_norm_act`], the
-/// row-copy im2col/col2im) or, with `false`, the reference path they replaced (candle's
-/// `GroupNorm` + add + `relu`, the per-tap im2col/col2im), process-wide. For side-by-side
+/// convolution as one op with row-copy im2col/col2im) or, with `false`, the reference
+/// path they replaced (candle's `GroupNorm` + add + `relu`; per-tap im2col/col2im ops and
+/// candle's batched matmul), process-wide. For side-by-side
 /// benchmarks (`detect_bench`) and equivalence tests; both give the same results to float
 /// rounding and both are deterministic.
 pub fn set_fused_kernels(on: bool) {
@@ -40,6 +42,10 @@ impl Geom {
     }
     fn ckk(&self) -> usize {
         self.c * self.k * self.k
+    }
+    /// A 1×1 convolution without stride or padding: the columns are the input itself.
+    fn pointwise(&self) -> bool {
+        self.k == 1 && self.stride == 1 && self.pad == 0
     }
     /// Calls `f(col_row, col_index, image_index)` for every in-bounds tap of one batch item.
     #[inline]
@@ -126,8 +132,11 @@ impl Geom {
                         let src = &cols[(r * ho + oy) * wo + lo..(r * ho + oy) * wo + hi];
                         let first = lo * self.stride + kx - self.pad;
                         let dst = &mut out[(c * self.h + iy as usize) * self.w + first..(c * self.h + iy as usize + 1) * self.w];
-                        for (d, &v) in dst.iter_mut().step_by(self.stride).zip(src) {
-                            *d += v;
+                        if self.stride == 1 {
+                            // A plain zip vectorises; `step_by(1)` did not.
+                            dst.iter_mut().zip(src).for_each(|(d, &v)| *d += v);
+                        } else {
+                            dst.iter_mut().step_by(self.stride).zip(src).for_each(|(d, &v)| *d += v);
                         }
                     }
                 }
@@ -180,10 +189,7 @@ impl CustomOp1 for Im2Col {
         }
         let (ho, wo) = g.out();
         let (b, per_in, per_out) = (dims[0], g.c * g.h * g.w, g.ckk() * ho * wo);
-        let fast = fused_kernels();
         let out = match s {
-            CpuStorage::F32(v) if fast => CpuStorage::F32(im2col_fast(slice(v, l)?, &g, b)),
-            CpuStorage::F64(v) if fast => CpuStorage::F64(im2col_fast(slice(v, l)?, &g, b)),
             CpuStorage::F32(v) => CpuStorage::F32(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, oi, ii| o[oi] = x[ii]))),
             CpuStorage::F64(v) => CpuStorage::F64(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, oi, ii| o[oi] = x[ii]))),
             _ => candle_core::bail!("im2col supports f32 and f64"),
@@ -207,10 +213,7 @@ impl CustomOp1 for Col2Im {
             candle_core::bail!("col2im expects (B, {}, {}), got {:?}", g.ckk(), ho * wo, dims);
         }
         let (b, per_in, per_out) = (dims[0], g.ckk() * ho * wo, g.c * g.h * g.w);
-        let fast = fused_kernels();
         let out = match s {
-            CpuStorage::F32(v) if fast => CpuStorage::F32(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.col2im_rows(x, o))),
-            CpuStorage::F64(v) if fast => CpuStorage::F64(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.col2im_rows(x, o))),
             CpuStorage::F32(v) => CpuStorage::F32(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, ci, ii| o[ii] += x[ci]))),
             CpuStorage::F64(v) => CpuStorage::F64(per_item(slice(v, l)?, b, per_in, per_out, |x, o| g.for_taps(|_, ci, ii| o[ii] += x[ci]))),
             _ => candle_core::bail!("col2im supports f32 and f64"),
@@ -219,6 +222,203 @@ impl CustomOp1 for Col2Im {
     }
     fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
         Ok(Some(grad.contiguous()?.apply_op1(Im2Col(self.0))?))
+    }
+}
+
+/// The scalars of [`Conv2d`].
+trait ConvScalar: Copy + Default + std::ops::AddAssign + Send + Sync + 'static {
+    const ZERO: Self;
+    const ONE: Self;
+    fn storage(v: Vec<Self>) -> CpuStorage;
+}
+impl ConvScalar for f32 {
+    const ZERO: f32 = 0.0;
+    const ONE: f32 = 1.0;
+    fn storage(v: Vec<f32>) -> CpuStorage {
+        CpuStorage::F32(v)
+    }
+}
+impl ConvScalar for f64 {
+    const ZERO: f64 = 0.0;
+    const ONE: f64 = 1.0;
+    fn storage(v: Vec<f64>) -> CpuStorage {
+        CpuStorage::F64(v)
+    }
+}
+
+/// `dst (m×n) = lhs (m×k) · rhs (k×n)`, each matrix a slice with its row and column
+/// strides. The same `gemm` call (and threading) as
+/// candle's CPU matmul, so a product gives the same bits as `Tensor::matmul` would.
+#[allow(clippy::too_many_arguments)]
+fn gemm_into<T: ConvScalar>(m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+    let last = |rows: usize, cols: usize, rs: usize, cs: usize| (rows.max(1) - 1) * rs + (cols.max(1) - 1) * cs;
+    assert!(dst.len() >= m * n, "gemm: destination of {} for {m}×{n}", dst.len());
+    assert!(m * k == 0 || lhs.len() > last(m, k, lhs_rs, lhs_cs), "gemm: lhs of {} for {m}×{k}", lhs.len());
+    assert!(k * n == 0 || rhs.len() > last(k, n, rhs_rs, rhs_cs), "gemm: rhs of {} for {k}×{n}", rhs.len());
+    let threads = candle_core::utils::get_num_threads();
+    let parallelism = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
+    // SAFETY: the asserts above keep every index the strides reach inside the slices, and
+    // `dst` (exclusively borrowed) overlaps neither input.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            lhs.as_ptr(),
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs.as_ptr(),
+            rhs_cs as isize,
+            rhs_rs as isize,
+            T::ZERO,
+            T::ONE,
+            false,
+            false,
+            false,
+            parallelism,
+        )
+    }
+}
+
+/// The convolution `x (B, C, H, W)` ⊛ `w (O, C, k, k)` as one op: im2col of each image
+/// and one gemm `W (O, C·k·k) · cols (C·k·k, Ho·Wo)` per image, forward; backward, with
+/// the columns kept from forward, `dW = Σ_b dY_b · cols_bᵀ` and `dX_b = col2im(Wᵀ · dY_b)`,
+/// one image's columns at a time.
+///
+/// The same arithmetic as [`Im2Col`] + candle's batched matmul, in the same order, so the
+/// same bits (tested), without what candle's autograd adds around them: the weight
+/// broadcast over the batch (its gradient a strided sum over the batch), and a zero-filled
+/// gradient accumulator plus an add pass for each intermediate (the columns, the
+/// reshapes). Those were about a fifth of a few-shot training step (profiled).
+struct Conv2d {
+    g: Geom,
+    /// The forward's columns (`None` for a pointwise conv, whose columns are `x`).
+    cols: std::sync::OnceLock<Option<CpuStorage>>,
+}
+
+impl Conv2d {
+    fn new(g: Geom) -> Self {
+        Conv2d { g, cols: std::sync::OnceLock::new() }
+    }
+    /// `(B, O)` of the inputs, checked against the geometry.
+    fn batch_out(&self, x: &Layout, w: &Layout) -> candle_core::Result<(usize, usize)> {
+        let g = self.g;
+        let (xd, wd) = (x.shape().dims(), w.shape().dims());
+        if xd.len() != 4 || xd[1] != g.c || xd[2] != g.h || xd[3] != g.w || wd.len() != 4 || wd[1] != g.c || wd[2] != g.k || wd[3] != g.k {
+            candle_core::bail!("conv expects x (B, {}, {}, {}) and w (O, {}, {}, {}), got {:?} and {:?}", g.c, g.h, g.w, g.c, g.k, g.k, xd, wd);
+        }
+        Ok((xd[0], wd[0]))
+    }
+    fn fwd<T: ConvScalar>(&self, x: &[T], w: &[T], b: usize, o: usize) -> (Vec<T>, Option<Vec<T>>) {
+        let g = &self.g;
+        let ((ho, wo), ckk) = (g.out(), g.ckk());
+        let l = ho * wo;
+        let cols = (!g.pointwise()).then(|| im2col_fast(x, g, b));
+        let src = cols.as_deref().unwrap_or(x);
+        let mut y = vec![T::default(); b * o * l];
+        for i in 0..b {
+            gemm_into(o, l, ckk, &mut y[i * o * l..(i + 1) * o * l], w, ckk, 1, &src[i * ckk * l..(i + 1) * ckk * l], l, 1);
+        }
+        (y, cols)
+    }
+    /// `(dX, dW)`; `dX` only when `want_dx`.
+    fn bwd_cpu<T: ConvScalar>(&self, x: &[T], w: &[T], cols: Option<&[T]>, dy: &[T], (b, o): (usize, usize), want_dx: bool) -> (Option<Vec<T>>, Vec<T>) {
+        let g = &self.g;
+        let ((ho, wo), ckk) = (g.out(), g.ckk());
+        let (l, per_in) = (ho * wo, g.c * g.h * g.w);
+        let src = cols.unwrap_or(x);
+        // dW = Σ_b dY_b (O × L) · cols_bᵀ (L × C·k·k), each product on its own and then
+        // summed in batch order: the arithmetic of candle's batched matmul followed by its
+        // sum over the broadcast batch, so the same bits for any batch.
+        let mut dw = vec![T::default(); o * ckk];
+        let mut part = if b > 1 { vec![T::default(); o * ckk] } else { Vec::new() };
+        for i in 0..b {
+            let dst = if i == 0 { &mut dw } else { &mut part };
+            gemm_into(o, ckk, l, dst, &dy[i * o * l..(i + 1) * o * l], l, 1, &src[i * ckk * l..(i + 1) * ckk * l], 1, l);
+            if i > 0 {
+                dw.iter_mut().zip(&part).for_each(|(d, &p)| *d += p);
+            }
+        }
+        let dx = want_dx.then(|| {
+            let mut dx = vec![T::default(); b * per_in];
+            let mut dcols = if g.pointwise() { Vec::new() } else { vec![T::default(); ckk * l] };
+            for i in 0..b {
+                let dyi = &dy[i * o * l..(i + 1) * o * l];
+                // Wᵀ (C·k·k × O) · dY_b (O × L)
+                if g.pointwise() {
+                    gemm_into(ckk, l, o, &mut dx[i * per_in..(i + 1) * per_in], w, 1, ckk, dyi, l, 1);
+                } else {
+                    gemm_into(ckk, l, o, &mut dcols, w, 1, ckk, dyi, l, 1);
+                    g.col2im_rows(&dcols, &mut dx[i * per_in..(i + 1) * per_in]);
+                }
+            }
+            dx
+        });
+        (dx, dw)
+    }
+}
+
+impl CustomOp2 for Conv2d {
+    fn name(&self) -> &'static str {
+        "odip-conv2d"
+    }
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (b, o) = self.batch_out(l1, l2)?;
+        let (y, cols) = match (s1, s2) {
+            (CpuStorage::F32(x), CpuStorage::F32(w)) => {
+                let (y, cols) = self.fwd(slice(x, l1)?, slice(w, l2)?, b, o);
+                (f32::storage(y), cols.map(f32::storage))
+            }
+            (CpuStorage::F64(x), CpuStorage::F64(w)) => {
+                let (y, cols) = self.fwd(slice(x, l1)?, slice(w, l2)?, b, o);
+                (f64::storage(y), cols.map(f64::storage))
+            }
+            _ => candle_core::bail!("conv supports f32 and f64 (both inputs one dtype)"),
+        };
+        if self.cols.set(cols).is_err() {
+            candle_core::bail!("a conv op was run twice");
+        }
+        let (ho, wo) = self.g.out();
+        Ok((y, Shape::from((b, o, ho, wo))))
+    }
+    fn bwd(&self, x: &Tensor, w: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let Some(cols) = self.cols.get() else { candle_core::bail!("conv backward before forward") };
+        let grad = grad.contiguous()?;
+        let (xs, xl) = x.storage_and_layout();
+        let (ws, wl) = w.storage_and_layout();
+        let (gs, gl) = grad.storage_and_layout();
+        let (b, o) = self.batch_out(xl, wl)?;
+        let want_dx = x.track_op();
+        let (dx, dw) = match (&*xs, &*ws, &*gs, cols) {
+            (Storage::Cpu(CpuStorage::F32(xv)), Storage::Cpu(CpuStorage::F32(wv)), Storage::Cpu(CpuStorage::F32(gv)), c) => {
+                let c = match c {
+                    Some(CpuStorage::F32(c)) => Some(c.as_slice()),
+                    _ => None,
+                };
+                let (dx, dw) = self.bwd_cpu(slice(xv, xl)?, slice(wv, wl)?, c, slice(gv, gl)?, (b, o), want_dx);
+                (dx.map(f32::storage), f32::storage(dw))
+            }
+            (Storage::Cpu(CpuStorage::F64(xv)), Storage::Cpu(CpuStorage::F64(wv)), Storage::Cpu(CpuStorage::F64(gv)), c) => {
+                let c = match c {
+                    Some(CpuStorage::F64(c)) => Some(c.as_slice()),
+                    _ => None,
+                };
+                let (dx, dw) = self.bwd_cpu(slice(xv, xl)?, slice(wv, wl)?, c, slice(gv, gl)?, (b, o), want_dx);
+                (dx.map(f64::storage), f64::storage(dw))
+            }
+            _ => candle_core::bail!("conv backward supports f32 and f64 on the CPU"),
+        };
+        let dev = x.device();
+        let t = |s: CpuStorage, shape: &Shape| match s {
+            CpuStorage::F32(v) => Tensor::from_vec(v, shape, dev),
+            CpuStorage::F64(v) => Tensor::from_vec(v, shape, dev),
+            _ => unreachable!("conv gradients are f32 or f64"),
+        };
+        Ok((dx.map(|d| t(d, x.shape())).transpose()?, Some(t(dw, w.shape())?)))
     }
 }
 
@@ -236,12 +436,15 @@ pub fn conv2d_im2col(x: &Tensor, w: &Tensor, b: Option<&Tensor>, stride: usize, 
     }
     let g = Geom { c, h, w: wd, k, stride, pad };
     let (ho, wo) = g.out();
-    let y = if k == 1 && stride == 1 && pad == 0 {
-        // A 1×1 conv is a plain matmul: no im2col copy needed.
-        let cols = x.reshape((bsz, c, h * wd))?;
-        w.reshape((o, c))?.broadcast_left(bsz)?.matmul(&cols)?
+    let y = if fused_kernels() {
+        x.contiguous()?.apply_op2(&w.contiguous()?, Conv2d::new(g))?
     } else {
-        let cols = x.contiguous()?.apply_op1(Im2Col(g))?;
+        let cols = if g.pointwise() {
+            // A 1×1 conv is a plain matmul: no im2col copy needed.
+            x.reshape((bsz, c, h * wd))?
+        } else {
+            x.contiguous()?.apply_op1(Im2Col(g))?
+        };
         w.reshape((o, g.ckk()))?.broadcast_left(bsz)?.matmul(&cols)?
     };
     let y = y.reshape((bsz, o, ho, wo))?;
