@@ -27,10 +27,13 @@
 //!   is 128²), supports 64² (8×8 support positions per shot).
 //! * **Conventional baseline**: the same trunk, a residual neck, and a head with one heat
 //!   channel per category (a CenterNet), trained on fully annotated images.
-//! * **Ops**: convolutions are im2col + one gemm with col2im in backward ([`ops`]),
-//!   because candle's stock conv2d backward is ~25× its forward on CPU; the layer norm and
-//!   softmax are built from basic ops because candle's fused ones have no gradient. All are
-//!   checked against numerical gradients (`agent/tests/detect_gradients.rs`).
+//! * **Ops**: convolutions are im2col + one gemm with col2im in backward, as one candle
+//!   op with its own backward ([`ops`]), because candle's stock conv2d backward is ~25×
+//!   its forward on CPU and its autograd around a matmul-based one cost a fifth of a
+//!   step; the layer norm and softmax are built from basic ops because candle's fused
+//!   ones have no gradient. All are checked against numerical gradients
+//!   (`agent/tests/detect_gradients.rs`), the convolution also bit for bit against the
+//!   reference path (`agent/tests/detect_conv.rs`).
 //! * **Determinism**: weights come from a seeded ChaCha8 stream per variable name
 //!   ([`init::seeded_var_builder`]), episodes and augmentation from a seeded ChaCha8 RNG:
 //!   the same seed gives bit-identical losses.
@@ -51,27 +54,39 @@
 //!
 //! # Measured (2-core Xeon, shared machine; `detect_bench`, `conv_bench` examples)
 //!
-//! `RAYON_NUM_THREADS=1 detect_bench TRAIN TEST 256 10` (finetune sets of 40 and 30
-//! images; the machine shared with another job, load ≈ 3), reference kernels vs fused,
-//! side by side in one run:
+//! `RAYON_NUM_THREADS=1 detect_bench TRAIN TEST 256 10` (`odip dataset finetune`: 40
+//! training images, seed 1, and 30 test images, seed 2), reference kernels vs fused, side
+//! by side in one run (2026-12-17, at `b75dade`, a busy host: absolute rates about half
+//! those of the 2026-12-12 run below):
 //!
 //! | 256², 1 thread              | reference        | fused            | speed-up |
 //! |-----------------------------|------------------|------------------|----------|
-//! | few-shot training, steps/s  | 2.33 (21.8 GF/s) | 3.41 (31.9 GF/s) | 1.46×    |
-//! | conventional training, img/s| 3.05 (22.4 GF/s) | 4.33 (31.8 GF/s) | 1.42×    |
-//! | few-shot inference, img/s (4 categories) | 6.9 (32 GF/s) | 7.6 (36 GF/s) | 1.11× |
-//! | conventional inference, img/s | 14.6 (36 GF/s) | 16.9 (41 GF/s) | 1.16×   |
+//! | few-shot training, steps/s  | 1.24 (11.6 GF/s) | 1.82 (17.0 GF/s) | 1.47×    |
+//! | conventional training, img/s| 1.44 (10.6 GF/s) | 3.07 (22.6 GF/s) | 2.14×    |
+//! | few-shot inference, img/s (4 categories) | 3.15 (14.8 GF/s) | 4.02 (18.9 GF/s) | 1.28× |
+//! | conventional inference, img/s | 7.07 (17.3 GF/s) | 10.34 (25.3 GF/s) | 1.46×  |
 //!
 //! (GF/s: analytic FLOPs, training = 3× forward; peak RSS 355 MiB.) "Reference" is
-//! candle's GroupNorm + add + relu and the per-tap im2col/col2im ([`ops::set_fused_kernels`]);
-//! "fused" is [`norm::group_norm_act`] (two passes forward, three backward, instead of
-//! ~25 allocating passes) and the row im2col/col2im. Before the change a profile of
-//! few-shot training had gemm 37 %, the im2col closure 10 %, `ReduceSum` 11 %, memset 7 %,
-//! broadcast binary ops 11 %. One thread peaks near 150 GFLOP/s (AVX-512), so the fused
-//! path reaches about 21 % of one core's peak and 11 % of the 2-core ~296 GFLOP/s.
-//! glibc malloc thresholds (`MALLOC_MMAP_THRESHOLD_`, `MALLOC_TRIM_THRESHOLD_`) changed
-//! both paths by < 5 %, within noise here. At 128² one thread trains 4.5 few-shot steps/s
-//! (reference path).
+//! candle's GroupNorm + add + relu, the per-tap im2col/col2im ops and candle's batched
+//! matmul ([`ops::set_fused_kernels`]); "fused" is [`norm::group_norm_act`] (two passes
+//! forward instead of ~25 allocating ones) and the convolution as one op with its own
+//! backward (`ops::Conv2d`: the columns kept from forward, the gemm calls of candle's
+//! matmul on slices, row im2col/col2im). Against the fused path before the convolution op
+//! (`58499fe`), 30 steps of `odip train-detector fsod` on one thread took a median 19.8 s
+//! and 13.3 s after, run in turn five times each, with byte-identical weights.
+//!
+//! The 2026-12-12 run (finetune sets of 40 and 30 images; the machine shared with another
+//! job, load ≈ 3), before the convolution op: few-shot training 2.33 → 3.41 steps/s (21.8
+//! → 31.9 GF/s, 1.46×), conventional training 3.05 → 4.33 img/s (1.42×), few-shot
+//! inference 6.9 → 7.6 img/s, conventional inference 14.6 → 16.9 img/s. Before that
+//! change a profile of few-shot training had gemm 37 %, the im2col closure 10 %,
+//! `ReduceSum` 11 %, memset 7 %, broadcast binary ops 11 %. One thread peaks near 150
+//! GFLOP/s (AVX-512; candle's gemm uses the AVX2 kernels), so few-shot training reached
+//! 21 % of one core's peak on 2026-12-12 and 11 % on 2026-12-17's busy host (11 % and 6 %
+//! of the 2-core ~296 GFLOP/s). glibc malloc
+//! thresholds (`MALLOC_MMAP_THRESHOLD_`, `MALLOC_TRIM_THRESHOLD_`) changed both paths by
+//! < 5 %, within noise here. At 128² one thread trains 4.5 few-shot steps/s (reference
+//! path).
 mod attention;
 pub mod boxes;
 mod config;

@@ -1,6 +1,6 @@
 //! Hand-written differentiable ops: an im2col convolution (one gemm forward, col2im in
 //! backward, because candle's stock conv2d backward is ~25× its forward on CPU; the whole
-//! convolution is one op, [`Conv2d`], so that candle's autograd adds nothing around its
+//! convolution is one op, `Conv2d`, so that candle's autograd adds nothing around its
 //! gemms) and a layer norm built from basic ops (candle's fused one has no gradient).
 //! Each is checked against numerical gradients in `agent/tests/detect_gradients.rs`.
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Storage, Tensor, D};
