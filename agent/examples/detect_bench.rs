@@ -2,8 +2,9 @@
 //! `detect_bench TRAIN_DIR TEST_DIR [query_size] [steps]` prints JSON with training and
 //! inference images/s, estimated GFLOP/s (analytic FLOPs, training = 3× forward) and the
 //! peak resident memory. It runs twice in one process, side by side: `reference` (candle's
-//! GroupNorm + add + relu, per-tap im2col) and `fused` (the fused GroupNorm op, row
-//! im2col/col2im), so that the two figures share the machine's load; `speedup` divides them.
+//! GroupNorm + add + relu, per-tap im2col op + candle's batched matmul) and `fused` (the
+//! fused GroupNorm op, the convolution as one op with row im2col/col2im), so that the two
+//! figures share the machine's load; `speedup` divides them.
 use odip_agent::detect::ops::set_fused_kernels;
 use odip_agent::detect::{evaluate_on, train_conventional_on, train_fsod_on, DetectorConfig, ImageSet, SupportSet, TrainConfig};
 

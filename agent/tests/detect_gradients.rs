@@ -111,34 +111,43 @@ fn attention_gradients_are_correct() {
 #[test]
 fn fused_group_norm_matches_candle_and_has_correct_gradients() {
     use odip_agent::detect::norm::group_norm_act;
-    let x = Var::from_tensor(&(randn(&[2, 6, 4, 5], 21) + 3.0).unwrap()).unwrap();
-    let g = Var::from_tensor(&(randn(&[6], 22) + 1.0).unwrap()).unwrap();
-    let b = Var::from_tensor(&randn(&[6], 23)).unwrap();
-    let res = Var::from_tensor(&randn(&[2, 6, 4, 5], 24)).unwrap();
-    let r = randn(&[2, 6, 4, 5], 25);
-    let gn = candle_nn::GroupNorm::new(g.as_tensor().clone(), b.as_tensor().clone(), 6, 3, 1e-5).unwrap();
-    for (residual, relu) in [(false, false), (false, true), (true, true)] {
-        let rr = residual.then_some(res.as_tensor());
-        let ours = group_norm_act(&x, &g, &b, 3, 1e-5, rr, relu).unwrap();
-        let mut theirs = candle_nn::Module::forward(&gn, &x).unwrap();
-        if let Some(rr) = rr {
-            theirs = (theirs + rr).unwrap();
+    // Batch 2: 12 channel rows, the backward's sums in full groups of four; batch 1: six,
+    // so the last two take the remainder path.
+    let mut kept = None;
+    for batch in [2, 1] {
+        let x = Var::from_tensor(&(randn(&[batch, 6, 4, 5], 21) + 3.0).unwrap()).unwrap();
+        let g = Var::from_tensor(&(randn(&[6], 22) + 1.0).unwrap()).unwrap();
+        let b = Var::from_tensor(&randn(&[6], 23)).unwrap();
+        let res = Var::from_tensor(&randn(&[batch, 6, 4, 5], 24)).unwrap();
+        let r = randn(&[batch, 6, 4, 5], 25);
+        let gn = candle_nn::GroupNorm::new(g.as_tensor().clone(), b.as_tensor().clone(), 6, 3, 1e-5).unwrap();
+        for (residual, relu) in [(false, false), (false, true), (true, true)] {
+            let rr = residual.then_some(res.as_tensor());
+            let ours = group_norm_act(&x, &g, &b, 3, 1e-5, rr, relu).unwrap();
+            let mut theirs = candle_nn::Module::forward(&gn, &x).unwrap();
+            if let Some(rr) = rr {
+                theirs = (theirs + rr).unwrap();
+            }
+            if relu {
+                theirs = theirs.relu().unwrap();
+            }
+            let d: f64 = (&ours - theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+            assert!(d < 1e-12, "batch {batch} residual {residual} relu {relu}: max diff {d}");
+            let f = || (group_norm_act(&x, &g, &b, 3, 1e-5, residual.then_some(res.as_tensor()), relu).unwrap() * &r).unwrap().sum_all().unwrap();
+            let mut vars = vec![("x", &x), ("gamma", &g), ("beta", &b)];
+            if residual {
+                vars.push(("residual", &res));
+            }
+            for (name, v) in vars {
+                let e = grad_error(v, 60, &f);
+                assert!(e < 1e-6, "fused group norm (batch {batch}, residual {residual}, relu {relu}) grad {name}: rel error {e}");
+            }
         }
-        if relu {
-            theirs = theirs.relu().unwrap();
-        }
-        let d: f64 = (&ours - theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
-        assert!(d < 1e-12, "residual {residual} relu {relu}: max diff {d}");
-        let f = || (group_norm_act(&x, &g, &b, 3, 1e-5, residual.then_some(res.as_tensor()), relu).unwrap() * &r).unwrap().sum_all().unwrap();
-        let mut vars = vec![("x", &x), ("gamma", &g), ("beta", &b)];
-        if residual {
-            vars.push(("residual", &res));
-        }
-        for (name, v) in vars {
-            let e = grad_error(v, 60, &f);
-            assert!(e < 1e-6, "fused group norm (residual {residual}, relu {relu}) grad {name}: rel error {e}");
+        if batch == 2 {
+            kept = Some((x, g, b));
         }
     }
+    let (x, g, b) = kept.unwrap();
     // f32 agrees with candle's f32 to float rounding.
     let x32 = x.as_tensor().to_dtype(DType::F32).unwrap();
     let (g32, b32) = (g.as_tensor().to_dtype(DType::F32).unwrap(), b.as_tensor().to_dtype(DType::F32).unwrap());

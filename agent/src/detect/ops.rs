@@ -397,7 +397,8 @@ impl CustomOp2 for Conv2d {
             (Storage::Cpu(CpuStorage::F32(xv)), Storage::Cpu(CpuStorage::F32(wv)), Storage::Cpu(CpuStorage::F32(gv)), c) => {
                 let c = match c {
                     Some(CpuStorage::F32(c)) => Some(c.as_slice()),
-                    _ => None,
+                    None => None,
+                    Some(_) => candle_core::bail!("conv columns of another dtype than the input"),
                 };
                 let (dx, dw) = self.bwd_cpu(slice(xv, xl)?, slice(wv, wl)?, c, slice(gv, gl)?, (b, o), want_dx);
                 (dx.map(f32::storage), f32::storage(dw))
@@ -405,7 +406,8 @@ impl CustomOp2 for Conv2d {
             (Storage::Cpu(CpuStorage::F64(xv)), Storage::Cpu(CpuStorage::F64(wv)), Storage::Cpu(CpuStorage::F64(gv)), c) => {
                 let c = match c {
                     Some(CpuStorage::F64(c)) => Some(c.as_slice()),
-                    _ => None,
+                    None => None,
+                    Some(_) => candle_core::bail!("conv columns of another dtype than the input"),
                 };
                 let (dx, dw) = self.bwd_cpu(slice(xv, xl)?, slice(wv, wl)?, c, slice(gv, gl)?, (b, o), want_dx);
                 (dx.map(f64::storage), f64::storage(dw))
@@ -422,8 +424,9 @@ impl CustomOp2 for Conv2d {
     }
 }
 
-/// 2-D convolution of `x` `(B, C, H, W)` with `w` `(O, C, k, k)` as im2col + one batched
-/// gemm; optional bias `(O,)`. Equals candle's `conv2d` (to float rounding) with correct
+/// 2-D convolution of `x` `(B, C, H, W)` with `w` `(O, C, k, k)` as im2col + one gemm per
+/// image (`Conv2d`; the reference path: im2col op + candle's batched matmul); optional
+/// bias `(O,)`. Equals candle's `conv2d` (to float rounding) with correct
 /// gradients for `x`, `w` and `b`.
 pub fn conv2d_im2col(x: &Tensor, w: &Tensor, b: Option<&Tensor>, stride: usize, pad: usize) -> Result<Tensor> {
     let (bsz, c, h, wd) = x.dims4()?;
@@ -445,9 +448,8 @@ pub fn conv2d_im2col(x: &Tensor, w: &Tensor, b: Option<&Tensor>, stride: usize, 
         } else {
             x.contiguous()?.apply_op1(Im2Col(g))?
         };
-        w.reshape((o, g.ckk()))?.broadcast_left(bsz)?.matmul(&cols)?
+        w.reshape((o, g.ckk()))?.broadcast_left(bsz)?.matmul(&cols)?.reshape((bsz, o, ho, wo))?
     };
-    let y = y.reshape((bsz, o, ho, wo))?;
     Ok(match b {
         Some(b) => y.broadcast_add(&b.reshape((1, o, 1, 1))?)?,
         None => y,
