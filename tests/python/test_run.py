@@ -7,6 +7,7 @@ Each run uses the ``smoke`` preset (seconds). The malformed-policy runs share on
 from __future__ import annotations
 
 import _thread
+import signal
 import sqlite3
 import threading
 import time
@@ -122,10 +123,17 @@ def test_ctrl_c_stops_the_run_and_the_same_call_resumes(tmp_path: Path) -> None:
             timers[0].start()
         return highest_points(obs)
 
-    t0 = time.monotonic()
-    with pytest.raises(KeyboardInterrupt):
-        odip.run("smoke", tmp_path, interrupting, progress=False)
-    assert time.monotonic() - t0 < 30
+    # A shell that starts a command in the background (`cmd &`, no job control) makes it
+    # ignore SIGINT, and then Python leaves it ignored and `interrupt_main` does nothing:
+    # install Python's own handler for this test.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            odip.run("smoke", tmp_path, interrupting, progress=False)
+        assert time.monotonic() - t0 < 30
+    finally:
+        signal.signal(signal.SIGINT, previous)
     timers[0].join()
     assert 1 <= gor_rows(tmp_path) < 4
     # the run is pinned to its grasp policy: another one is refused, the same one resumes
