@@ -230,6 +230,8 @@ trait ConvScalar: Copy + Default + std::ops::AddAssign + Send + Sync + 'static {
     const ZERO: Self;
     const ONE: Self;
     fn storage(v: Vec<Self>) -> CpuStorage;
+    /// The values of `s` when it holds this type.
+    fn of(s: &CpuStorage) -> Option<&[Self]>;
 }
 impl ConvScalar for f32 {
     const ZERO: f32 = 0.0;
@@ -237,12 +239,24 @@ impl ConvScalar for f32 {
     fn storage(v: Vec<f32>) -> CpuStorage {
         CpuStorage::F32(v)
     }
+    fn of(s: &CpuStorage) -> Option<&[f32]> {
+        match s {
+            CpuStorage::F32(v) => Some(v),
+            _ => None,
+        }
+    }
 }
 impl ConvScalar for f64 {
     const ZERO: f64 = 0.0;
     const ONE: f64 = 1.0;
     fn storage(v: Vec<f64>) -> CpuStorage {
         CpuStorage::F64(v)
+    }
+    fn of(s: &CpuStorage) -> Option<&[f64]> {
+        match s {
+            CpuStorage::F64(v) => Some(v),
+            _ => None,
+        }
     }
 }
 
@@ -362,22 +376,37 @@ impl Conv2d {
     }
 }
 
+type Input<'a> = (&'a CpuStorage, &'a Layout);
+
+impl Conv2d {
+    /// [`Self::fwd`] on storage of type `T`: `(y, cols)`.
+    fn fwd_storage<T: ConvScalar>(&self, x: Input<'_>, w: Input<'_>, b: usize, o: usize) -> candle_core::Result<(CpuStorage, Option<CpuStorage>)> {
+        let (Some(xv), Some(wv)) = (T::of(x.0), T::of(w.0)) else { candle_core::bail!("conv input and weight of different dtypes") };
+        let (y, cols) = self.fwd(slice(xv, x.1)?, slice(wv, w.1)?, b, o);
+        Ok((T::storage(y), cols.map(T::storage)))
+    }
+    /// [`Self::bwd_cpu`] on storage of type `T`: `(dX, dW)`.
+    fn grads<T: ConvScalar>(&self, x: Input<'_>, w: Input<'_>, dy: Input<'_>, cols: Option<&CpuStorage>, bo: (usize, usize), want_dx: bool) -> candle_core::Result<(Option<CpuStorage>, CpuStorage)> {
+        let (Some(xv), Some(wv), Some(gv)) = (T::of(x.0), T::of(w.0), T::of(dy.0)) else { candle_core::bail!("conv backward on inputs of different dtypes") };
+        let cols = match cols {
+            None => None,
+            Some(c) => Some(T::of(c).ok_or_else(|| candle_core::Error::Msg("conv columns of another dtype than the input".into()))?),
+        };
+        let (dx, dw) = self.bwd_cpu(slice(xv, x.1)?, slice(wv, w.1)?, cols, slice(gv, dy.1)?, bo, want_dx);
+        Ok((dx.map(T::storage), T::storage(dw)))
+    }
+}
+
 impl CustomOp2 for Conv2d {
     fn name(&self) -> &'static str {
         "odip-conv2d"
     }
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let (b, o) = self.batch_out(l1, l2)?;
-        let (y, cols) = match (s1, s2) {
-            (CpuStorage::F32(x), CpuStorage::F32(w)) => {
-                let (y, cols) = self.fwd(slice(x, l1)?, slice(w, l2)?, b, o);
-                (f32::storage(y), cols.map(f32::storage))
-            }
-            (CpuStorage::F64(x), CpuStorage::F64(w)) => {
-                let (y, cols) = self.fwd(slice(x, l1)?, slice(w, l2)?, b, o);
-                (f64::storage(y), cols.map(f64::storage))
-            }
-            _ => candle_core::bail!("conv supports f32 and f64 (both inputs one dtype)"),
+        let (y, cols) = match s1 {
+            CpuStorage::F32(_) => self.fwd_storage::<f32>((s1, l1), (s2, l2), b, o)?,
+            CpuStorage::F64(_) => self.fwd_storage::<f64>((s1, l1), (s2, l2), b, o)?,
+            _ => candle_core::bail!("conv supports f32 and f64"),
         };
         if self.cols.set(cols).is_err() {
             candle_core::bail!("a conv op was run twice");
@@ -393,26 +422,13 @@ impl CustomOp2 for Conv2d {
         let (gs, gl) = grad.storage_and_layout();
         let (b, o) = self.batch_out(xl, wl)?;
         let want_dx = x.track_op();
-        let (dx, dw) = match (&*xs, &*ws, &*gs, cols) {
-            (Storage::Cpu(CpuStorage::F32(xv)), Storage::Cpu(CpuStorage::F32(wv)), Storage::Cpu(CpuStorage::F32(gv)), c) => {
-                let c = match c {
-                    Some(CpuStorage::F32(c)) => Some(c.as_slice()),
-                    None => None,
-                    Some(_) => candle_core::bail!("conv columns of another dtype than the input"),
-                };
-                let (dx, dw) = self.bwd_cpu(slice(xv, xl)?, slice(wv, wl)?, c, slice(gv, gl)?, (b, o), want_dx);
-                (dx.map(f32::storage), f32::storage(dw))
-            }
-            (Storage::Cpu(CpuStorage::F64(xv)), Storage::Cpu(CpuStorage::F64(wv)), Storage::Cpu(CpuStorage::F64(gv)), c) => {
-                let c = match c {
-                    Some(CpuStorage::F64(c)) => Some(c.as_slice()),
-                    None => None,
-                    Some(_) => candle_core::bail!("conv columns of another dtype than the input"),
-                };
-                let (dx, dw) = self.bwd_cpu(slice(xv, xl)?, slice(wv, wl)?, c, slice(gv, gl)?, (b, o), want_dx);
-                (dx.map(f64::storage), f64::storage(dw))
-            }
-            _ => candle_core::bail!("conv backward supports f32 and f64 on the CPU"),
+        let (Storage::Cpu(xs), Storage::Cpu(ws), Storage::Cpu(gs)) = (&*xs, &*ws, &*gs) else {
+            candle_core::bail!("conv backward runs on the CPU")
+        };
+        let (dx, dw) = match xs {
+            CpuStorage::F32(_) => self.grads::<f32>((xs, xl), (ws, wl), (gs, gl), cols.as_ref(), (b, o), want_dx)?,
+            CpuStorage::F64(_) => self.grads::<f64>((xs, xl), (ws, wl), (gs, gl), cols.as_ref(), (b, o), want_dx)?,
+            _ => candle_core::bail!("conv backward supports f32 and f64"),
         };
         let dev = x.device();
         let t = |s: CpuStorage, shape: &Shape| match s {
