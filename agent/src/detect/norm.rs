@@ -31,7 +31,14 @@ trait Elem: Copy + Default + Send + Sync + 'static {
     /// ReLU when `relu`, else identity.
     fn act(self, relu: bool) -> Self;
     /// `self` where the ReLU's output `y` is positive, else 0 (the ReLU's backward).
-    fn masked(self, y: Self) -> Self;
+    #[inline(always)]
+    fn masked(self, y: Self) -> Self {
+        if y.f() <= 0.0 {
+            Self::from(0.0)
+        } else {
+            self
+        }
+    }
 }
 impl Elem for f32 {
     #[inline(always)]
@@ -61,14 +68,6 @@ impl Elem for f32 {
             self
         }
     }
-    #[inline(always)]
-    fn masked(self, y: Self) -> Self {
-        if y <= 0.0 {
-            0.0
-        } else {
-            self
-        }
-    }
 }
 impl Elem for f64 {
     #[inline(always)]
@@ -94,14 +93,6 @@ impl Elem for f64 {
     fn act(self, relu: bool) -> Self {
         if relu {
             self.max(0.0)
-        } else {
-            self
-        }
-    }
-    #[inline(always)]
-    fn masked(self, y: Self) -> Self {
-        if y <= 0.0 {
-            0.0
         } else {
             self
         }
