@@ -78,7 +78,11 @@ fn smoke_run_resumes_after_a_kill_and_never_reads_ground_truth() {
         let ap = r["dense"]["summary"]["ap"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&ap), "AP {ap}");
         assert!(r["train"]["steps"].as_u64().unwrap() >= 1);
+        // the cutoff read from the one-shot boxes, never below the preset's floor
+        let cutoff = r["pseudo_cutoff"].as_f64().unwrap();
+        assert!((0.05..1.0).contains(&cutoff), "pseudo-label cutoff {cutoff}");
     }
+    assert!(results["moa_only"].as_array().unwrap().iter().all(|r| r["pseudo_cutoff"].as_f64() == Some(0.0)));
     assert_eq!(rounds[2]["udo_images"].as_u64(), Some(4), "stage 2 pseudo-labels all 4 UDO images so far");
     assert_eq!(results["udo_only"].as_array().unwrap().len(), 2);
     assert_eq!(results["moa_only"].as_array().unwrap().len(), 2);

@@ -4,7 +4,8 @@
 //! the preset's order, one after another), stored in the run [`db`]; `k` supports
 //! sampled from the robot's close-ups; the previous stage's model `f_{t-1}`
 //! pseudo-labels **all** UDO images so far ([`pseudo_label`]: one pass per shot, NMS
-//! at IoU 0.3, score ≥ 0.5); the model is reset to the pretrained `f_0` and fine-tuned
+//! at IoU 0.3, a score cutoff: the original's 0.5, ours half the median score the
+//! labelling model gives the robot's one-shot boxes, [`Cutoff`]); the model is reset to the pretrained `f_0` and fine-tuned
 //! on pseudo-UDO ⊕ MOA until the windowed loss stops falling
 //! ([`Convergence`]); then `L` steps on MOA only at `η`; then it is evaluated on the
 //! held-out `ycb2d` and `dense-ycb2d` sets with the robot's supports.
@@ -21,15 +22,15 @@
 pub mod db;
 mod gor;
 pub mod preset;
-mod pseudo;
+pub mod pseudo;
 pub mod report;
 pub mod testsets;
 mod trainer;
 
 pub use db::{Database, GorEntry};
 pub use gor::{collect_gor, mix, CollectedGor};
-pub use preset::{Baselines, Convergence, Preset, Pretrained, PseudoLabelConfig, Round, TestSets};
-pub use pseudo::{pseudo_label, PseudoQuality};
+pub use preset::{Baselines, Convergence, Cutoff, Preset, Pretrained, PseudoLabelConfig, Round, TestSets};
+pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, PseudoQuality};
 pub use trainer::{det_rows, training_set, BaselineResult, Observer, Quiet, RoundResult, SelfTrainer, TrainSummary, Variant, DB_FILE};
 
 /// Makes candle's CPU kernels single-threaded unless `RAYON_NUM_THREADS` is already set.

@@ -29,18 +29,40 @@ pub struct Convergence {
 
 /// The filter of pseudo-labels (the original: one detection pass per support shot,
 /// results concatenated, NMS at IoU 0.3, score cutoff about 0.5).
-///
-/// Our presets cut at 0.3, not 0.5: the original's scores are Faster R-CNN softmax
-/// probabilities, ours are CenterNet heat-map peaks (focal-loss trained), which sit
-/// lower for the same confidence — measured on the `quick` run, no detection of the
-/// stage-1 and stage-2 models on the test sets scored above 0.41, so a 0.5 cutoff left
-/// every UDO image unlabelled and ODIP degenerate into MOA-only training.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PseudoLabelConfig {
     pub nms_iou: f32,
-    pub min_score: f32,
+    /// The score a pseudo-label needs.
+    pub cutoff: Cutoff,
     /// At most this many boxes an image (the densest piles hold 22 objects).
     pub max_per_image: usize,
+}
+
+/// How a round decides the score a pseudo-label needs.
+///
+/// The original's 0.5 is a Faster R-CNN softmax probability, about half the score a
+/// confident detection of a training positive gets. Ours are CenterNet heat-map peaks,
+/// which sit far lower, and lower still in dense piles where the peaks of touching
+/// objects crowd each other. Measured on the database of a `quick` run (2026-12-17,
+/// with the evaluation-only truth, 64 UDO images): the true detections of `f_0` and of
+/// the stage-1 to stage-3 models scored a median 0.13–0.14 (99th percentile 0.29–0.30),
+/// so the fixed 0.3 cutoff the presets had kept 7–12 boxes of the 64 images (recall
+/// ≤ 0.5 %) and ODIP degenerated into MOA-only training. [`Cutoff::OneShotRelative`]
+/// puts the cutoff on the labelling model's own scale, read without ground truth from
+/// the robot's one-shot boxes (a MOA image holds one novel object, the one released).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Cutoff {
+    /// A fixed score.
+    Fixed(f32),
+    /// `fraction` × the median score the labelling model gives the robot's one-shot
+    /// boxes on the round's MOA images
+    /// ([`one_shot_score`](crate::selftrain::pseudo::one_shot_score)), at least
+    /// `floor`. On that `quick` run, half the median gave 0.10 for `f_0` (its median
+    /// was 0.20) and 0.15 for the stage models (0.30), where a pass kept 300–800 boxes
+    /// at precision 0.42 (`f_0`) and 0.72–0.76 (stages 1–3) against the truth, recall
+    /// 0.30 and 0.19–0.22.
+    OneShotRelative { fraction: f32, floor: f32 },
 }
 
 /// Where the pretrained `f_0` comes from.
@@ -153,7 +175,7 @@ impl Preset {
             categories: Category::NOVEL.to_vec(),
             sequential_first_stage: true,
             convergence: Convergence { lr: 5e-4, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
-            pseudo: PseudoLabelConfig { nms_iou: 0.3, min_score: 0.3, max_per_image: 30 },
+            pseudo: PseudoLabelConfig { nms_iou: 0.3, cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 }, max_per_image: 30 },
             detector: DetectorConfig::default(),
             pretrained: Pretrained::Shipped,
             test: TestSets { ycb2d: 200, dense_ycb2d: 200, seed: 900_000 },

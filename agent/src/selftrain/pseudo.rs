@@ -14,21 +14,48 @@ use crate::detect::data::images_to_tensor;
 use crate::detect::{iou, nms_detections, Detection, FewShotModel};
 use crate::error::Result;
 
-/// Pseudo-labels of one UDO image: one detection pass per support shot (1-shot each,
-/// as the original), the results concatenated, NMS at `cfg.nms_iou`, then the boxes
-/// scoring at least `cfg.min_score`, best first, at most `cfg.max_per_image`.
-pub fn pseudo_label(model: &FewShotModel, udo: &RgbImage, shots: &[RgbImage], category_id: u32, cfg: &PseudoLabelConfig) -> Result<Vec<Detection>> {
-    let mc = model.net.config();
-    let qf = model.net.query_features(&images_to_tensor(&[udo], mc.query_size)?)?;
-    let mut all = Vec::new();
-    for shot in shots {
-        let sf = model.net.support_features(&images_to_tensor(&[shot], mc.support_size)?)?;
-        all.extend(model.net.detect_features(&qf, &sf, 1, category_id, udo.width, udo.height)?);
-    }
-    let mut kept: Vec<Detection> = nms_detections(&all, cfg.nms_iou).into_iter().filter(|d| d.score >= cfg.min_score).collect();
+/// Pseudo-labels of one UDO image: [`candidates`], then the boxes scoring at least
+/// `cutoff`, best first, at most `cfg.max_per_image`.
+pub fn pseudo_label(model: &FewShotModel, udo: &RgbImage, shots: &[RgbImage], category_id: u32, cfg: &PseudoLabelConfig, cutoff: f32) -> Result<Vec<Detection>> {
+    let mut kept: Vec<Detection> = candidates(model, udo, shots, category_id, cfg.nms_iou)?.into_iter().filter(|d| d.score >= cutoff).collect();
     kept.sort_by(|a, b| b.score.total_cmp(&a.score));
     kept.truncate(cfg.max_per_image);
     Ok(kept)
+}
+
+/// Every detection of one image: one detection pass per support shot (1-shot each, as
+/// the original), the results concatenated, NMS at `nms_iou`.
+pub fn candidates(model: &FewShotModel, image: &RgbImage, shots: &[RgbImage], category_id: u32, nms_iou: f32) -> Result<Vec<Detection>> {
+    let mc = model.net.config();
+    let qf = model.net.query_features(&images_to_tensor(&[image], mc.query_size)?)?;
+    let mut all = Vec::new();
+    for shot in shots {
+        let sf = model.net.support_features(&images_to_tensor(&[shot], mc.support_size)?)?;
+        all.extend(model.net.detect_features(&qf, &sf, 1, category_id, image.width, image.height)?);
+    }
+    Ok(nms_detections(&all, nms_iou))
+}
+
+/// The score the labelling model gives the robot's own one-shot box on a MOA image:
+/// the best of its [`candidates`] overlapping `one_shot` (xyxy) at IoU ≥ 0.5, or 0 when
+/// none does. The one-shot box is the robot's label, not ground truth.
+pub fn one_shot_score(model: &FewShotModel, moa: &RgbImage, shots: &[RgbImage], category_id: u32, one_shot: &[f32; 4], nms_iou: f32) -> Result<f32> {
+    let dets = candidates(model, moa, shots, category_id, nms_iou)?;
+    Ok(dets.iter().filter(|d| iou(&d.bbox, one_shot) >= 0.5).map(|d| d.score).fold(0.0, f32::max))
+}
+
+/// The score cutoff of a round from the [`one_shot_score`]s of its MOA images:
+/// `max(fraction × median, floor)` (the median of an even count is the mean of the
+/// middle two; with no scores, `floor`).
+pub fn relative_cutoff(scores: &[f32], fraction: f32, floor: f32) -> f32 {
+    let mut v: Vec<f32> = scores.iter().copied().filter(|s| s.is_finite()).collect();
+    if v.is_empty() {
+        return floor;
+    }
+    v.sort_by(f32::total_cmp);
+    let n = v.len();
+    let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
+    (fraction * median).max(floor)
 }
 
 /// Matches of pseudo-labels against the ground truth at IoU ≥ 0.5 (greedy by score).
@@ -101,6 +128,16 @@ mod tests {
             visible_pixels: 100,
             heavily_occluded: occluded,
         }
+    }
+
+    #[test]
+    fn relative_cutoff_is_a_fraction_of_the_median_with_a_floor() {
+        assert_eq!(relative_cutoff(&[0.1, 0.3, 0.2], 0.5, 0.05), 0.1);
+        assert_eq!(relative_cutoff(&[0.4, 0.0, 0.2, 0.3], 0.5, 0.05), 0.125);
+        // f_0 finding few of the boxes: the median is 0, the floor holds
+        assert_eq!(relative_cutoff(&[0.0, 0.0, 0.3], 0.5, 0.05), 0.05);
+        assert_eq!(relative_cutoff(&[], 0.5, 0.05), 0.05);
+        assert_eq!(relative_cutoff(&[f32::NAN, 0.6], 0.5, 0.05), 0.3);
     }
 
     #[test]

@@ -330,12 +330,13 @@ fn markdown(res: &Results) -> String {
             s += "\n";
         }
     }
-    s += "\n## Pseudo-labels of the UDO images (against the evaluation-only ground truth, IoU ≥ 0.5)\n\n| round | UDO images | labels | instances | precision | recall | train steps (converged) | round seconds |\n|---|---|---|---|---|---|---|---|\n";
+    s += "\n## Pseudo-labels of the UDO images (against the evaluation-only ground truth, IoU ≥ 0.5)\n\n| round | UDO images | score cutoff | labels | instances | precision | recall | train steps (converged) | round seconds |\n|---|---|---|---|---|---|---|---|---|\n";
     for r in &res.odip {
         s += &format!(
-            "| {} | {} | {} | {} | {:.2} | {:.2} | {} ({}) | {:.0} |\n",
+            "| {} | {} | {:.3} | {} | {} | {:.2} | {:.2} | {} ({}) | {:.0} |\n",
             r.label,
             r.udo_images,
+            r.pseudo_cutoff,
             r.pseudo.labels,
             r.pseudo.instances,
             r.pseudo_precision,

@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 use super::db::{Database, GorEntry, NewGor};
 use super::gor::{collect_gor, mix};
 use super::preset::{Preset, Pretrained, Round};
-use super::pseudo::{pseudo_label, PseudoQuality};
+use super::preset::Cutoff;
+use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, PseudoQuality};
 use super::testsets::{dataset, first, restrict, score, TestScore};
 use crate::detect::{
     continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, FewShotModel, ImageSet, SupportSet, TrainConfig,
@@ -121,6 +122,9 @@ pub struct RoundResult {
     pub categories: Vec<Category>,
     pub udo_images: usize,
     pub moa_images: usize,
+    /// The score a pseudo-label of this round needed ([`Cutoff`]; 0 for MOA-only).
+    #[serde(default)]
+    pub pseudo_cutoff: f32,
     /// Pseudo-label quality against the evaluation-only truth.
     pub pseudo: PseudoQuality,
     pub pseudo_precision: f64,
@@ -574,6 +578,7 @@ impl<'a> SelfTrainer<'a> {
             categories: self.preset.categories[..round.known].to_vec(),
             udo_images: if variant != Variant::MoaOnly { gors.len() } else { 0 },
             moa_images: if variant != Variant::UdoOnly { gors.len() } else { 0 },
+            pseudo_cutoff: c.cutoff,
             pseudo: quality,
             pseudo_precision: quality.precision(),
             pseudo_recall: quality.recall(),
@@ -585,7 +590,7 @@ impl<'a> SelfTrainer<'a> {
         let pseudo_json: Vec<(i64, String)> = c.pseudo.iter().map(|(id, d)| (*id, serde_json::to_string(&det_rows(d)).unwrap_or_default())).collect();
         self.db.finish_round(name, &c.model.to_safetensors()?, &pseudo_json, &result)?;
         self.log(serde_json::json!({"event": "round", "name": name, "ycb2d_ap": result.ycb2d.summary.ap, "dense_ap": result.dense.summary.ap,
-            "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "pseudo_precision": result.pseudo_precision,
+            "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "pseudo_cutoff": result.pseudo_cutoff, "pseudo_precision": result.pseudo_precision,
             "pseudo_recall": result.pseudo_recall, "train_steps": result.train.steps, "converged": result.train.converged, "seconds": result.seconds}));
         Ok(())
     }
@@ -632,6 +637,7 @@ impl<'a> SelfTrainer<'a> {
 /// What one variant's round computed, before it is scored against the truth and stored.
 struct Computed {
     pseudo: Vec<(i64, Vec<Detection>)>,
+    cutoff: f32,
     model: FewShotModel,
     train: TrainSummary,
     ycb2d: TestScore,
@@ -735,11 +741,25 @@ fn compute_round(
     let known: Vec<Category> = p.categories[..round.known].to_vec();
     let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x5a, round.stage as u64, round.known as u64, variant as u64]));
     let mut pseudo: Vec<(i64, Vec<Detection>)> = Vec::new();
+    let mut cutoff = 0.0;
     if variant != Variant::MoaOnly {
         obs.begin(&format!("pseudo-label {name}"), gors.len() as u64);
         // supports drawn in order (deterministic), detection on two threads
         let jobs: Vec<(usize, Vec<RgbImage>)> = (0..gors.len()).map(|i| (i, sample_supports(gors, gors[i].category, p.shots, &mut rng))).collect();
-        let labels = par_map(&jobs, |(i, shots)| pseudo_label(prev, &gors[*i].udo, shots, gors[*i].category.coco_id(), &p.pseudo))?;
+        cutoff = match p.pseudo.cutoff {
+            Cutoff::Fixed(s) => s,
+            Cutoff::OneShotRelative { fraction, floor } => {
+                // the MOA images' supports: a stream of their own, so the UDO passes keep theirs
+                let mut mrng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x0a5, round.stage as u64, round.known as u64, variant as u64]));
+                let moa: Vec<(usize, Vec<RgbImage>)> = (0..gors.len()).map(|i| (i, sample_supports(gors, gors[i].category, p.shots, &mut mrng))).collect();
+                let scores = par_map(&moa, |(i, shots)| {
+                    let g = &gors[*i];
+                    one_shot_score(prev, &g.moa, shots, g.category.coco_id(), &g.one_shot.to_xyxy(), p.pseudo.nms_iou)
+                })?;
+                relative_cutoff(&scores, fraction, floor)
+            }
+        };
+        let labels = par_map(&jobs, |(i, shots)| pseudo_label(prev, &gors[*i].udo, shots, gors[*i].category.coco_id(), &p.pseudo, cutoff))?;
         pseudo = gors.iter().map(|g| g.id).zip(labels).collect();
         obs.advance(gors.len() as u64, "");
         obs.end();
@@ -817,7 +837,7 @@ fn compute_round(
     obs.begin(&format!("evaluate {name}"), 1);
     let (ycb2d, dense) = score_both(&model, &tests.0, &tests.1, &known, Some(&eval_supports), p.sheet_images)?;
     obs.end();
-    Ok(Computed { pseudo, model, train, ycb2d, dense, no_data })
+    Ok(Computed { pseudo, cutoff, model, train, ycb2d, dense, no_data })
 }
 
 /// `k` supports of `category` drawn from the robot's close-ups in `gors`.
