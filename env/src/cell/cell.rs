@@ -308,20 +308,27 @@ impl Cell {
     }
 
     /// Renders the `k` support views of held object `index` at wrist rotations
-    /// spread over 45°–225°, each cropped to the hand region.
+    /// spread over 45°–225°, each framed on the held object ([`object_window`]).
     fn observe_views(&mut self, index: usize, rel: Isometry3<f32>, opening: f32) -> Result<Vec<RgbImage>> {
         let k = self.config.support_views;
         let size = 256;
         let intr = Intrinsics::centered(size, size, layout::OBSERVE_FOCAL_256, 0.02, 2.0);
         let cam = Camera::look_at(intr, layout::OBSERVE_CAMERA, layout::OBSERVE_TCP, Vector3::z());
+        let s = self.config.support_size;
         let mut out = Vec::with_capacity(k);
         for i in 0..k {
             let deg = if k == 1 { 45.0 } else { 45.0 + 180.0 * i as f32 / (k - 1) as f32 };
             let tcp = Isometry3::from_parts(Translation3::from(layout::OBSERVE_TCP.coords), top_down_rotation(deg.to_radians()));
             let hand = tcp * Point3::new(0.0, 0.0, layout::HAND_REGION_OFFSET);
             let crop = hand_crop(&cam, hand, layout::HAND_REGION_RADIUS)?;
-            let frame = self.scene.render_hand(&crop, tcp, opening, Some((index, tcp * rel)))?;
-            out.push(frame_rgb(&frame).resized(self.config.support_size, self.config.support_size));
+            let held = Some((index, tcp * rel));
+            let loose = self.scene.render_hand(&crop, tcp, opening, held)?;
+            let bare = self.scene.render_hand(&crop, tcp, opening, None)?;
+            let frame = match object_window(&loose, &bare) {
+                Some(window) => self.scene.render_hand(&zoomed(&crop, window, SUPPORT_MARGIN, s), tcp, opening, held)?,
+                None => loose,
+            };
+            out.push(frame_rgb(&frame).resized(s, s));
         }
         Ok(out)
     }
@@ -425,10 +432,89 @@ fn hand_crop(cam: &Camera, centre: Point3<f32>, radius: f32) -> Result<Camera> {
     Ok(Camera { intrinsics, world_from_camera: cam.world_from_camera })
 }
 
+/// A support view's side over the held object's larger side: the margin of the
+/// detector's support crops of annotated boxes (`crop_support`, 1.2).
+const SUPPORT_MARGIN: f32 = 1.2;
+
+/// The pixel box `[x0, y0, x1, y1)` of the held object in a hand view: where the view
+/// with the object is nearer than the same view rendered with the hand alone (the
+/// robot's model of its own gripper and of the backdrop), by depth only. `None` when no
+/// pixel differs (the object hidden behind the fingers).
+fn object_window(with_object: &Frame, hand_only: &Frame) -> Option<[u32; 4]> {
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    for v in 0..with_object.height {
+        for u in 0..with_object.width {
+            let i = with_object.index(u, v);
+            let (d, d0) = (with_object.depth[i], hand_only.depth[i]);
+            if d > 0.0 && (d0 == 0.0 || d < d0 - 0.002) {
+                (x0, y0, x1, y1) = (x0.min(u), y0.min(v), x1.max(u + 1), y1.max(v + 1));
+            }
+        }
+    }
+    (x1 > x0).then_some([x0, y0, x1, y1])
+}
+
+/// A `size`² camera whose image is the square of side `margin` × the larger side of
+/// `window` (pixels of `cam`, at least 8), centred on it, rendered at full resolution.
+fn zoomed(cam: &Camera, window: [u32; 4], margin: f32, size: u32) -> Camera {
+    let [x0, y0, x1, y1] = window.map(|x| x as f32);
+    let side = (margin * (x1 - x0).max(y1 - y0)).max(8.0);
+    let (ox, oy) = ((x0 + x1 - side) / 2.0, (y0 + y1 - side) / 2.0);
+    let k = cam.intrinsics;
+    let z = size as f32 / side;
+    let intrinsics = Intrinsics { width: size, height: size, fx: k.fx * z, fy: k.fy * z, cx: (k.cx - ox) * z, cy: (k.cy - oy) * z, ..k };
+    Camera { intrinsics, world_from_camera: cam.world_from_camera }
+}
+
 pub(crate) fn frame_rgb(f: &Frame) -> RgbImage {
     RgbImage { width: f.width, height: f.height, data: f.rgb.clone() }
 }
 
 pub(crate) fn frame_depth(f: &Frame) -> DepthImage {
     DepthImage { width: f.width, height: f.height, data: f.depth.clone() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point2;
+
+    fn frame(w: u32, h: u32, depth: impl Fn(u32, u32) -> f32) -> Frame {
+        let depth = (0..h).flat_map(|v| (0..w).map(move |u| (u, v))).map(|(u, v)| depth(u, v)).collect();
+        Frame { width: w, height: h, rgb: vec![0; (w * h * 3) as usize], depth, ids: vec![0; (w * h) as usize] }
+    }
+
+    #[test]
+    fn object_window_is_where_the_view_is_nearer_than_the_hand_alone() {
+        // the hand alone: a backdrop at 0.5 m, a finger at 0.3 m in columns 2..4
+        let hand = |u: u32, _v: u32| if (2..4).contains(&u) { 0.3 } else { 0.5 };
+        let bare = frame(16, 12, hand);
+        // the object at 0.4 m over columns 4..9, rows 5..8
+        let full = frame(16, 12, |u, v| if (4..9).contains(&u) && (5..8).contains(&v) { 0.4 } else { hand(u, v) });
+        assert_eq!(object_window(&full, &bare), Some([4, 5, 9, 8]));
+        // nothing nearer (within 2 mm): no window
+        assert_eq!(object_window(&frame(16, 12, |u, v| hand(u, v) - 0.001), &bare), None);
+        // where the hand view hits nothing, any hit is the object
+        let empty = frame(16, 12, |_, _| 0.0);
+        assert_eq!(object_window(&frame(16, 12, |u, v| if u == 7 && v == 2 { 0.9 } else { 0.0 }), &empty), Some([7, 2, 8, 3]));
+    }
+
+    #[test]
+    fn zoomed_camera_frames_the_window_with_the_margin() {
+        let intr = Intrinsics::centered(256, 256, 229.45, 0.02, 2.0);
+        let cam = Camera::look_at(intr, Point3::new(0.0, -0.3, 0.0), Point3::origin(), Vector3::z());
+        let window = [100, 90, 140, 110]; // 40 × 20 px
+        let z = zoomed(&cam, window, 1.2, 96);
+        assert_eq!((z.intrinsics.width, z.intrinsics.height), (96, 96));
+        // a world point seen at parent pixel (u, v) lands at ((u, v) - corner) · 96 / 48
+        let side = 48.0;
+        let corner = Point2::new(120.0 - side / 2.0, 100.0 - side / 2.0);
+        for p in [Point3::new(0.01, 0.0, 0.02), Point3::new(-0.02, 0.05, -0.01)] {
+            let (a, da) = cam.project(&p).unwrap();
+            let (b, db) = z.project(&p).unwrap();
+            assert!((da - db).abs() < 1e-6);
+            let want = (a - corner) * (96.0 / side);
+            assert!((b.coords - want).norm() < 1e-3, "{b} vs {want}");
+        }
+    }
 }

@@ -37,7 +37,7 @@ pub const OBSERVE_TCP: Point3<f32> = Point3::new(0.35, 0.0, 0.40);
 pub const OBSERVE_CAMERA: Point3<f32> = Point3::new(0.35, -0.25, 0.39);
 /// Focal length of the close-up camera at 256 px (the original's 229.45).
 pub const OBSERVE_FOCAL_256: f32 = 229.45;
-/// Radius of the hand region the support crops are cut to, around the point
+/// Radius of the hand region the support views look for the held object in, around the point
 /// `HAND_REGION_OFFSET` beyond the TCP along the approach axis.
 pub const HAND_REGION_RADIUS: f32 = 0.075;
 pub const HAND_REGION_OFFSET: f32 = 0.025;

@@ -34,7 +34,8 @@ pub struct GorRecord {
     /// UDO: the N-table image the object was picked from.
     pub udo_rgb: RgbImage,
     pub udo_depth: DepthImage,
-    /// `k` close-up views of the held object, cropped to the hand region.
+    /// `k` close-up views of the held object, each framed on it (found by depth against
+    /// the robot's model of its own hand).
     pub supports: Vec<RgbImage>,
     /// MOA: the B-table image right after the release.
     pub moa_rgb: RgbImage,
