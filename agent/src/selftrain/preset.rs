@@ -11,6 +11,33 @@ use std::path::PathBuf;
 use crate::detect::DetectorConfig;
 use crate::error::{AgentError, Result};
 
+/// The peak learning rate (AdamW, warm-up then cosine) of the baselines of the `quick`
+/// and `paper` presets: detectors fine-tuned from `f_0` on fully annotated images.
+///
+/// Chosen on validation sets (48 `ycb2d` and 48 `dense-ycb2d` images, seeds 555000 and
+/// 556000, disjoint from the test and training seeds) with the few-shot baseline's own
+/// protocol: `f_0` fine-tuned on 40 annotated `finetune` images (`odip train-detector
+/// fsod --init models/detect/fsod_base --seed 0`, 2026-12-17). AP / Dense AP, %:
+///
+/// | steps | 5e-4 | 1e-3 | 2e-3 | 4e-3 |
+/// |---|---|---|---|---|
+/// | 100 | 8.6 / 5.6 | | 10.6 / 6.2 | |
+/// | 200 | 11.6 / 6.9 | 12.3 / 7.9 | **14.2 / 9.1** | 11.4 / 7.4 |
+/// | 400 | 16.0 / 9.1 | | 17.3 / 10.4 | |
+///
+/// The presets had used 5e-4. In a `quick` run with 2e-3 the conventional baseline (256
+/// images) rose from 8.4 / 6.2 to 17.6 / 14.5 test AP. The table also shows how far
+/// 200 steps are from converged: 400 steps almost double the AP.
+pub const BASELINE_LR: f64 = 2e-3;
+
+/// The peak learning rate of ODIP's joint rounds (and the ablation's) in the `quick` and
+/// `paper` presets. Not [`BASELINE_LR`]: in the same `quick` run, rounds at 2e-3 did
+/// worse than at 5e-4 (stage 4 3.6 / 4.1 against 6.2 / 6.2 test AP, MOA-only stage 1
+/// 3.0 / 3.1 against 5.5 / 5.3). A round trains on 16–64 MOA images with one box each
+/// and noisy pseudo-labels, with the robot's supports. 5e-4 is the value the presets
+/// always had; it has not been tuned on validation data.
+pub const ROUND_LR: f64 = 5e-4;
+
 /// When the joint fine-tuning on pseudo-UDO ⊕ MOA counts as converged.
 ///
 /// The loss is averaged over consecutive windows of `window` steps; training stops at
@@ -174,7 +201,7 @@ impl Preset {
             moa_lr: 1e-4,
             categories: Category::NOVEL.to_vec(),
             sequential_first_stage: true,
-            convergence: Convergence { lr: 5e-4, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
+            convergence: Convergence { lr: ROUND_LR, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
             pseudo: PseudoLabelConfig { nms_iou: 0.3, cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 }, max_per_image: 30 },
             detector: DetectorConfig::default(),
             pretrained: Pretrained::Shipped,
@@ -185,7 +212,7 @@ impl Preset {
                 epochs: 2.0,
                 min_steps: 300,
                 max_steps: 3000,
-                lr: 5e-4,
+                lr: BASELINE_LR,
                 seed: 800_000,
             },
             ablation_stages: 8,
@@ -204,9 +231,9 @@ impl Preset {
             stages: 4,
             gors_per_category: 4,
             sequential_first_stage: false,
-            convergence: Convergence { lr: 5e-4, warmup: 10, min_steps: 80, max_steps: 200, window: 40, min_rel_drop: 0.02 },
+            convergence: Convergence { lr: ROUND_LR, warmup: 10, min_steps: 80, max_steps: 200, window: 40, min_rel_drop: 0.02 },
             test: TestSets { ycb2d: 24, dense_ycb2d: 24, seed: 900_000 },
-            baselines: Baselines { conventional: vec![256], fsod: vec![40], epochs: 1.0, min_steps: 100, max_steps: 200, lr: 5e-4, seed: 800_000 },
+            baselines: Baselines { conventional: vec![256], fsod: vec![40], epochs: 1.0, min_steps: 100, max_steps: 200, lr: BASELINE_LR, seed: 800_000 },
             ablation_stages: 2,
             sheet_images: 4,
             ..Self::paper()
