@@ -125,11 +125,17 @@ impl Database {
             match stored {
                 Some(s) if s == preset_json => {}
                 Some(s) => {
-                    let name = serde_json::from_str::<serde_json::Value>(&s).ok().and_then(|v| v["name"].as_str().map(String::from));
+                    let old = serde_json::from_str::<serde_json::Value>(&s).unwrap_or_default();
+                    let new = serde_json::from_str::<serde_json::Value>(preset_json).unwrap_or_default();
+                    let differ: Vec<&str> = match (old.as_object(), new.as_object()) {
+                        (Some(o), Some(n)) => n.keys().chain(o.keys().filter(|k| !n.contains_key(*k))).filter(|k| o.get(*k) != n.get(*k)).map(String::as_str).collect(),
+                        _ => Vec::new(),
+                    };
                     return Err(AgentError::Data(format!(
-                        "{} holds a run of another protocol (preset {:?} with other settings); use another --out to start a new run",
+                        "{} holds a run of another protocol (preset {:?} with other settings: {}; made by another odip or preset); use another --out to start a new run",
                         path.display(),
-                        name.unwrap_or_default()
+                        old["name"].as_str().unwrap_or_default(),
+                        if differ.is_empty() { "unreadable".to_string() } else { differ.join(", ") }
                     )));
                 }
                 None => return Err(AgentError::Data(format!("{}: the run database has no preset row (corrupt)", path.display()))),
@@ -460,6 +466,9 @@ mod tests {
         // another protocol
         let e = Database::open(&p, "{\"name\":\"b\"}").err().unwrap().to_string();
         assert!(e.contains("another protocol") && e.contains("\"a\""), "{e}");
+        // the same name with other settings: the differing ones are named
+        let e = Database::open(&p, "{\"name\":\"a\",\"lr\":1}").err().unwrap().to_string();
+        assert!(e.contains("other settings: lr;"), "{e}");
         // a corrupt file, and a foreign SQLite file
         let bad = dir.join("bad.db");
         std::fs::write(&bad, b"this is not a database at all, just text that is long enough to look like a header").unwrap();

@@ -26,16 +26,22 @@ use crate::error::{AgentError, Result};
 /// | 400 | 16.0 / 9.1 | | 17.3 / 10.4 | |
 ///
 /// The presets had used 5e-4. In a `quick` run with 2e-3 the conventional baseline (256
-/// images) rose from 8.4 / 6.2 to 17.6 / 14.5 test AP. The table also shows how far
-/// 200 steps are from converged: 400 steps almost double the AP.
+/// images, 128 steps) rose from 8.4 / 6.2 to 17.6 / 14.5 test AP; its rate was not
+/// validated on its own (the CLI's conventional training has no `f_0` trunk to start
+/// from). The few-shot baseline (40 images, 100 steps) moved from 8.5 / 7.1 to
+/// 8.9 / 6.0, within the noise of 24 test images. The table also shows how far 200
+/// steps are from converged: at 5e-4, the rounds' rate, 400 steps gave 16.0 / 9.1
+/// against 11.6 / 6.9 at 200 and 8.6 / 5.6 at 100.
 pub const BASELINE_LR: f64 = 2e-3;
 
 /// The peak learning rate of ODIP's joint rounds (and the ablation's) in the `quick` and
 /// `paper` presets. Not [`BASELINE_LR`]: in the same `quick` run, rounds at 2e-3 did
 /// worse than at 5e-4 (stage 4 3.6 / 4.1 against 6.2 / 6.2 test AP, MOA-only stage 1
-/// 3.0 / 3.1 against 5.5 / 5.3). A round trains on 16–64 MOA images with one box each
-/// and noisy pseudo-labels, with the robot's supports. 5e-4 is the value the presets
-/// always had; it has not been tuned on validation data.
+/// 3.0 / 3.1 against 5.5 / 5.3). A round trains on the MOA images so far (16–64 in
+/// `quick`, up to 256 in `paper`), one box each, and noisy pseudo-labels, with the
+/// robot's supports. 5e-4 is the value the presets always had. It has not been tuned on
+/// validation data, and keeping it rests on those test-set figures: the baselines' rate
+/// was chosen on validation data, the rounds' was not.
 pub const ROUND_LR: f64 = 5e-4;
 
 /// When the joint fine-tuning on pseudo-UDO ⊕ MOA counts as converged.
@@ -70,11 +76,13 @@ pub struct PseudoLabelConfig {
 /// The original's 0.5 is a Faster R-CNN softmax probability, about half the score a
 /// confident detection of a training positive gets. Ours are CenterNet heat-map peaks,
 /// which sit far lower, and lower still in dense piles where the peaks of touching
-/// objects crowd each other. Measured on the database of a `quick` run (2026-12-17,
-/// with the evaluation-only truth, 64 UDO images): the true detections of `f_0` and of
-/// the stage-1 to stage-3 models scored a median 0.13–0.14 (99th percentile 0.29–0.30),
-/// so the fixed 0.3 cutoff the presets had kept 7–12 boxes of the 64 images (recall
-/// ≤ 0.5 %) and ODIP degenerated into MOA-only training. [`Cutoff::OneShotRelative`]
+/// objects crowd each other. Measured offline on the database of a `quick` run
+/// (2026-12-17, before this cutoff and before supports were framed on the object), each
+/// model over all 64 UDO images, with the evaluation-only truth: the true detections of
+/// `f_0` and of the stage-1 to stage-3 models scored a median 0.13–0.14 (99th percentile
+/// 0.29–0.30). A fixed 0.3 kept 7–12 boxes of the 64 images (recall ≤ 0.5 %); in the
+/// run itself, where a round labels the UDO images so far, it kept 4–7 a round (recall
+/// ≤ 1 %), and ODIP degenerated into MOA-only training. [`Cutoff::OneShotRelative`]
 /// puts the cutoff on the labelling model's own scale, read without ground truth from
 /// the robot's one-shot boxes (a MOA image holds one novel object, the one released).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -85,10 +93,17 @@ pub enum Cutoff {
     /// `fraction` × the median score the labelling model gives the robot's one-shot
     /// boxes on the round's MOA images
     /// ([`one_shot_score`](crate::selftrain::pseudo::one_shot_score)), at least
-    /// `floor`. On that `quick` run, half the median gave 0.10 for `f_0` (its median
-    /// was 0.20) and 0.15 for the stage models (0.30), where a pass kept 300–800 boxes
-    /// at precision 0.42 (`f_0`) and 0.72–0.76 (stages 1–3) against the truth, recall
-    /// 0.30 and 0.19–0.22.
+    /// `floor`. The UDO-only ablation is calibrated this way too, so it reads the MOA
+    /// images' one-shot boxes (for the cutoff only; it does not train on them).
+    ///
+    /// The fraction mirrors the original's 0.5 (half a confident score). It was not
+    /// chosen on held-out runs: the offline analysis above, on the same GORs as the
+    /// runs the README reports, informed it. There, over all 64 MOA images, half the
+    /// median gave 0.10 for `f_0` (its median was 0.20) and 0.15 for the stage models
+    /// (0.30), where a pass over the 64 UDO images kept 300–800 boxes at precision 0.42
+    /// (`f_0`) and 0.72–0.76 (stages 1–3) against the truth, recall 0.30 and 0.19–0.22.
+    /// In the runs a round's median is over its own MOA images (16 at stage 1), so the
+    /// cutoffs differ (`RoundResult::pseudo_cutoff`).
     OneShotRelative { fraction: f32, floor: f32 },
 }
 

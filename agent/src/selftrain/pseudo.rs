@@ -14,8 +14,9 @@ use crate::detect::data::images_to_tensor;
 use crate::detect::{iou, nms_detections, Detection, FewShotModel};
 use crate::error::Result;
 
-/// Pseudo-labels of one UDO image: [`candidates`], then the boxes scoring at least
-/// `cutoff`, best first, at most `cfg.max_per_image`.
+/// Pseudo-labels of one UDO image: [`candidates`] (NMS at `cfg.nms_iou`), then the
+/// boxes scoring at least `cutoff`, best first, at most `cfg.max_per_image`. `cutoff` is
+/// the round's score, already resolved from `cfg.cutoff` (which this does not read).
 pub fn pseudo_label(model: &FewShotModel, udo: &RgbImage, shots: &[RgbImage], category_id: u32, cfg: &PseudoLabelConfig, cutoff: f32) -> Result<Vec<Detection>> {
     let mut kept: Vec<Detection> = candidates(model, udo, shots, category_id, cfg.nms_iou)?.into_iter().filter(|d| d.score >= cutoff).collect();
     kept.sort_by(|a, b| b.score.total_cmp(&a.score));

@@ -122,8 +122,8 @@ pub struct RoundResult {
     pub categories: Vec<Category>,
     pub udo_images: usize,
     pub moa_images: usize,
-    /// The score a pseudo-label of this round needed ([`Cutoff`]; 0 for MOA-only).
-    #[serde(default)]
+    /// The score a pseudo-label of this round needed ([`Cutoff`]; 0 for MOA-only, which
+    /// has none).
     pub pseudo_cutoff: f32,
     /// Pseudo-label quality against the evaluation-only truth.
     pub pseudo: PseudoQuality,
@@ -182,6 +182,8 @@ impl<'a> SelfTrainer<'a> {
         db.pin_meta("grasp_policy", policy.name())?;
         // the rule for the next grasp after a miss decides which GORs a run collects
         db.pin_gor_meta("retry_radius", &RetryRule::default().radius().to_string())?;
+        // how the cell frames its support views (the GORs' supports depend on it)
+        db.pin_gor_meta("support_view", odip_env::cell::SUPPORT_VIEW)?;
         Ok(SelfTrainer { preset, out, db, policy, observer, cell: None, f0: None, tests: None, threads: 2, record_truth: true, did_work: false })
     }
 

@@ -308,7 +308,8 @@ impl Cell {
     }
 
     /// Renders the `k` support views of held object `index` at wrist rotations
-    /// spread over 45°–225°, each framed on the held object ([`object_window`]).
+    /// spread over 45°–225°, each framed on the held object ([`object_window`]) within
+    /// twice the hand region.
     fn observe_views(&mut self, index: usize, rel: Isometry3<f32>, opening: f32) -> Result<Vec<RgbImage>> {
         let k = self.config.support_views;
         let size = 256;
@@ -320,14 +321,19 @@ impl Cell {
             let deg = if k == 1 { 45.0 } else { 45.0 + 180.0 * i as f32 / (k - 1) as f32 };
             let tcp = Isometry3::from_parts(Translation3::from(layout::OBSERVE_TCP.coords), top_down_rotation(deg.to_radians()));
             let hand = tcp * Point3::new(0.0, 0.0, layout::HAND_REGION_OFFSET);
-            let crop = hand_crop(&cam, hand, layout::HAND_REGION_RADIUS)?;
+            // the object is looked for in twice the hand region (a held box or bottle
+            // reaches past it); the close-up shows nothing but the hand, the held object
+            // and the backdrop
+            let search = hand_crop(&cam, hand, 2.0 * layout::HAND_REGION_RADIUS)?;
             let held = Some((index, tcp * rel));
-            let loose = self.scene.render_hand(&crop, tcp, opening, held)?;
-            let bare = self.scene.render_hand(&crop, tcp, opening, None)?;
-            let frame = match object_window(&loose, &bare) {
-                Some(window) => self.scene.render_hand(&zoomed(&crop, window, SUPPORT_MARGIN, s), tcp, opening, held)?,
-                None => loose,
+            let with_object = self.scene.render_hand(&search, tcp, opening, held)?;
+            let bare = self.scene.render_hand(&search, tcp, opening, None)?;
+            let view = match object_window(&with_object, &bare).filter(|w| (w[2] - w[0]).max(w[3] - w[1]) >= MIN_WINDOW_PX) {
+                Some(window) => zoomed(&search, window, SUPPORT_MARGIN, s),
+                // hidden behind the fingers: the hand region, as before
+                None => hand_crop(&cam, hand, layout::HAND_REGION_RADIUS)?,
             };
+            let frame = self.scene.render_hand(&view, tcp, opening, held)?;
             out.push(frame_rgb(&frame).resized(s, s));
         }
         Ok(out)
@@ -432,9 +438,18 @@ fn hand_crop(cam: &Camera, centre: Point3<f32>, radius: f32) -> Result<Camera> {
     Ok(Camera { intrinsics, world_from_camera: cam.world_from_camera })
 }
 
+/// How [`Cell`] frames its support views, as run databases record it: the held object,
+/// found by depth within twice the hand region, on a square of [`SUPPORT_MARGIN`] × its
+/// larger side. A new rule gets a new name.
+pub const SUPPORT_VIEW: &str = "object-window-2r-1.2";
+
 /// A support view's side over the held object's larger side: the margin of the
 /// detector's support crops of annotated boxes (`crop_support`, 1.2).
 const SUPPORT_MARGIN: f32 = 1.2;
+
+/// The smallest object window (its larger side, pixels of the search view) a support
+/// is framed on; below it the object is mostly hidden and the hand region is shown.
+const MIN_WINDOW_PX: u32 = 6;
 
 /// The pixel box `[x0, y0, x1, y1)` of the held object in a hand view: where the view
 /// with the object is nearer than the same view rendered with the hand alone (the

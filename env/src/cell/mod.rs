@@ -13,7 +13,7 @@ pub mod spaces;
 mod truth;
 
 pub use action::{top_down_rotation, GorAction};
-pub use cell::{top_down_height, Cell, ResetOptions};
+pub use cell::{top_down_height, Cell, ResetOptions, SUPPORT_VIEW};
 pub use cloud::{back_project, sample_fixed, CloudFrame};
 pub use config::{CellConfig, Randomization};
 pub use labels::{free_spot, one_shot_box};
