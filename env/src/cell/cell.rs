@@ -312,31 +312,32 @@ impl Cell {
     /// twice the hand region.
     fn observe_views(&mut self, index: usize, rel: Isometry3<f32>, opening: f32) -> Result<Vec<RgbImage>> {
         let k = self.config.support_views;
-        let size = 256;
-        let intr = Intrinsics::centered(size, size, layout::OBSERVE_FOCAL_256, 0.02, 2.0);
-        let cam = Camera::look_at(intr, layout::OBSERVE_CAMERA, layout::OBSERVE_TCP, Vector3::z());
         let s = self.config.support_size;
         let mut out = Vec::with_capacity(k);
         for i in 0..k {
             let deg = if k == 1 { 45.0 } else { 45.0 + 180.0 * i as f32 / (k - 1) as f32 };
             let tcp = Isometry3::from_parts(Translation3::from(layout::OBSERVE_TCP.coords), top_down_rotation(deg.to_radians()));
-            let hand = tcp * Point3::new(0.0, 0.0, layout::HAND_REGION_OFFSET);
-            // the object is looked for in twice the hand region (a held box or bottle
-            // reaches past it); the close-up shows nothing but the hand, the held object
-            // and the backdrop
-            let search = hand_crop(&cam, hand, 2.0 * layout::HAND_REGION_RADIUS)?;
             let held = Some((index, tcp * rel));
-            let with_object = self.scene.render_hand(&search, tcp, opening, held)?;
-            let bare = self.scene.render_hand(&search, tcp, opening, None)?;
-            let view = match object_window(&with_object, &bare).filter(|w| (w[2] - w[0]).max(w[3] - w[1]) >= MIN_WINDOW_PX) {
+            let (search, window) = self.search_window(index, tcp, rel, opening, SEARCH_RADII)?;
+            let view = match window.filter(|w| (w[2] - w[0]).max(w[3] - w[1]) >= MIN_WINDOW_PX) {
                 Some(window) => zoomed(&search, window, SUPPORT_MARGIN, s),
                 // hidden behind the fingers: the hand region, as before
-                None => hand_crop(&cam, hand, layout::HAND_REGION_RADIUS)?,
+                None => hand_crop(&observe_camera(), hand_centre(tcp), layout::HAND_REGION_RADIUS)?,
             };
             let frame = self.scene.render_hand(&view, tcp, opening, held)?;
             out.push(frame_rgb(&frame).resized(s, s));
         }
         Ok(out)
+    }
+
+    /// The close-up camera cropped to `radii` × the hand region around the hand at
+    /// `tcp`, and the held object's pixel window in it ([`object_window`]): the view
+    /// shows nothing but the hand, the held object and the backdrop.
+    fn search_window(&mut self, index: usize, tcp: Isometry3<f32>, rel: Isometry3<f32>, opening: f32, radii: f32) -> Result<(Camera, Option<[u32; 4]>)> {
+        let search = hand_crop(&observe_camera(), hand_centre(tcp), radii * layout::HAND_REGION_RADIUS)?;
+        let with_object = self.scene.render_hand(&search, tcp, opening, Some((index, tcp * rel)))?;
+        let bare = self.scene.render_hand(&search, tcp, opening, None)?;
+        Ok((search, object_window(&with_object, &bare)))
     }
 
     /// Carries the held object to the B-table, releases it, lets it settle,
@@ -438,6 +439,21 @@ fn hand_crop(cam: &Camera, centre: Point3<f32>, radius: f32) -> Result<Camera> {
     Ok(Camera { intrinsics, world_from_camera: cam.world_from_camera })
 }
 
+/// The 256² close-up camera at the observe station.
+fn observe_camera() -> Camera {
+    let intr = Intrinsics::centered(256, 256, layout::OBSERVE_FOCAL_256, 0.02, 2.0);
+    Camera::look_at(intr, layout::OBSERVE_CAMERA, layout::OBSERVE_TCP, Vector3::z())
+}
+
+/// The centre of the hand region of a hand at `tcp`.
+fn hand_centre(tcp: Isometry3<f32>) -> Point3<f32> {
+    tcp * Point3::new(0.0, 0.0, layout::HAND_REGION_OFFSET)
+}
+
+/// The held object is looked for within this many times the hand region's radius: a
+/// held box or bottle reaches past the region itself.
+const SEARCH_RADII: f32 = 2.0;
+
 /// How [`Cell`] frames its support views, as run databases record it: the held object,
 /// found by depth within twice the hand region, on a square of [`SUPPORT_MARGIN`] × its
 /// larger side. A new rule gets a new name.
@@ -497,6 +513,43 @@ mod tests {
     fn frame(w: u32, h: u32, depth: impl Fn(u32, u32) -> f32) -> Frame {
         let depth = (0..h).flat_map(|v| (0..w).map(move |u| (u, v))).map(|(u, v)| depth(u, v)).collect();
         Frame { width: w, height: h, rgb: vec![0; (w * h * 3) as usize], depth, ids: vec![0; (w * h) as usize] }
+    }
+
+    /// A window that reaches the edge of its view: the object is cut off there.
+    fn touches_edge(w: [u32; 4], cam: &Camera) -> bool {
+        w[0] == 0 || w[1] == 0 || w[2] >= cam.intrinsics.width || w[3] >= cam.intrinsics.height
+    }
+
+    #[test]
+    fn a_bottle_held_near_its_end_is_found_whole_in_the_search_region() {
+        let cfg = CellConfig { image_size: 96, support_views: 2, support_size: 48, pile_size: Some((4, 4)), ..Default::default() };
+        let mut cell = Cell::new(cfg).unwrap();
+        cell.reset(7, &ResetOptions { category: Some(Category::Bottle), pile_size: None }).unwrap();
+        let index = cell.scene.objects.iter().position(|o| o.category == Category::Bottle).unwrap();
+        // the bottle's centre in its own frame, from its hull
+        let pose = cell.scene.world.pose(cell.scene.objects[index].body).unwrap();
+        let pts = cell.scene.hull_points_world(index);
+        let c = pts.iter().fold(Vector3::zeros(), |a, p| a + (pose.inverse() * p).coords) / pts.len() as f32;
+        let (lo, hi) = pts.iter().map(|p| pose.inverse() * p).fold((f32::MAX, f32::MIN), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)));
+        assert!(hi - lo > 0.09, "a bottle is about 10.5 cm tall: {}", hi - lo);
+        // held 1 cm from its end, its axis across the approach axis (local z onto the
+        // hand's x): it reaches about 9.5 cm out to the side of the fingers
+        let across = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f32::consts::FRAC_PI_2);
+        let reach = (hi - lo) / 2.0 - 0.01;
+        let rel = Isometry3::from_parts(Translation3::new(reach, 0.0, layout::HAND_REGION_OFFSET), across) * Translation3::from(-c);
+        // the five support rotations: the hand region alone cuts the bottle off in some
+        // (the case the search region fixes), the search region in none
+        let mut cut = 0;
+        for deg in [45.0f32, 90.0, 135.0, 180.0, 225.0] {
+            let tcp = Isometry3::from_parts(Translation3::from(layout::OBSERVE_TCP.coords), top_down_rotation(deg.to_radians()));
+            let (near, w1) = cell.search_window(index, tcp, rel, 0.03, 1.0).unwrap();
+            let (far, w2) = cell.search_window(index, tcp, rel, 0.03, SEARCH_RADII).unwrap();
+            let (w1, w2) = (w1.expect("the bottle is in view"), w2.expect("the bottle is in view"));
+            eprintln!("{deg}°: hand region {w1:?} of {}, search {w2:?} of {}", near.intrinsics.width, far.intrinsics.width);
+            cut += touches_edge(w1, &near) as usize;
+            assert!(!touches_edge(w2, &far), "{deg}°: the bottle lies whole inside the search region: {w2:?}");
+        }
+        assert!(cut > 0, "the hand region alone cut the bottle off in no view: the test holds it too near");
     }
 
     #[test]
