@@ -135,7 +135,11 @@ impl Database {
                         "{} holds a run of another protocol (preset {:?} with other settings: {}; made by another odip or preset); use another --out to start a new run",
                         path.display(),
                         old["name"].as_str().unwrap_or_default(),
-                        if differ.is_empty() { "unreadable".to_string() } else { differ.join(", ") }
+                        match (old.is_object() && new.is_object(), differ.is_empty()) {
+                            (false, _) => "unreadable".to_string(),
+                            (true, true) => "none at the top level, the text differs".to_string(),
+                            (true, false) => differ.join(", "),
+                        }
                     )));
                 }
                 None => return Err(AgentError::Data(format!("{}: the run database has no preset row (corrupt)", path.display()))),
@@ -469,6 +473,9 @@ mod tests {
         // the same name with other settings: the differing ones are named
         let e = Database::open(&p, "{\"name\":\"a\",\"lr\":1}").err().unwrap().to_string();
         assert!(e.contains("other settings: lr;"), "{e}");
+        // the same settings written otherwise: none is named
+        let e = Database::open(&p, "{ \"name\": \"a\" }").err().unwrap().to_string();
+        assert!(e.contains("none at the top level, the text differs"), "{e}");
         // a corrupt file, and a foreign SQLite file
         let bad = dir.join("bad.db");
         std::fs::write(&bad, b"this is not a database at all, just text that is long enough to look like a header").unwrap();

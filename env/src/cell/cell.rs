@@ -317,17 +317,23 @@ impl Cell {
         for i in 0..k {
             let deg = if k == 1 { 45.0 } else { 45.0 + 180.0 * i as f32 / (k - 1) as f32 };
             let tcp = Isometry3::from_parts(Translation3::from(layout::OBSERVE_TCP.coords), top_down_rotation(deg.to_radians()));
-            let held = Some((index, tcp * rel));
-            let (search, window) = self.search_window(index, tcp, rel, opening, SEARCH_RADII)?;
-            let view = match window.filter(|w| (w[2] - w[0]).max(w[3] - w[1]) >= MIN_WINDOW_PX) {
-                Some(window) => zoomed(&search, window, SUPPORT_MARGIN, s),
-                // hidden behind the fingers: the hand region, as before
-                None => hand_crop(&observe_camera(), hand_centre(tcp), layout::HAND_REGION_RADIUS)?,
-            };
-            let frame = self.scene.render_hand(&view, tcp, opening, held)?;
+            let view = self.support_camera(index, tcp, rel, opening)?;
+            let frame = self.scene.render_hand(&view, tcp, opening, Some((index, tcp * rel)))?;
             out.push(frame_rgb(&frame).resized(s, s));
         }
         Ok(out)
+    }
+
+    /// The camera of one support view of held object `index`, the hand at `tcp`: the
+    /// object's window in the search region ([`search_window`](Self::search_window)),
+    /// with [`SUPPORT_MARGIN`]; the hand region where the window is under
+    /// [`MIN_WINDOW_PX`] (the object hidden behind the fingers) or empty.
+    fn support_camera(&mut self, index: usize, tcp: Isometry3<f32>, rel: Isometry3<f32>, opening: f32) -> Result<Camera> {
+        let (search, window) = self.search_window(index, tcp, rel, opening, SEARCH_RADII)?;
+        match window.filter(|w| (w[2] - w[0]).max(w[3] - w[1]) >= MIN_WINDOW_PX) {
+            Some(window) => Ok(zoomed(&search, window, SUPPORT_MARGIN, self.config.support_size)),
+            None => hand_crop(&observe_camera(), hand_centre(tcp), layout::HAND_REGION_RADIUS),
+        }
     }
 
     /// The close-up camera cropped to `radii` × the hand region around the hand at
@@ -427,9 +433,11 @@ impl Cell {
     }
 }
 
-/// A camera whose image is the square crop of `cam`'s image around the
-/// projection of the sphere (`centre`, `radius`): what the robot knows of where
-/// its hand is, with no mask involved.
+/// A camera whose image is the square of `cam`'s image plane around the projection
+/// of the sphere (`centre`, `radius`): what the robot knows of where its hand is, with
+/// no mask involved. The square may reach past `cam`'s own width and height (the
+/// search region, twice the hand region's radius, is about 276 px of the 256² close-up):
+/// the close-up is a pinhole camera rendered on demand, not a fixed sensor.
 fn hand_crop(cam: &Camera, centre: Point3<f32>, radius: f32) -> Result<Camera> {
     let (uv, z) = cam.project(&centre).ok_or_else(|| EnvError::Render("hand is behind the observe camera".into()))?;
     let k = cam.intrinsics;
@@ -450,14 +458,15 @@ fn hand_centre(tcp: Isometry3<f32>) -> Point3<f32> {
     tcp * Point3::new(0.0, 0.0, layout::HAND_REGION_OFFSET)
 }
 
-/// The held object is looked for within this many times the hand region's radius: a
-/// held box or bottle reaches past the region itself.
+/// The held object is looked for within this many times the hand region's radius
+/// (2 × 7.5 cm): a held box or bottle reaches past the region itself.
 const SEARCH_RADII: f32 = 2.0;
 
 /// How [`Cell`] frames its support views, as run databases record it: the held object,
-/// found by depth within twice the hand region, on a square of [`SUPPORT_MARGIN`] × its
-/// larger side. A new rule gets a new name.
-pub const SUPPORT_VIEW: &str = "object-window-2r-1.2";
+/// found by depth within [`SEARCH_RADII`] × the hand region's radius, on a square of
+/// [`SUPPORT_MARGIN`] × its larger side, the hand region under a [`MIN_WINDOW_PX`]
+/// window. A new rule gets a new name (a test builds it from the constants).
+pub const SUPPORT_VIEW: &str = "object-window-2r-1.2-min6px";
 
 /// A support view's side over the held object's larger side: the margin of the
 /// detector's support crops of annotated boxes (`crop_support`, 1.2).
@@ -521,35 +530,63 @@ mod tests {
     }
 
     #[test]
-    fn a_bottle_held_near_its_end_is_found_whole_in_the_search_region() {
+    fn support_view_name_follows_its_constants() {
+        assert_eq!(SUPPORT_VIEW, format!("object-window-{SEARCH_RADII}r-{SUPPORT_MARGIN}-min{MIN_WINDOW_PX}px"));
+    }
+
+    /// A cell holding a bottle 1 cm from its end, its axis across the approach axis
+    /// (the bottle's local z onto the hand's x): it reaches about 9.5 cm out to the side
+    /// of the fingers. Returns the cell, the bottle's index, its pose in the hand and
+    /// its hull points in its own frame.
+    fn bottle_held_near_its_end() -> (Cell, usize, Isometry3<f32>, Vec<Point3<f32>>) {
         let cfg = CellConfig { image_size: 96, support_views: 2, support_size: 48, pile_size: Some((4, 4)), ..Default::default() };
         let mut cell = Cell::new(cfg).unwrap();
         cell.reset(7, &ResetOptions { category: Some(Category::Bottle), pile_size: None }).unwrap();
         let index = cell.scene.objects.iter().position(|o| o.category == Category::Bottle).unwrap();
-        // the bottle's centre in its own frame, from its hull
         let pose = cell.scene.world.pose(cell.scene.objects[index].body).unwrap();
-        let pts = cell.scene.hull_points_world(index);
-        let c = pts.iter().fold(Vector3::zeros(), |a, p| a + (pose.inverse() * p).coords) / pts.len() as f32;
-        let (lo, hi) = pts.iter().map(|p| pose.inverse() * p).fold((f32::MAX, f32::MIN), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)));
-        assert!(hi - lo > 0.09, "a bottle is about 10.5 cm tall: {}", hi - lo);
-        // held 1 cm from its end, its axis across the approach axis (local z onto the
-        // hand's x): it reaches about 9.5 cm out to the side of the fingers
+        let local: Vec<Point3<f32>> = cell.scene.hull_points_world(index).iter().map(|p| pose.inverse() * p).collect();
+        let lo = local.iter().fold(Vector3::repeat(f32::MAX), |a, p| a.inf(&p.coords));
+        let hi = local.iter().fold(Vector3::repeat(f32::MIN), |a, p| a.sup(&p.coords));
+        assert!(hi.z - lo.z > 0.09, "a bottle is about 10.5 cm tall: {}", hi.z - lo.z);
+        let mid = (lo + hi) / 2.0;
         let across = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f32::consts::FRAC_PI_2);
-        let reach = (hi - lo) / 2.0 - 0.01;
-        let rel = Isometry3::from_parts(Translation3::new(reach, 0.0, layout::HAND_REGION_OFFSET), across) * Translation3::from(-c);
+        let reach = (hi.z - lo.z) / 2.0 - 0.01;
+        let rel = Isometry3::from_parts(Translation3::new(reach, 0.0, layout::HAND_REGION_OFFSET), across) * Translation3::from(-mid);
+        (cell, index, rel, local)
+    }
+
+    #[test]
+    fn a_bottle_held_near_its_end_is_framed_whole() {
+        let (mut cell, index, rel, local) = bottle_held_near_its_end();
         // the five support rotations: the hand region alone cuts the bottle off in some
-        // (the case the search region fixes), the search region in none
+        // (the case the search region fixes); every support view shows it whole
         let mut cut = 0;
         for deg in [45.0f32, 90.0, 135.0, 180.0, 225.0] {
             let tcp = Isometry3::from_parts(Translation3::from(layout::OBSERVE_TCP.coords), top_down_rotation(deg.to_radians()));
             let (near, w1) = cell.search_window(index, tcp, rel, 0.03, 1.0).unwrap();
-            let (far, w2) = cell.search_window(index, tcp, rel, 0.03, SEARCH_RADII).unwrap();
-            let (w1, w2) = (w1.expect("the bottle is in view"), w2.expect("the bottle is in view"));
-            eprintln!("{deg}°: hand region {w1:?} of {}, search {w2:?} of {}", near.intrinsics.width, far.intrinsics.width);
-            cut += touches_edge(w1, &near) as usize;
-            assert!(!touches_edge(w2, &far), "{deg}°: the bottle lies whole inside the search region: {w2:?}");
+            cut += touches_edge(w1.expect("the bottle is in view"), &near) as usize;
+            // the camera observe_views renders with: every hull vertex of the bottle
+            // projects inside its image
+            let view = cell.support_camera(index, tcp, rel, 0.03).unwrap();
+            let (w, h) = (view.intrinsics.width as f32, view.intrinsics.height as f32);
+            for p in &local {
+                let (uv, _) = view.project(&(tcp * rel * p)).expect("in front of the camera");
+                assert!((0.0..w).contains(&uv.x) && (0.0..h).contains(&uv.y), "{deg}°: the bottle leaves its support view at {uv}");
+            }
         }
         assert!(cut > 0, "the hand region alone cut the bottle off in no view: the test holds it too near");
+    }
+
+    #[test]
+    fn an_object_out_of_view_falls_back_to_the_hand_region() {
+        let (mut cell, index, _, _) = bottle_held_near_its_end();
+        // "held" a metre away: no window in the search region
+        let away = Isometry3::translation(1.0, 0.0, 0.0);
+        let tcp = Isometry3::from_parts(Translation3::from(layout::OBSERVE_TCP.coords), top_down_rotation(0.8));
+        assert_eq!(cell.search_window(index, tcp, away, 0.03, SEARCH_RADII).unwrap().1, None);
+        let view = cell.support_camera(index, tcp, away, 0.03).unwrap();
+        let hand = hand_crop(&observe_camera(), hand_centre(tcp), layout::HAND_REGION_RADIUS).unwrap();
+        assert_eq!((view.intrinsics.width, view.intrinsics.cx, view.intrinsics.cy), (hand.intrinsics.width, hand.intrinsics.cx, hand.intrinsics.cy));
     }
 
     #[test]
