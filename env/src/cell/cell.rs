@@ -308,8 +308,8 @@ impl Cell {
     }
 
     /// Renders the `k` support views of held object `index` at wrist rotations
-    /// spread over 45°–225°, each framed on the held object ([`object_window`]) within
-    /// twice the hand region.
+    /// spread over 45°–225°, each framed on the held object
+    /// ([`support_camera`](Self::support_camera)).
     fn observe_views(&mut self, index: usize, rel: Isometry3<f32>, opening: f32) -> Result<Vec<RgbImage>> {
         let k = self.config.support_views;
         let s = self.config.support_size;
