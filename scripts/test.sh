@@ -9,6 +9,8 @@ cargo build --release --quiet   # the binary the Python parity test compares wit
 for ex in gor_episode custom_policy export_dataset self_train; do
   cargo run --release --quiet --example "$ex"
 done
+# the round diagnosis on the smoke run self_train just made (its own validation sets)
+cargo run --release --quiet --example round_labels -- --run out/self_train_smoke --labels pseudo-true-exact --steps 4 --draws 1
 # build the extension in this checkout's target dir, reusing the release build above
 CARGO_TARGET_DIR="$PWD/target" python3 -m pip install --quiet --root-user-action=ignore ".[test]"
 ODIP_BIN="$PWD/target/release/odip" python3 -m pytest -q tests/python
