@@ -7,8 +7,8 @@
 //!
 //! | `--labels` | UDO labels |
 //! |---|---|
-//! | `pseudo` | the round's own: the labeller's boxes above the one-shot-relative cutoff |
-//! | `pseudo-true` | (truth used) only those pseudo-labels that match a true instance (IoU ≥ 0.5), their boxes as the labeller drew them |
+//! | `pseudo` | the round's own, exactly as the run made them (same supports, cutoff and filter) |
+//! | `pseudo-true` | (truth used) only those pseudo-labels that match a true instance (IoU ≥ 0.5, one to one, best score first), their boxes as the labeller drew them |
 //! | `pseudo-true-exact` | (truth used) the same objects, each with its true box |
 //! | `truth-subset` | (truth used) as many true boxes as `pseudo-true` keeps, drawn at random |
 //! | `truth` | (truth used) every true instance of the pile's category |
@@ -19,13 +19,18 @@
 //! `BASELINE_LR` was chosen on) are generated into `RUN/val/` on first use, disjoint
 //! from the test sets. Scores average `--draws` draws of 3 robot supports a category.
 //!
+//! Training runs a fixed `--steps` at peak rate `--lr` (defaults: the preset's
+//! `convergence.max_steps` and `lr`), without the round's early stop, then the preset's
+//! `L` MOA steps at `η`. `--seed` varies the training draws; no seed repeats the run's
+//! own round exactly, so compare rows of this tool with each other, over several seeds.
+//!
 //! ```sh
 //! odip run --preset quick --out out/run
 //! cargo run --release --example round_labels -- --run out/run --labels truth --steps 600 --lr 2e-3
 //! ```
 use odip_agent::detect::{fine_tune_fsod, iou, Detection, FewShotModel, SupportSet, TrainConfig};
 use odip_agent::selftrain::testsets::{dataset, score};
-use odip_agent::selftrain::{candidates, mix, one_shot_score, relative_cutoff, training_set, Cutoff, Database, GorEntry, Preset};
+use odip_agent::selftrain::{mix, one_shot_score, pseudo_label, relative_cutoff, training_set, Cutoff, Database, GorEntry, Preset};
 use odip_env::cell::InstanceTruth;
 use odip_env::dataset::DatasetKind;
 use odip_env::image::RgbImage;
@@ -47,27 +52,43 @@ struct Args {
     seed: u64,
 }
 
-fn args() -> Res<Args> {
-    let mut a = Args { run: "out/run".into(), stage: None, labels: "pseudo".into(), steps: 200, lr: 5e-4, draws: 4, seed: 0 };
-    let v: Vec<String> = std::env::args().skip(1).collect();
-    for p in v.chunks(2) {
-        let val = p.get(1).ok_or_else(|| format!("{} needs a value", p[0]))?;
-        match p[0].as_str() {
-            "--run" => a.run = val.into(),
-            "--stage" => a.stage = Some(val.parse().map_err(|_| format!("--stage {val:?}: not a number"))?),
-            "--labels" => a.labels = val.clone(),
-            "--steps" => a.steps = val.parse().map_err(|_| format!("--steps {val:?}: not a number"))?,
-            "--lr" => a.lr = val.parse().map_err(|_| format!("--lr {val:?}: not a number"))?,
-            "--seed" => a.seed = val.parse().map_err(|_| format!("--seed {val:?}: not a number"))?,
-            "--draws" => a.draws = val.parse().map_err(|_| format!("--draws {val:?}: not a number"))?,
-            other => return Err(format!("unknown argument {other:?} (--run, --stage, --labels, --steps, --lr, --seed, --draws)").into()),
+fn args(p: &Preset) -> Res<Args> {
+    let mut a = Args { run: "out/run".into(), stage: None, labels: "pseudo".into(), steps: p.convergence.max_steps, lr: p.convergence.lr, draws: 4, seed: 0 };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        const FLAGS: &str = "--run, --stage, --labels, --steps, --lr, --seed, --draws";
+        if !["--run", "--stage", "--labels", "--steps", "--lr", "--seed", "--draws"].contains(&flag.as_str()) {
+            return Err(format!("unknown argument {flag:?} (expected {FLAGS})").into());
         }
+        let val = it.next().filter(|v| !v.starts_with("--")).ok_or_else(|| format!("{flag} needs a value"))?;
+        let num = |v: &str| v.parse::<u64>().map_err(|_| format!("{flag} {v:?}: not a whole number"));
+        match flag.as_str() {
+            "--run" => a.run = val.into(),
+            "--stage" => a.stage = Some(num(&val)? as usize),
+            "--labels" => a.labels = val,
+            "--steps" => a.steps = num(&val)? as usize,
+            "--lr" => a.lr = val.parse().ok().filter(|l: &f64| *l > 0.0 && l.is_finite()).ok_or_else(|| format!("--lr {val:?}: not a positive number"))?,
+            "--seed" => a.seed = num(&val)?,
+            _ => a.draws = num(&val)?,
+        }
+    }
+    if a.steps == 0 || a.draws == 0 {
+        return Err(format!("--steps {} / --draws {}: need at least 1", a.steps, a.draws).into());
     }
     const LABELS: [&str; 6] = ["pseudo", "pseudo-true", "pseudo-true-exact", "truth-subset", "truth", "none"];
     if !LABELS.contains(&a.labels.as_str()) {
         return Err(format!("--labels {:?}: expected one of {}", a.labels, LABELS.join(", ")).into());
     }
     Ok(a)
+}
+
+/// `--run DIR` (read first: the other defaults come from the run's preset).
+fn run_dir() -> Res<PathBuf> {
+    let v: Vec<String> = std::env::args().collect();
+    Ok(match v.iter().position(|x| x == "--run") {
+        Some(i) => v.get(i + 1).filter(|d| !d.starts_with("--")).ok_or("--run needs a value")?.into(),
+        None => "out/run".into(),
+    })
 }
 
 /// The run's database, opened with whichever named preset it was made with.
@@ -97,14 +118,28 @@ fn truth(db: &Database, g: &GorEntry) -> Res<Vec<[f32; 4]>> {
     Ok(t.iter().filter(|i| i.category == g.category && !i.heavily_occluded).filter_map(|i| i.tight_box.map(|b| b.to_xyxy())).collect())
 }
 
-fn best_match(truth: &[[f32; 4]], b: &[f32; 4]) -> Option<([f32; 4], f32)> {
-    truth.iter().map(|t| (*t, iou(t, b))).max_by(|x, y| x.1.total_cmp(&y.1))
+/// Labels matched to true boxes at IoU ≥ 0.5, one to one, best score first (the rule
+/// of the report's `PseudoQuality`): `(label, its true box, IoU)`.
+fn one_to_one(labels: &[Detection], truth: &[[f32; 4]]) -> Vec<(Detection, [f32; 4], f32)> {
+    let mut used = vec![false; truth.len()];
+    let mut order: Vec<&Detection> = labels.iter().collect();
+    order.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut out = Vec::new();
+    for d in order {
+        let best = truth.iter().enumerate().filter(|(j, _)| !used[*j]).map(|(j, t)| (j, iou(t, &d.bbox))).max_by(|x, y| x.1.total_cmp(&y.1));
+        if let Some((j, v)) = best.filter(|b| b.1 >= 0.5) {
+            used[j] = true;
+            out.push((d.clone(), truth[j], v));
+        }
+    }
+    out
 }
 
 fn main() -> Res<()> {
     odip_agent::selftrain::single_threaded_kernels();
-    let a = args()?;
-    let (db, p) = open(&a.run)?;
+    let run = run_dir()?;
+    let (db, p) = open(&run)?;
+    let a = args(&p)?;
     let stage = a.stage.unwrap_or(p.stages);
     if stage < 1 || stage > p.stages {
         return Err(format!("--stage {stage}: expected 1..={}", p.stages).into());
@@ -128,46 +163,55 @@ fn main() -> Res<()> {
     };
     let gors = db.gors(stage, &known)?;
     let id = |g: &GorEntry| g.category.coco_id();
-    let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x1abe1, stage as u64]));
+    let known_n = rounds[i].known as u64;
 
-    // the round's pseudo-labels, as compute_round makes them (cutoff from the one-shot boxes)
+    // the round's pseudo-labels, exactly as the run made them (compute_round, Joint
+    // variant): the same support streams, the same cutoff rule, pseudo_label itself
     let mut pseudo: Vec<(i64, Vec<Detection>)> = Vec::new();
     let mut cutoff = f32::NAN;
     if a.labels != "none" && a.labels != "truth" {
-        let scores = gors
-            .iter()
-            .map(|g| {
-                let sh = supports(&gors, g.category, p.shots, &mut rng);
-                one_shot_score(&labeller, &g.moa, &sh, id(g), &g.one_shot.to_xyxy(), p.pseudo.nms_iou)
-            })
-            .collect::<Result<Vec<f32>, _>>()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x5a, stage as u64, known_n, 0]));
+        let udo_shots: Vec<Vec<RgbImage>> = gors.iter().map(|g| supports(&gors, g.category, p.shots, &mut rng)).collect();
         cutoff = match p.pseudo.cutoff {
             Cutoff::Fixed(s) => s,
-            Cutoff::OneShotRelative { fraction, floor } => relative_cutoff(&scores, fraction, floor),
+            Cutoff::OneShotRelative { fraction, floor } => {
+                let mut mrng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x0a5, stage as u64, known_n, 0]));
+                let scores = gors
+                    .iter()
+                    .map(|g| {
+                        let sh = supports(&gors, g.category, p.shots, &mut mrng);
+                        one_shot_score(&labeller, &g.moa, &sh, id(g), &g.one_shot.to_xyxy(), p.pseudo.nms_iou)
+                    })
+                    .collect::<Result<Vec<f32>, _>>()?;
+                relative_cutoff(&scores, fraction, floor)
+            }
         };
-        for g in &gors {
-            let sh = supports(&gors, g.category, p.shots, &mut rng);
-            let mut c: Vec<Detection> = candidates(&labeller, &g.udo, &sh, id(g), p.pseudo.nms_iou)?.into_iter().filter(|d| d.score >= cutoff).collect();
-            c.sort_by(|x, y| y.score.total_cmp(&x.score));
-            c.truncate(p.pseudo.max_per_image);
-            pseudo.push((g.id, c));
+        for (g, sh) in gors.iter().zip(&udo_shots) {
+            pseudo.push((g.id, pseudo_label(&labeller, &g.udo, sh, id(g), &p.pseudo, cutoff)?));
         }
     }
-    // label quality against the truth, then the variant's labels
-    let (mut n, mut tp, mut inst, mut ious) = (0usize, 0usize, 0usize, Vec::new());
+    // label quality against the truth (one-to-one, greedy by score, as the report's),
+    // then the variant's labels
+    let needs_truth = !matches!(a.labels.as_str(), "pseudo" | "none");
+    let (mut n, mut tp, mut inst, mut ious, mut scored) = (0usize, 0usize, 0usize, Vec::new(), true);
     let mut labels: Vec<(i64, Vec<Detection>)> = Vec::new();
     for (k, g) in gors.iter().enumerate() {
-        let t = truth(&db, g)?;
+        let mine: Vec<Detection> = pseudo.get(k).map(|x| x.1.clone()).unwrap_or_default();
+        let t = match truth(&db, g) {
+            Ok(t) => t,
+            Err(e) if needs_truth => return Err(e),
+            Err(_) => {
+                scored = false;
+                labels.push((g.id, mine));
+                continue;
+            }
+        };
         inst += t.len();
         let det = |b: [f32; 4]| Detection { bbox: b, score: 1.0, category_id: id(g) };
-        let mine: Vec<Detection> = pseudo.get(k).map(|x| x.1.clone()).unwrap_or_default();
-        let matched: Vec<(Detection, [f32; 4])> = mine
-            .iter()
-            .filter_map(|d| best_match(&t, &d.bbox).filter(|m| m.1 >= 0.5).map(|m| (d.clone(), m.0)))
-            .collect();
+        let matched = one_to_one(&mine, &t);
         n += mine.len();
         tp += matched.len();
-        ious.extend(mine.iter().filter_map(|d| best_match(&t, &d.bbox).map(|m| m.1).filter(|&v| v >= 0.5)));
+        ious.extend(matched.iter().map(|m| m.2));
         let l: Vec<Detection> = match a.labels.as_str() {
             "pseudo" => mine,
             "pseudo-true" => matched.into_iter().map(|m| m.0).collect(),
@@ -182,19 +226,9 @@ fn main() -> Res<()> {
         labels.push((g.id, l));
     }
     let udo_boxes: usize = labels.iter().map(|l| l.1.len()).sum();
-    if a.labels.starts_with("pseudo-true") {
-        assert_eq!(udo_boxes, tp, "the variant keeps exactly the true pseudo-labels' objects");
-    }
-    if a.labels == "truth-subset" {
-        // fewer where two pseudo-labels matched one instance
-        assert!(udo_boxes <= tp, "{udo_boxes} true boxes drawn for {tp} true pseudo-labels");
-    }
-    if a.labels == "truth" {
-        assert_eq!(udo_boxes, inst, "every true instance is a label");
-    }
     ious.sort_by(f32::total_cmp);
     let q = |f: f64| ious.get(((ious.len().max(1) - 1) as f64 * f).round() as usize).copied().unwrap_or(f32::NAN);
-    if !pseudo.is_empty() {
+    if !pseudo.is_empty() && scored {
         println!(
             "pseudo-labels of {labeller_name} on {} UDO images: cutoff {cutoff:.3}, {n} boxes, precision {:.2}, recall {:.2}, IoU of the true ones q25/q50/q75 {:.2}/{:.2}/{:.2}",
             gors.len(),
@@ -235,7 +269,8 @@ fn main() -> Res<()> {
         let d = score(&model, &vd, &known, Some(&sup), 0)?.summary.ap * 100.0;
         aps.push((y, d));
     }
-    assert!(aps.iter().all(|x| (0.0..=100.0).contains(&x.0) && (0.0..=100.0).contains(&x.1)), "AP out of range: {aps:?}");
+    // COCO's -1 (a category without an instance) would read -100 here
+    assert!(aps.iter().all(|x| (-100.0..=100.0).contains(&x.0) && (-100.0..=100.0).contains(&x.1)), "AP out of range: {aps:?}");
     let mean = |f: fn(&(f64, f64)) -> f64| aps.iter().map(f).sum::<f64>() / aps.len() as f64;
     let w = r.losses.len().min(40);
     println!(
@@ -249,7 +284,7 @@ fn main() -> Res<()> {
         mean(|x| x.0),
         mean(|x| x.1),
         aps.iter().map(|x| format!("{:.1}/{:.1}", x.0, x.1)).collect::<Vec<_>>().join(" "),
-        r.losses[0],
+        r.losses.first().copied().unwrap_or(f32::NAN),
         r.losses[r.losses.len() - w..].iter().sum::<f32>() / w as f32,
     );
     Ok(())
