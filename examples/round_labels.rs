@@ -43,7 +43,6 @@ use std::path::PathBuf;
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
 struct Args {
-    run: PathBuf,
     stage: Option<usize>,
     labels: String,
     steps: usize,
@@ -53,7 +52,7 @@ struct Args {
 }
 
 fn args(p: &Preset) -> Res<Args> {
-    let mut a = Args { run: "out/run".into(), stage: None, labels: "pseudo".into(), steps: p.convergence.max_steps, lr: p.convergence.lr, draws: 4, seed: 0 };
+    let mut a = Args { stage: None, labels: "pseudo".into(), steps: p.convergence.max_steps, lr: p.convergence.lr, draws: 4, seed: 0 };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
         const FLAGS: &str = "--run, --stage, --labels, --steps, --lr, --seed, --draws";
@@ -63,7 +62,7 @@ fn args(p: &Preset) -> Res<Args> {
         let val = it.next().filter(|v| !v.starts_with("--")).ok_or_else(|| format!("{flag} needs a value"))?;
         let num = |v: &str| v.parse::<u64>().map_err(|_| format!("{flag} {v:?}: not a whole number"));
         match flag.as_str() {
-            "--run" => a.run = val.into(),
+            "--run" => {} // read first, by run_dir
             "--stage" => a.stage = Some(num(&val)? as usize),
             "--labels" => a.labels = val,
             "--steps" => a.steps = num(&val)? as usize,
@@ -257,7 +256,7 @@ fn main() -> Res<()> {
     }
     let train_s = t0.elapsed().as_secs_f64();
 
-    let val = a.run.join("val");
+    let val = run.join("val");
     let quiet = |_: usize| {};
     let vy = dataset(&val.join("ycb2d"), DatasetKind::Ycb2d, 48, 555_000, 2, &quiet)?;
     let vd = dataset(&val.join("dense-ycb2d"), DatasetKind::DenseYcb2d, 48, 556_000, 2, &quiet)?;
