@@ -21,8 +21,11 @@
 //!
 //! Training runs a fixed `--steps` at peak rate `--lr` (defaults: the preset's
 //! `convergence.max_steps` and `lr`), without the round's early stop, then the preset's
-//! `L` MOA steps at `η`. `--seed` varies the training draws; no seed repeats the run's
-//! own round exactly, so compare rows of this tool with each other, over several seeds.
+//! `L` MOA steps at `η`. `--horizon H` stretches the cosine over `H` steps while training
+//! still stops after `--steps`, as a round stopped early by its convergence rule (whose
+//! cosine runs over `max_steps`) does. `--seed` varies the training draws; no seed
+//! repeats the run's own round exactly, so compare rows of this tool with each other,
+//! over several seeds.
 //!
 //! ```sh
 //! odip run --preset quick --out out/run
@@ -49,14 +52,15 @@ struct Args {
     lr: f64,
     draws: u64,
     seed: u64,
+    horizon: Option<usize>,
 }
 
 fn args(p: &Preset) -> Res<Args> {
-    let mut a = Args { stage: None, labels: "pseudo".into(), steps: p.convergence.max_steps, lr: p.convergence.lr, draws: 4, seed: 0 };
+    let mut a = Args { stage: None, labels: "pseudo".into(), steps: p.convergence.max_steps, lr: p.convergence.lr, draws: 4, seed: 0, horizon: None };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
-        const FLAGS: &str = "--run, --stage, --labels, --steps, --lr, --seed, --draws";
-        if !["--run", "--stage", "--labels", "--steps", "--lr", "--seed", "--draws"].contains(&flag.as_str()) {
+        const FLAGS: &str = "--run, --stage, --labels, --steps, --lr, --seed, --draws, --horizon";
+        if !["--run", "--stage", "--labels", "--steps", "--lr", "--seed", "--draws", "--horizon"].contains(&flag.as_str()) {
             return Err(format!("unknown argument {flag:?} (expected {FLAGS})").into());
         }
         let val = it.next().filter(|v| !v.starts_with("--")).ok_or_else(|| format!("{flag} needs a value"))?;
@@ -68,8 +72,12 @@ fn args(p: &Preset) -> Res<Args> {
             "--steps" => a.steps = num(&val)? as usize,
             "--lr" => a.lr = val.parse().ok().filter(|l: &f64| *l > 0.0 && l.is_finite()).ok_or_else(|| format!("--lr {val:?}: not a positive number"))?,
             "--seed" => a.seed = num(&val)?,
+            "--horizon" => a.horizon = Some(num(&val)? as usize),
             _ => a.draws = num(&val)?,
         }
+    }
+    if a.horizon.is_some_and(|h| h < a.steps) {
+        return Err(format!("--horizon {:?}: less than --steps {}", a.horizon, a.steps).into());
     }
     if a.steps == 0 || a.draws == 0 {
         return Err(format!("--steps {} / --draws {}: need at least 1", a.steps, a.draws).into());
@@ -247,8 +255,10 @@ fn main() -> Res<()> {
     let model = f0.try_clone()?;
     // the training draws (queries, supports, augmentation); `--seed` varies them alone
     let seed = mix(&[p.seed, 0x7a, stage as u64, a.seed]);
-    let tc = TrainConfig { model: p.detector.clone(), steps: a.steps, lr: a.lr, warmup: p.convergence.warmup, shots: p.shots, seed, ..Default::default() };
-    let r = fine_tune_fsod(&model, &tc, &set, Some(&pool), &mut |_, _| true)?;
+    // the schedule's cosine runs over `--horizon` steps (default: `--steps`); training
+    // stops after `--steps`, as a round stopped early by its convergence rule does
+    let tc = TrainConfig { model: p.detector.clone(), steps: a.horizon.unwrap_or(a.steps), lr: a.lr, warmup: p.convergence.warmup, shots: p.shots, seed, ..Default::default() };
+    let r = fine_tune_fsod(&model, &tc, &set, Some(&pool), &mut |s, _| s + 1 < a.steps)?;
     if p.moa_steps > 0 {
         let moa = training_set(&gors, &[], false, true);
         let tm = TrainConfig { model: p.detector.clone(), steps: p.moa_steps, lr: p.moa_lr, warmup: 0, cosine: false, shots: p.shots, seed: seed ^ 0x30a, ..Default::default() };
