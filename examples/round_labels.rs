@@ -76,8 +76,8 @@ fn args(p: &Preset) -> Res<Args> {
             _ => a.draws = num(&val)?,
         }
     }
-    if a.horizon.is_some_and(|h| h < a.steps) {
-        return Err(format!("--horizon {:?}: less than --steps {}", a.horizon, a.steps).into());
+    if let Some(h) = a.horizon.filter(|&h| h < a.steps) {
+        return Err(format!("--horizon {h}: less than --steps {}", a.steps).into());
     }
     if a.steps == 0 || a.draws == 0 {
         return Err(format!("--steps {} / --draws {}: need at least 1", a.steps, a.draws).into());
@@ -283,13 +283,14 @@ fn main() -> Res<()> {
     let mean = |f: fn(&(f64, f64)) -> f64| aps.iter().map(f).sum::<f64>() / aps.len() as f64;
     let w = r.losses.len().min(40);
     println!(
-        "stage {stage}, labels {}, seed {}: {} UDO boxes + {} MOA boxes, {} steps at lr {}: validation AP {:.1} (YCB2D) / {:.1} (Dense), by support draw {} | loss {:.3} -> {:.3} (last {w}) | {train_s:.0} s training",
+        "stage {stage}, labels {}, seed {}: {} UDO boxes + {} MOA boxes, {} steps at lr {}{}: validation AP {:.1} (YCB2D) / {:.1} (Dense), by support draw {} | loss {:.3} -> {:.3} (last {w}) | {train_s:.0} s training",
         a.labels,
         a.seed,
         udo_boxes,
         gors.len(),
         a.steps,
         a.lr,
+        a.horizon.map_or(String::new(), |h| format!(" (cosine over {h})")),
         mean(|x| x.0),
         mean(|x| x.1),
         aps.iter().map(|x| format!("{:.1}/{:.1}", x.0, x.1)).collect::<Vec<_>>().join(" "),
