@@ -59,9 +59,9 @@ fn args(p: &Preset) -> Res<Args> {
     let mut a = Args { stage: None, labels: "pseudo".into(), steps: p.convergence.max_steps, lr: p.convergence.lr, draws: 4, seed: 0, horizon: None };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
-        const FLAGS: &str = "--run, --stage, --labels, --steps, --lr, --seed, --draws, --horizon";
-        if !["--run", "--stage", "--labels", "--steps", "--lr", "--seed", "--draws", "--horizon"].contains(&flag.as_str()) {
-            return Err(format!("unknown argument {flag:?} (expected {FLAGS})").into());
+        const FLAGS: [&str; 8] = ["--run", "--stage", "--labels", "--steps", "--lr", "--seed", "--draws", "--horizon"];
+        if !FLAGS.contains(&flag.as_str()) {
+            return Err(format!("unknown argument {flag:?} (expected {})", FLAGS.join(", ")).into());
         }
         let val = it.next().filter(|v| !v.starts_with("--")).ok_or_else(|| format!("{flag} needs a value"))?;
         let num = |v: &str| v.parse::<u64>().map_err(|_| format!("{flag} {v:?}: not a whole number"));
