@@ -6,7 +6,7 @@ use serde_json::Value;
 
 #[test]
 fn datasets_follow_the_coco_schema() {
-    for kind in [DatasetKind::Ycb2d, DatasetKind::DenseYcb2d, DatasetKind::Finetune, DatasetKind::Base] {
+    for kind in [DatasetKind::Ycb2d, DatasetKind::DenseYcb2d, DatasetKind::Finetune, DatasetKind::Base, DatasetKind::Pretrain] {
         let dir = std::env::temp_dir().join(format!("odip-coco-{}-{}", kind.name(), std::process::id()));
         generate(kind, 3, 9, 96, 1, &dir, &|_| {}).unwrap();
         let v: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("annotations.json")).unwrap()).unwrap();
@@ -14,7 +14,8 @@ fn datasets_follow_the_coco_schema() {
             assert!(v.get(key).is_some(), "{}: missing {key}", kind.name());
         }
         let cats: Vec<u64> = v["categories"].as_array().unwrap().iter().map(|c| c["id"].as_u64().unwrap()).collect();
-        assert_eq!(cats, (1..=12).collect::<Vec<u64>>());
+        let want = if kind == DatasetKind::Pretrain { 20 } else { 12 };
+        assert_eq!(cats, (1..=want).collect::<Vec<u64>>(), "{}", kind.name());
         let mut image_ids = std::collections::HashSet::new();
         for im in v["images"].as_array().unwrap() {
             let id = im["id"].as_u64().unwrap();
@@ -32,13 +33,18 @@ fn datasets_follow_the_coco_schema() {
             assert!(image_ids.contains(&a["image_id"].as_u64().unwrap()));
             let c = a["category_id"].as_u64().unwrap();
             match kind {
-                DatasetKind::Base => assert!(c >= 5, "base scenes hold base categories only"),
+                DatasetKind::Base => assert!((5..=12).contains(&c), "base scenes hold base categories only"),
+                DatasetKind::Pretrain => assert!(c >= 5, "pretraining scenes hold no novel category"),
                 _ => assert!(c <= 4, "novel scenes hold novel categories only"),
             }
             let b: Vec<f64> = a["bbox"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
             assert!(b.len() == 4 && b[2] > 0.0 && b[3] > 0.0 && b[0] >= 0.0 && b[1] >= 0.0 && b[0] + b[2] <= 96.0 && b[1] + b[3] <= 96.0, "bbox {b:?}");
             assert!(a["area"].as_f64().unwrap() > 0.0);
             assert!(matches!(a["iscrowd"].as_u64(), Some(0 | 1)));
+        }
+        if kind == DatasetKind::Pretrain {
+            let extra = anns.iter().filter(|a| a["category_id"].as_u64().unwrap() >= 13).count();
+            assert!(extra > 0 && extra < anns.len(), "pretrain: {extra} of {} objects are extra shapes", anns.len());
         }
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -7,7 +7,7 @@ use odip_env::dataset::{generate, DatasetKind};
 
 #[derive(clap::Args)]
 pub struct DatasetArgs {
-    /// ycb2d | dense-ycb2d | finetune | base
+    /// ycb2d | dense-ycb2d | finetune | base | pretrain (base + eight extra shapes)
     pub kind: String,
     /// Number of images.
     #[arg(long, default_value_t = 100)]

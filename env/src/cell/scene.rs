@@ -65,7 +65,7 @@ pub struct Scene {
     next_id: u32,
 }
 
-/// Index of a category in [`Category::ALL`].
+/// Index of a category in [`Category::EVERY`].
 fn cat_index(c: Category) -> usize {
     (c.coco_id() - 1) as usize
 }
@@ -74,7 +74,7 @@ impl Scene {
     /// Opens the renderer and uploads every category's meshes. Costs ~0.1 s; reuse the scene.
     pub fn new(physics: PhysicsParameters, gripper: GripperParameters, image_size: u32, focal_256: f32) -> Result<Scene> {
         let mut renderer = Renderer::new()?;
-        let models: Vec<ObjectModel> = Category::ALL.iter().map(|&c| build_model(c)).collect();
+        let models: Vec<ObjectModel> = Category::EVERY.iter().map(|&c| build_model(c)).collect();
         let mut meshes = Vec::new();
         for m in &models {
             meshes.push(m.variants.iter().map(|v| renderer.add_mesh(v)).collect::<Result<Vec<_>>>()?);

@@ -123,10 +123,17 @@ impl CocoDataset {
     }
 }
 
-/// COCO categories of every odip category, ids from [`Category::coco_id`].
+/// COCO categories of the cell's twelve categories, ids from [`Category::coco_id`].
 pub fn categories() -> Vec<CocoCategory> {
-    Category::ALL
-        .iter()
-        .map(|c| CocoCategory { id: c.coco_id(), name: c.name().into(), supercategory: if c.is_novel() { "novel".into() } else { "base".into() } })
+    categories_of(&Category::ALL)
+}
+
+/// COCO categories of `list`: supercategory `novel`, `base` or `extra`.
+pub fn categories_of(list: &[Category]) -> Vec<CocoCategory> {
+    list.iter()
+        .map(|c| {
+            let sup = if c.is_novel() { "novel" } else if c.is_extra() { "extra" } else { "base" };
+            CocoCategory { id: c.coco_id(), name: c.name().into(), supercategory: sup.into() }
+        })
         .collect()
 }

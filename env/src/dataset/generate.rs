@@ -28,6 +28,9 @@ pub enum DatasetKind {
     Finetune,
     /// Base categories only (for pretraining): 6–12 base objects, piled loosely.
     Base,
+    /// Pretraining on 16 categories: as `Base`, each object drawn from the
+    /// eight base categories and the eight [`Category::EXTRA`] shapes.
+    Pretrain,
 }
 
 impl DatasetKind {
@@ -37,6 +40,7 @@ impl DatasetKind {
             DatasetKind::DenseYcb2d => "dense-ycb2d",
             DatasetKind::Finetune => "finetune",
             DatasetKind::Base => "base",
+            DatasetKind::Pretrain => "pretrain",
         }
     }
 
@@ -46,7 +50,8 @@ impl DatasetKind {
             "dense-ycb2d" => Ok(DatasetKind::DenseYcb2d),
             "finetune" => Ok(DatasetKind::Finetune),
             "base" => Ok(DatasetKind::Base),
-            _ => Err(EnvError::invalid("dataset kind", s, "must be one of ycb2d, dense-ycb2d, finetune, base")),
+            "pretrain" => Ok(DatasetKind::Pretrain),
+            _ => Err(EnvError::invalid("dataset kind", s, "must be one of ycb2d, dense-ycb2d, finetune, base, pretrain")),
         }
     }
 
@@ -77,6 +82,13 @@ impl DatasetKind {
             DatasetKind::Base => {
                 for _ in 0..rng.random_range(6..=12) {
                     v.push(Category::BASE[rng.random_range(0..Category::BASE.len())]);
+                }
+                (v, 0.24)
+            }
+            DatasetKind::Pretrain => {
+                let pool: Vec<Category> = Category::BASE.iter().chain(&Category::EXTRA).copied().collect();
+                for _ in 0..rng.random_range(6..=12) {
+                    v.push(pool[rng.random_range(0..pool.len())]);
                 }
                 (v, 0.24)
             }
@@ -131,6 +143,9 @@ pub fn generate(kind: DatasetKind, n: usize, seed: u64, image_size: u32, threads
     }
     all.sort_by_key(|(i, _)| *i);
     let mut ds = CocoDataset::new(kind.name(), seed);
+    if kind == DatasetKind::Pretrain {
+        ds.categories = super::coco::categories_of(&Category::EVERY);
+    }
     for (i, truth) in all {
         ds.images.push(CocoImage { id: i, file_name: format!("images/{i:06}.png"), width: truth.width, height: truth.height });
         for inst in &truth.instances {

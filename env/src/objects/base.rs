@@ -16,7 +16,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 const SEGMENTS: usize = 24;
 const WHITE: [f32; 3] = [0.88, 0.88, 0.86];
 
-fn lathe_model(variants: Vec<Profile>, density: f32) -> Built {
+pub(super) fn lathe_model(variants: Vec<Profile>, density: f32) -> Built {
     let parts = vec![slab_points(&variants[0], -100.0, 100.0, SEGMENTS)];
     Built { variants: variants.iter().map(|p| p.lathe(SEGMENTS)).collect(), parts, density }
 }

@@ -1,8 +1,11 @@
-//! The twelve object categories of the cell.
+//! The object categories: the twelve of the cell, and eight more for pretraining.
 //!
 //! Four *novel* categories (cube, can, box, bottle — the paper's order) are the
 //! objects the agent must learn by Grasp–Observe–Release; the eight *base*
-//! categories are the ones a detector is pretrained on.
+//! categories are the ones a detector is pretrained on and the B-table holds.
+//! Eight *extra* shapes (egg, spinning top, dome, tri prism, gem, spool, arch,
+//! star) exist only for pretraining on more categories (`odip dataset pretrain`):
+//! they never appear in the cell, its piles or the test sets.
 
 use crate::error::{EnvError, Result};
 
@@ -22,6 +25,14 @@ pub enum Category {
     Mug,
     Bowl,
     HexPrism,
+    Egg,
+    Top,
+    Dome,
+    TriPrism,
+    Gem,
+    Spool,
+    Arch,
+    Star,
 }
 
 impl Category {
@@ -40,7 +51,43 @@ impl Category {
         Category::HexPrism,
     ];
 
-    /// All categories: [`Category::NOVEL`] then [`Category::BASE`].
+    /// The pretraining-only shapes: never in the cell or the test sets.
+    pub const EXTRA: [Category; 8] = [
+        Category::Egg,
+        Category::Top,
+        Category::Dome,
+        Category::TriPrism,
+        Category::Gem,
+        Category::Spool,
+        Category::Arch,
+        Category::Star,
+    ];
+
+    /// Every category: [`Category::ALL`] then [`Category::EXTRA`], in COCO id order.
+    pub const EVERY: [Category; 20] = [
+        Category::Cube,
+        Category::Can,
+        Category::Box,
+        Category::Bottle,
+        Category::Sphere,
+        Category::Torus,
+        Category::Cone,
+        Category::Pyramid,
+        Category::Capsule,
+        Category::Mug,
+        Category::Bowl,
+        Category::HexPrism,
+        Category::Egg,
+        Category::Top,
+        Category::Dome,
+        Category::TriPrism,
+        Category::Gem,
+        Category::Spool,
+        Category::Arch,
+        Category::Star,
+    ];
+
+    /// The cell's categories: [`Category::NOVEL`] then [`Category::BASE`].
     pub const ALL: [Category; 12] = [
         Category::Cube,
         Category::Can,
@@ -71,6 +118,14 @@ impl Category {
             Category::Mug => "mug",
             Category::Bowl => "bowl",
             Category::HexPrism => "hex_prism",
+            Category::Egg => "egg",
+            Category::Top => "top",
+            Category::Dome => "dome",
+            Category::TriPrism => "tri_prism",
+            Category::Gem => "gem",
+            Category::Spool => "spool",
+            Category::Arch => "arch",
+            Category::Star => "star",
         }
     }
 
@@ -78,9 +133,9 @@ impl Category {
     /// An unknown name gives [`EnvError::UnknownCategory`] listing the known names.
     pub fn from_name(name: &str) -> Result<Category> {
         let wanted = name.trim().to_ascii_lowercase();
-        Category::ALL.into_iter().find(|c| c.name() == wanted).ok_or_else(|| EnvError::UnknownCategory {
+        Category::EVERY.into_iter().find(|c| c.name() == wanted).ok_or_else(|| EnvError::UnknownCategory {
             name: name.to_string(),
-            known: Category::ALL.map(Category::name).join(", "),
+            known: Category::EVERY.map(Category::name).join(", "),
         })
     }
 
@@ -89,9 +144,15 @@ impl Category {
         Category::NOVEL.contains(&self)
     }
 
-    /// The COCO category id: the 1-based position in [`Category::ALL`] (stable).
+    /// Whether this is one of the pretraining-only [`Category::EXTRA`] shapes.
+    pub fn is_extra(self) -> bool {
+        Category::EXTRA.contains(&self)
+    }
+
+    /// The COCO category id: the 1-based position in [`Category::EVERY`] (stable:
+    /// the cell's twelve are 1–12).
     pub fn coco_id(self) -> u32 {
-        Category::ALL.iter().position(|&c| c == self).map(|i| i as u32 + 1).unwrap_or(0)
+        Category::EVERY.iter().position(|&c| c == self).map(|i| i as u32 + 1).unwrap_or(0)
     }
 
     /// How many objects of this category a dense N-table pile holds, inclusive
@@ -118,7 +179,7 @@ mod tests {
 
     #[test]
     fn names_round_trip() {
-        for c in Category::ALL {
+        for c in Category::EVERY {
             assert_eq!(Category::from_name(c.name()).unwrap(), c);
             assert_eq!(c.to_string(), c.name());
             let json = serde_json::to_string(&c).unwrap();
@@ -134,18 +195,23 @@ mod tests {
         let msg = err.to_string();
         assert!(matches!(err, EnvError::UnknownCategory { .. }));
         assert!(msg.contains("teapot"), "{msg}");
-        for c in Category::ALL {
+        for c in Category::EVERY {
             assert!(msg.contains(c.name()), "{msg}");
         }
     }
 
     #[test]
     fn coco_ids_unique_and_lists_consistent() {
-        let mut ids: Vec<u32> = Category::ALL.iter().map(|c| c.coco_id()).collect();
+        let mut ids: Vec<u32> = Category::EVERY.iter().map(|c| c.coco_id()).collect();
         ids.sort();
-        assert_eq!(ids, (1..=12).collect::<Vec<_>>());
+        assert_eq!(ids, (1..=20).collect::<Vec<_>>());
+        assert_eq!(&Category::EVERY[..12], &Category::ALL[..]);
+        assert_eq!(&Category::EVERY[12..], &Category::EXTRA[..]);
+        assert!(Category::EXTRA.iter().all(|c| c.is_extra() && !c.is_novel()));
+        assert!(Category::ALL.iter().all(|c| !c.is_extra()));
         assert_eq!(Category::Cube.coco_id(), 1);
         assert_eq!(Category::HexPrism.coco_id(), 12);
+        assert_eq!(Category::Star.coco_id(), 20);
         assert_eq!(&Category::ALL[..4], &Category::NOVEL[..]);
         assert_eq!(&Category::ALL[4..], &Category::BASE[..]);
         assert!(Category::NOVEL.iter().all(|c| c.is_novel()));

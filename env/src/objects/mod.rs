@@ -7,7 +7,9 @@
 //! 8.5 cm gripper across at least one axis and 16–22 of one category make one
 //! dense pile on a ~20 × 20 cm area; and eight *base* categories (sphere, torus,
 //! cone, pyramid, capsule, mug, bowl, hex prism) for pretraining, each with a
-//! palette of its own. See `novel.rs` and `base.rs` for every dimension.
+//! palette of its own. Eight *extra* shapes (`extra.rs`) exist only for
+//! pretraining on 16 categories; the cell never shows them. See `novel.rs`,
+//! `base.rs` and `extra.rs` for every dimension.
 //!
 //! [`build_model`] gives a category's [`ObjectModel`]: palette variants of one
 //! closed, CCW-outward mesh (≤ 1,500 triangles, metres, origin at the AABB
@@ -15,6 +17,7 @@
 //! instance's scale, variant and tint; [`load_obj`] reads a user's OBJ file.
 mod base;
 mod category;
+mod extra;
 mod mesh;
 mod model;
 mod novel;

@@ -3,7 +3,7 @@
 
 use super::category::Category;
 use super::mesh::Mesh;
-use super::{base, novel};
+use super::{base, extra, novel};
 use nalgebra::{Point3, Vector3};
 
 /// What a category builder returns, in centimetres, in any frame.
@@ -61,6 +61,14 @@ pub fn build_model(category: Category) -> ObjectModel {
         Category::Mug => base::mug(),
         Category::Bowl => base::bowl(),
         Category::HexPrism => base::hex_prism(),
+        Category::Egg => extra::egg(),
+        Category::Top => extra::top(),
+        Category::Dome => extra::dome(),
+        Category::TriPrism => extra::tri_prism(),
+        Category::Gem => extra::gem(),
+        Category::Spool => extra::spool(),
+        Category::Arch => extra::arch(),
+        Category::Star => extra::star(),
     };
     let (lo, hi) = built.variants[0].bounds();
     let centre = nalgebra::center(&lo, &hi).coords;
@@ -135,16 +143,24 @@ pub(crate) mod tests {
             Category::HexPrism => 1.5 * 3f32.sqrt() * 2.6 * 2.6 * 4.0,
             Category::Mug => PI * (3.5 * 3.5 * 7.5 - 3.15 * 3.15 * 6.9),
             Category::Bowl => return None,
+            Category::Egg => 2.0 / 3.0 * PI * 2.2 * 2.2 * (2.4 + 3.4),
+            Category::Top => frustum(2.2, 0.0, 2.8) + PI * 2.8 * 2.8 * 0.6 + frustum(0.8, 2.8, 0.5) + PI * 0.25 * 1.4,
+            Category::Dome => 2.0 / 3.0 * PI * 27.0,
+            Category::TriPrism => 3f32.sqrt() / 4.0 * 4.5 * 4.5 * 7.0,
+            Category::Gem => 4.0 / 3.0 * 2.6f32.powi(3),
+            Category::Spool => 2.0 * (PI * 2.6 * 2.6 * 0.8 + frustum(0.4, 2.6, 1.2)) + PI * 1.2 * 1.2 * 3.6,
+            Category::Arch => PI * 2.5 * 2.5 / 2.0 * 5.0,
+            Category::Star => 5.0 * 1.3 * 3.2 * 36f32.to_radians().sin() * 1.8,
         })
     }
 
     fn is_convex(c: Category) -> bool {
-        !matches!(c, Category::Torus | Category::Mug | Category::Bowl | Category::Bottle | Category::Can)
+        !matches!(c, Category::Torus | Category::Mug | Category::Bowl | Category::Bottle | Category::Can | Category::Top | Category::Spool | Category::Star)
     }
 
     #[test]
     fn meshes_closed_outward_and_in_budget() {
-        for c in Category::ALL {
+        for c in Category::EVERY {
             let m = build_model(c);
             assert!(m.variants.len() >= 3, "{c}: {} variants", m.variants.len());
             assert!(m.triangle_count() <= 1500, "{c}: {} triangles", m.triangle_count());
@@ -171,14 +187,14 @@ pub(crate) mod tests {
                 .filter(|v| Vector3::from(v.normal).dot(&Vector3::from(v.position)) > -1e-6)
                 .count() as f32
                 / m.variants[0].vertices.len() as f32;
-            let want = if is_convex(c) { 1.0 } else if matches!(c, Category::Mug | Category::Bowl | Category::Torus) { 0.5 } else { 0.9 };
+            let want = if is_convex(c) { 1.0 } else if matches!(c, Category::Mug | Category::Bowl | Category::Torus | Category::Spool) { 0.5 } else { 0.9 };
             assert!(outward >= want, "{c}: only {outward} of normals point outward");
         }
     }
 
     #[test]
     fn frame_centred_and_extents() {
-        for c in Category::ALL {
+        for c in Category::EVERY {
             let m = build_model(c);
             let (lo, hi) = m.variants[0].bounds();
             assert!(nalgebra::center(&lo, &hi).coords.norm() < 1e-5, "{c}: not centred");
@@ -198,13 +214,22 @@ pub(crate) mod tests {
         assert!(near(ext(Category::Capsule), [3.2, 3.2, 7.0]), "{}", ext(Category::Capsule));
         assert!(near(ext(Category::Bowl), [11.0, 11.0, 4.0]), "{}", ext(Category::Bowl));
         assert!(near(ext(Category::HexPrism), [5.2, 4.5, 4.0]), "{}", ext(Category::HexPrism));
+        assert!(near(ext(Category::Egg), [4.4, 4.4, 5.8]), "{}", ext(Category::Egg));
+        assert!(near(ext(Category::Top), [5.6, 5.6, 5.0]), "{}", ext(Category::Top));
+        assert!(near(ext(Category::Dome), [6.0, 6.0, 3.0]), "{}", ext(Category::Dome));
+        assert!(near(ext(Category::TriPrism), [4.5, 3.9, 7.0]), "{}", ext(Category::TriPrism));
+        assert!(near(ext(Category::Gem), [5.2, 5.2, 5.2]), "{}", ext(Category::Gem));
+        assert!(near(ext(Category::Spool), [5.2, 5.2, 6.0]), "{}", ext(Category::Spool));
+        assert!(near(ext(Category::Arch), [5.0, 5.0, 2.5]), "{}", ext(Category::Arch));
+        let star = ext(Category::Star);
+        assert!(near(star, [star.x, star.y, 1.8]) && star.x > 6.0 && star.y > 5.5, "{star}");
         let mug = ext(Category::Mug);
         assert!(near(mug, [mug.x, 7.0, 7.5]) && mug.x > 8.0 && mug.x < 9.5, "{mug}");
     }
 
     #[test]
     fn graspable_and_pile_fits() {
-        for c in Category::ALL {
+        for c in Category::EVERY {
             let m = build_model(c);
             let mut e: Vec<f32> = m.extents().iter().copied().collect();
             e.sort_by(f32::total_cmp);
@@ -221,13 +246,16 @@ pub(crate) mod tests {
 
     #[test]
     fn collision_parts_cover_the_mesh() {
-        for c in Category::ALL {
+        for c in Category::EVERY {
             let m = build_model(c);
             let want = match c {
                 Category::Bottle => 3,
                 Category::Torus => 8,
                 Category::Mug => 12,
                 Category::Bowl => 17,
+                Category::Top => 2,
+                Category::Spool => 3,
+                Category::Star => 5,
                 _ => 1,
             };
             assert_eq!(m.collision_parts.len(), want, "{c}");
@@ -254,7 +282,7 @@ pub(crate) mod tests {
 
     #[test]
     fn collision_hulls_match_mesh_volume() {
-        for c in Category::ALL {
+        for c in Category::EVERY {
             let m = build_model(c);
             let hull_volume: f32 = m
                 .collision_parts
