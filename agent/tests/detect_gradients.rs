@@ -104,6 +104,22 @@ fn attention_gradients_are_correct() {
     }
 }
 
+#[test]
+fn prototype_cosine_gradients_are_correct() {
+    let q = Var::from_tensor(&randn(&[2, 8, 4, 4], 31)).unwrap();
+    let s = Var::from_tensor(&randn(&[6, 8, 3, 3], 32)).unwrap(); // 2 episodes × 3 shots
+    let r = randn(&[2, 1, 4, 4], 33);
+    let cos = odip_agent::detect::testing::prototype_cosine(&q, &s, 3).unwrap();
+    assert_eq!(cos.dims(), &[2, 1, 4, 4]);
+    let m = cos.abs().unwrap().max_all().unwrap().to_scalar::<f64>().unwrap();
+    assert!(m <= 1.0 + 1e-9 && m > 0.1, "cosine out of range: {m}");
+    let f = || (odip_agent::detect::testing::prototype_cosine(&q, &s, 3).unwrap() * &r).unwrap().sum_all().unwrap();
+    for (name, v) in [("query", &q), ("support", &s)] {
+        let e = grad_error(v, 40, &f);
+        assert!(e < 1e-5, "prototype cosine grad {name}: rel error {e}");
+    }
+}
+
 /// The fused GroupNorm (+ residual) (+ ReLU) op against candle's `GroupNorm` + add +
 /// `relu` (f64: agreement to 1e-12) and against numerical gradients for every input.
 /// Inputs are offset by 3 so that the mean is far from zero (a one-pass variance bug

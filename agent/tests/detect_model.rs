@@ -60,6 +60,32 @@ fn checkpoints_round_trip_exactly() {
     std::fs::remove_dir_all(dir).unwrap();
 }
 
+#[test]
+fn prototype_logit_trains_saves_and_loads() {
+    let set = common::squares(6, 64, 3, 3, false);
+    let base = TrainConfig { steps: 3, ..TrainConfig::smoke() };
+    let cfg = TrainConfig { model: odip_agent::detect::DetectorConfig { prototype_logit: true, ..base.model.clone() }, ..base.clone() };
+    let (model, report) = train_fsod_on(&cfg, &set).unwrap();
+    assert!(report.losses.iter().all(|l| l.is_finite()));
+    let plain = train_fsod_on(&base, &set).unwrap().1.losses;
+    assert_ne!(report.losses, plain, "the prototype logit changes the model");
+    let dir = common::tmp_dir("proto");
+    model.save(dir.join("fsod")).unwrap();
+    let back = FewShotModel::load(dir.join("fsod")).unwrap();
+    assert!(back.net.config().prototype_logit);
+    let supports = SupportSet::sample(&set, 3, 32, 6.0, 0);
+    assert_eq!(model.predict(&set.images[0], Some(&supports)).unwrap(), back.predict(&set.images[0], Some(&supports)).unwrap());
+    let tensors = candle_core::safetensors::load(dir.join("fsod.safetensors"), &candle_core::Device::Cpu).unwrap();
+    assert_eq!(tensors["proto.scale"].dims(), &[1]);
+    assert_eq!(tensors["proto.offset"].dims(), &[1]);
+    std::fs::remove_dir_all(dir).unwrap();
+    // Checkpoints written before the field existed load without it.
+    let mut old = serde_json::to_value(&base.model).unwrap();
+    old.as_object_mut().unwrap().remove("prototype_logit");
+    let cfg: odip_agent::detect::DetectorConfig = serde_json::from_value(old).unwrap();
+    assert!(!cfg.prototype_logit);
+}
+
 /// A tiny few-shot detector memorises 8 images: AP50 near 1 on them, only boxes of the
 /// supports' category. Numbers measured with seed 0; the bounds leave a margin.
 #[test]

@@ -21,6 +21,13 @@ pub struct DetectorConfig {
     pub max_detections: usize,
     /// Boxes below this score are dropped at inference. `0.01`.
     pub score_threshold: f32,
+    /// Add `scale · (cos − offset)` to the heat logit, where `cos` is the cosine
+    /// similarity of each query position's features to the shots' prototype (their
+    /// mean feature), `scale` and `offset` learned: a direct path from "looks like
+    /// the supports" to the score, as prototypical networks have. `false` by default
+    /// (and in checkpoints written before it existed).
+    #[serde(default)]
+    pub prototype_logit: bool,
 }
 
 impl Default for DetectorConfig {
@@ -34,6 +41,7 @@ impl Default for DetectorConfig {
             groups: 8,
             max_detections: 100,
             score_threshold: 0.01,
+            prototype_logit: false,
         }
     }
 }

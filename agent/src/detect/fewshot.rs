@@ -23,6 +23,19 @@ pub struct FewShotDetector {
     cisa: CrossImageAttention,
     fuse: ConvNorm,
     head: CenterHead,
+    /// `(scale, offset)` of the prototype-match logit, when the config has it.
+    proto: Option<(Tensor, Tensor)>,
+}
+
+/// Cosine similarity `(B, 1, H, W)` of every query position `(B, C, H, W)` to the
+/// prototype of its `shots` support maps `(B·shots, C, h, w)`: their mean feature.
+pub(crate) fn prototype_cosine(qf: &Tensor, sf: &Tensor, shots: usize) -> Result<Tensor> {
+    let (b, c, _, _) = qf.dims4()?;
+    let (_, _, hs, ws) = sf.dims4()?;
+    let unit = |x: &Tensor| -> Result<Tensor> { Ok(x.broadcast_div(&(x.sqr()?.sum_keepdim(1)?.sqrt()? + 1e-6)?)?) };
+    let proto = sf.reshape((b, shots, c, hs * ws))?.mean(3)?.mean(1)?; // (B, C)
+    let proto = unit(&proto)?.reshape((b, c, 1, 1))?;
+    Ok(unit(qf)?.broadcast_mul(&proto)?.sum_keepdim(1)?)
 }
 
 impl FewShotDetector {
@@ -36,6 +49,11 @@ impl FewShotDetector {
             cisa: CrossImageAttention::new(c, cfg.attn_dim, vb.pp("cisa"))?,
             fuse: ConvNorm::new(3 * c, c, 1, 1, cfg.groups, vb.pp("fuse"))?,
             head: CenterHead::new(c, 1, cfg.groups, vb.pp("head"))?,
+            proto: if cfg.prototype_logit {
+                Some((vb.get_with_hints(1, "proto.scale", candle_nn::init::Init::Const(4.0))?, vb.get_with_hints(1, "proto.offset", candle_nn::init::Init::Const(1.0))?))
+            } else {
+                None
+            },
         })
     }
     pub fn config(&self) -> &DetectorConfig {
@@ -58,7 +76,11 @@ impl FewShotDetector {
         }
         let att = self.cisa.forward(qf, sf, shots)?;
         let x = Tensor::cat(&[qf, &att, &(qf * &att)?], 1)?;
-        self.head.forward(&self.fuse.forward(&x)?)
+        let out = self.head.forward(&self.fuse.forward(&x)?)?;
+        let Some((scale, offset)) = &self.proto else { return Ok(out) };
+        let m = prototype_cosine(qf, sf, shots)?.broadcast_sub(offset)?.broadcast_mul(scale)?;
+        let heat = (out.narrow(1, 0, 1)? + m)?;
+        Ok(Tensor::cat(&[&heat, &out.narrow(1, 1, 4)?], 1)?)
     }
     /// The whole forward pass.
     pub fn forward(&self, query: &Tensor, supports: &Tensor, shots: usize) -> Result<Tensor> {

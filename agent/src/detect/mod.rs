@@ -128,4 +128,8 @@ pub mod testing {
         let cisa = super::attention::CrossImageAttention::new(c, d, vb.pp("cisa"))?;
         cisa.forward(query, &ba.forward(support)?, shots)
     }
+    /// The prototype-match cosine of `DetectorConfig::prototype_logit`.
+    pub fn prototype_cosine(query: &Tensor, support: &Tensor, shots: usize) -> Result<Tensor> {
+        super::fewshot::prototype_cosine(query, support, shots)
+    }
 }

@@ -6,7 +6,8 @@
 //! the module paths, e.g. `trunk.stem1.conv.weight` `(32, 3, 3, 3)`,
 //! `trunk.res8.b.norm.bias`, `ba.score.weight`, `cisa.q.weight` `(C, d)`,
 //! `cisa.q_norm.weight`, `fuse.conv.weight`, `head.tower.conv.weight`,
-//! `head.out.weight` `(classes + 4, C, 1, 1)`, `head.out.bias`; the conventional
+//! `head.out.weight` `(classes + 4, C, 1, 1)`, `head.out.bias`, and with
+//! `DetectorConfig::prototype_logit` `proto.scale` and `proto.offset` `(1)`; the conventional
 //! detector has `neck.{a,b}.*` instead of `ba`, `cisa`, `fuse`.
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
