@@ -79,11 +79,13 @@ fn prototype_logit_trains_saves_and_loads() {
     assert_eq!(tensors["proto.scale"].dims(), &[1]);
     assert_eq!(tensors["proto.offset"].dims(), &[1]);
     std::fs::remove_dir_all(dir).unwrap();
-    // Checkpoints written before the field existed load without it.
-    let mut old = serde_json::to_value(&base.model).unwrap();
-    old.as_object_mut().unwrap().remove("prototype_logit");
+    // Off, the field is not written, so configs (checkpoints, runs' settings) read as
+    // before it existed; those load with it off.
+    let old = serde_json::to_value(&base.model).unwrap();
+    assert!(old.get("prototype_logit").is_none(), "{old}");
     let cfg: odip_agent::detect::DetectorConfig = serde_json::from_value(old).unwrap();
     assert!(!cfg.prototype_logit);
+    assert!(serde_json::to_value(&cfg).unwrap() == serde_json::to_value(&base.model).unwrap());
 }
 
 /// A tiny few-shot detector memorises 8 images: AP50 near 1 on them, only boxes of the

@@ -28,7 +28,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Use this few-shot checkpoint (`odip train-detector fsod --out CKPT`) as the
-    /// pretrained f_0 instead of the preset's (it must have the preset's detector config).
+    /// pretrained f_0 instead of the preset's (its detector config must be the preset's;
+    /// a checkpoint with the prototype-match logit turns that on for the whole run).
     #[arg(long)]
     pub pretrained: Option<PathBuf>,
     /// Worker threads: training lanes (one job each: the ODIP chain, the ablation
@@ -110,6 +111,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         preset.seed = s;
     }
     if let Some(p) = &a.pretrained {
+        // A checkpoint with the prototype-match logit brings it into every model of the run.
+        let f0 = odip_agent::detect::FewShotModel::load(p).with_context(|| format!("reading --pretrained {}", p.display()))?;
+        preset.detector.prototype_logit = f0.net.config().prototype_logit;
         preset.pretrained = odip_agent::selftrain::Pretrained::Checkpoint(p.clone());
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

@@ -25,9 +25,14 @@ pub struct DetectorConfig {
     /// similarity of each query position's features to the shots' prototype (their
     /// mean feature), `scale` and `offset` learned: a direct path from "looks like
     /// the supports" to the score, as prototypical networks have. `false` by default
-    /// (and in checkpoints written before it existed).
-    #[serde(default)]
+    /// (and in checkpoints written before it existed). Written only when on, so that
+    /// configs, checkpoints and runs without it serialise as they did before it existed.
+    #[serde(default, skip_serializing_if = "is_false")]
     pub prototype_logit: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl Default for DetectorConfig {

@@ -15,7 +15,10 @@ use crate::error::{AgentError, Result};
 ///
 /// `trunk` (shared by query and supports) → background attenuation of the support
 /// features (`ba`) → cross-image spatial attention (`cisa`) → `fuse`, a 1×1 ConvNorm
-/// of `[query ‖ attended ‖ query ⊙ attended]` → one-channel CenterNet `head`.
+/// of `[query ‖ attended ‖ query ⊙ attended]` → one-channel CenterNet `head`. With
+/// [`DetectorConfig::prototype_logit`] the heat logit also gets `scale · (cos − offset)`
+/// from `prototype_cosine` (measured in `models/detect/README.md`: base AP 18.7 → 24.1,
+/// novel AP within noise).
 pub struct FewShotDetector {
     cfg: DetectorConfig,
     trunk: Trunk,
