@@ -61,6 +61,9 @@ pub struct TrainArgs {
     /// Continue from this few-shot checkpoint instead of a fresh model (fsod only).
     #[arg(long)]
     pub init: Option<PathBuf>,
+    /// Few-shot model with the prototype-match logit (`DetectorConfig::prototype_logit`).
+    #[arg(long)]
+    pub prototype_logit: bool,
 }
 
 fn bar(steps: usize, kind: &str) -> anyhow::Result<ProgressBar> {
@@ -72,7 +75,7 @@ fn bar(steps: usize, kind: &str) -> anyhow::Result<ProgressBar> {
 
 pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     let base = if a.tiny { DetectorConfig::tiny() } else { DetectorConfig::default() };
-    let model = DetectorConfig { query_size: a.size, ..base };
+    let model = DetectorConfig { query_size: a.size, prototype_logit: a.prototype_logit, ..base };
     let cfg = TrainConfig { model, steps: a.steps, seed: a.seed, lr: a.lr, shots: a.shots, batch_size: a.batch_size, ..Default::default() };
     let set = ImageSet::load(&a.data).with_context(|| format!("loading {}", a.data.display()))?;
     let bar = bar(a.steps, a.kind.name())?;
@@ -92,11 +95,21 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                 Some(p) => FewShotModel::load(p).with_context(|| format!("loading {}", p.display()))?,
                 None => FewShotModel::new(&cfg.model, cfg.seed)?,
             };
+            if m.net.config().prototype_logit != a.prototype_logit {
+                bail!(
+                    "--prototype-logit is {} but the --init checkpoint has prototype_logit = {}: a checkpoint keeps its architecture",
+                    a.prototype_logit,
+                    m.net.config().prototype_logit
+                );
+            }
             let r = continue_fsod_with(&m, &cfg, &set, &mut progress)?;
             m.save(&a.out)?;
             r
         }
         Kind::Conventional => {
+            if a.prototype_logit {
+                bail!("--prototype-logit is a few-shot detector option; the conventional detector has no supports");
+            }
             if a.init.is_some() {
                 bail!("--init continues a few-shot checkpoint; conventional training starts fresh");
             }
