@@ -83,6 +83,7 @@ fn invalid_configs_name_the_field() {
         (CellConfig { image_size: 0, ..Default::default() }, "config.image_size"),
         (CellConfig { support_views: 0, ..Default::default() }, "config.support_views"),
         (CellConfig { categories: vec![], ..Default::default() }, "config.categories"),
+        (CellConfig { categories: vec![odip_env::objects::Category::Cube, odip_env::objects::Category::Egg], ..Default::default() }, "config.categories"),
         (CellConfig { pile_size: Some((5, 2)), ..Default::default() }, "config.pile_size"),
         (CellConfig { base_objects: (3, 9), ..Default::default() }, "config.base_objects"),
         (CellConfig { physics: odip_env::physics::PhysicsParameters { dt: f32::NAN, ..Default::default() }, ..Default::default() }, "config.physics.dt"),
@@ -95,6 +96,10 @@ fn invalid_configs_name_the_field() {
             Ok(_) => panic!("{field}: accepted"),
         }
     }
+    // A pretraining-only shape is refused by name.
+    let egg = CellConfig { categories: vec![odip_env::objects::Category::Egg], ..Default::default() };
+    let msg = Cell::new(egg).err().expect("egg accepted").to_string();
+    assert!(msg.contains("egg") && msg.contains("pretraining-only"), "{msg}");
 }
 
 #[test]

@@ -35,7 +35,9 @@ pub struct FewShotDetector {
 pub(crate) fn prototype_cosine(qf: &Tensor, sf: &Tensor, shots: usize) -> Result<Tensor> {
     let (b, c, _, _) = qf.dims4()?;
     let (_, _, hs, ws) = sf.dims4()?;
-    let unit = |x: &Tensor| -> Result<Tensor> { Ok(x.broadcast_div(&(x.sqr()?.sum_keepdim(1)?.sqrt()? + 1e-6)?)?) };
+    // ε inside the root: a position whose (post-ReLU) features are all zero would
+    // otherwise give sqrt's infinite slope times zero, a NaN gradient.
+    let unit = |x: &Tensor| -> Result<Tensor> { Ok(x.broadcast_div(&(x.sqr()?.sum_keepdim(1)? + 1e-12)?.sqrt()?)?) };
     let proto = sf.reshape((b, shots, c, hs * ws))?.mean(3)?.mean(1)?; // (B, C)
     let proto = unit(&proto)?.reshape((b, c, 1, 1))?;
     Ok(unit(qf)?.broadcast_mul(&proto)?.sum_keepdim(1)?)

@@ -114,6 +114,9 @@ impl CellConfig {
         if self.categories.is_empty() {
             return Err(EnvError::invalid("config.categories", "[]", "must name at least one category"));
         }
+        if let Some(c) = self.categories.iter().find(|c| c.is_extra()) {
+            return Err(EnvError::invalid("config.categories", c.name(), "is a pretraining-only shape; the cell piles its twelve categories"));
+        }
         if let Some((lo, hi)) = self.pile_size {
             if lo == 0 || lo > hi || hi > 30 {
                 return Err(EnvError::invalid("config.pile_size", format!("({lo}, {hi})"), "must satisfy 1 <= lo <= hi <= 30"));

@@ -2,7 +2,8 @@
 //! with them `f_0` is pretrained on 16 categories instead of 8, so that it
 //! has to follow its supports rather than learn a short list by heart. They
 //! never appear in the cell or the test sets, and none is a cube, a can, a
-//! box or a bottle. Dimensions in cm:
+//! box or a bottle (the nearest is the spool: a flanged 5.2 cm reel, seen from
+//! above a disc like the can's top). Dimensions in cm:
 //!
 //! egg r 2.2, 5.8 tall (pastel two-tone halves / speckled brown); spinning top
 //! r 2.8, 5 tall with a stem; dome (half ball) r 3; tri prism side 4.5, 7 long;
