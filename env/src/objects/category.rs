@@ -64,28 +64,15 @@ impl Category {
     ];
 
     /// Every category: [`Category::ALL`] then [`Category::EXTRA`], in COCO id order.
-    pub const EVERY: [Category; 20] = [
-        Category::Cube,
-        Category::Can,
-        Category::Box,
-        Category::Bottle,
-        Category::Sphere,
-        Category::Torus,
-        Category::Cone,
-        Category::Pyramid,
-        Category::Capsule,
-        Category::Mug,
-        Category::Bowl,
-        Category::HexPrism,
-        Category::Egg,
-        Category::Top,
-        Category::Dome,
-        Category::TriPrism,
-        Category::Gem,
-        Category::Spool,
-        Category::Arch,
-        Category::Star,
-    ];
+    pub const EVERY: [Category; 20] = {
+        let mut out = [Category::Cube; 20];
+        let mut i = 0;
+        while i < 20 {
+            out[i] = if i < 12 { Category::ALL[i] } else { Category::EXTRA[i - 12] };
+            i += 1;
+        }
+        out
+    };
 
     /// The cell's categories: [`Category::NOVEL`] then [`Category::BASE`].
     pub const ALL: [Category; 12] = [
