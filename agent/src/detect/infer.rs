@@ -162,11 +162,13 @@ pub fn evaluate(model: &dyn BoxPredictor, data_dir: impl AsRef<Path>, supports: 
     evaluate_on(model, &ImageSet::load(data_dir)?, supports)
 }
 
-/// A fixed colour per category id.
+/// A fixed colour per category id, distinct for all twenty (cell and pretraining-only).
 fn colour(c: u32) -> [u8; 3] {
-    const P: [[u8; 3]; 12] = [
+    const P: [[u8; 3]; 20] = [
         [230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
         [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [170, 110, 40],
+        [230, 190, 255], [255, 250, 200], [128, 0, 0], [170, 255, 195], [128, 128, 0], [255, 215, 180],
+        [0, 0, 128], [128, 128, 128],
     ];
     P[(c as usize + P.len() - 1) % P.len()]
 }
@@ -201,4 +203,14 @@ pub fn draw_report(set: &ImageSet, report: &EvalReport, min_score: f32, out_dir:
         draw_detections(px, &dets, min_score).save_png(out_dir.join(name))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn every_category_id_has_its_own_colour() {
+        let ids = odip_env::objects::Category::EVERY.map(|c| c.coco_id());
+        let colours: std::collections::HashSet<[u8; 3]> = ids.iter().map(|&i| super::colour(i)).collect();
+        assert_eq!(colours.len(), ids.len());
+    }
 }
