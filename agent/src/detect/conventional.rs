@@ -32,7 +32,9 @@ impl Detector {
         }
         let c = cfg.widths[2];
         Ok(Detector {
-            cfg: cfg.clone(),
+            // The prototype logit is a few-shot option: a conventional detector has no
+            // supports, so it never carries the flag (a run's shared config may have it).
+            cfg: DetectorConfig { prototype_logit: false, ..cfg.clone() },
             category_ids: category_ids.to_vec(),
             trunk: Trunk::new(cfg, vb.pp("trunk"))?,
             neck: Residual::new(c, cfg.groups, vb.pp("neck"))?,

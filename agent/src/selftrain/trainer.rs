@@ -22,7 +22,7 @@ use super::preset::Cutoff;
 use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, PseudoQuality};
 use super::testsets::{dataset, first, restrict, score, TestScore};
 use crate::detect::{
-    continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, DetectorConfig, FewShotModel, ImageSet, SupportSet, TrainConfig,
+    continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, FewShotModel, ImageSet, SupportSet, TrainConfig,
 };
 use crate::error::{AgentError, Result};
 use crate::eval::{CocoAnnotation, CocoCategory, CocoDataset, CocoImage};
@@ -710,8 +710,7 @@ fn compute_baseline(
     let (ty, td) = tests;
     let (ycb2d, dense) = if kind == "conventional" {
         let ids: Vec<u32> = p.categories.iter().map(|c| c.coco_id()).collect();
-        // The prototype logit is a few-shot option; the conventional head has no supports.
-        let m = ConventionalModel::new(&DetectorConfig { prototype_logit: false, ..p.detector.clone() }, &ids, seed)?;
+        let m = ConventionalModel::new(&p.detector, &ids, seed)?;
         m.init_trunk_from(f0)?;
         fine_tune_conventional(&m, &tc, set, &mut prog)?;
         score_both(&m, ty, td, &p.categories, None, p.sheet_images)?

@@ -10,7 +10,7 @@
 
 use super::mesh::Mesh;
 use super::model::Built;
-use super::shapes::{convex_face, ring, slab_points, torus_section, tube_ring, Paint, Profile, SPECKLE, WOOD};
+use super::shapes::{convex_face, prism, ring, slab_points, torus_section, tube_ring, Paint, Profile, SPECKLE, WOOD};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 const SEGMENTS: usize = 24;
@@ -210,23 +210,13 @@ pub fn bowl() -> Built {
 pub fn hex_prism() -> Built {
     let (rc, hh) = (2.6f32, 2.0f32);
     let tones = [[0.80, 0.60, 0.15], [0.40, 0.45, 0.12], [0.20, 0.15, 0.55]];
-    let corner = |i: usize, z: f32| {
-        let a = (60.0 * (i % 6) as f32).to_radians();
-        Point3::new(rc * a.cos(), rc * a.sin(), z)
-    };
-    let o = Point3::origin();
+    let outline: Vec<[f32; 2]> = (0..6).map(|i| (60.0 * i as f32).to_radians()).map(|a| [rc * a.cos(), rc * a.sin()]).collect();
     let variants = tones
         .iter()
         .map(|&c| {
             let mut m = Mesh::default();
-            for i in 0..6 {
-                let p = Paint::plain(c).mix([1.0; 3], if i % 2 == 0 { 0.0 } else { 0.15 });
-                convex_face(&mut m, &[corner(i, -hh), corner(i + 1, -hh), corner(i + 1, hh), corner(i, hh)], &o, p);
-            }
-            for z in [-hh, hh] {
-                let pts: Vec<_> = (0..6).map(|i| corner(i, z)).collect();
-                convex_face(&mut m, &pts, &o, Paint::with(c, WOOD).mix([0.0; 3], 0.25));
-            }
+            let side = |i: usize| Paint::plain(c).mix([1.0; 3], if i % 2 == 0 { 0.0 } else { 0.15 });
+            prism(&mut m, &outline, hh, side, Paint::with(c, WOOD).mix([0.0; 3], 0.25));
             m
         })
         .collect::<Vec<_>>();

@@ -13,7 +13,7 @@
 use super::base::lathe_model;
 use super::mesh::Mesh;
 use super::model::Built;
-use super::shapes::{convex_face, slab_points, Paint, Profile, CHECKER, SPECKLE, WOOD};
+use super::shapes::{convex_face, prism, slab_points, Paint, Profile, CHECKER, SPECKLE, WOOD};
 use nalgebra::Point3;
 use std::f32::consts::PI;
 
@@ -67,25 +67,6 @@ pub fn dome() -> Built {
         .collect();
     // A jelly-mould-like rubber half ball.
     lathe_model(profiles, 900.0)
-}
-
-/// A prism of the convex polygon `outline` (in the xy plane, centred) from
-/// `z = -hh` to `hh`: one flat face a side and the two caps.
-fn prism(m: &mut Mesh, outline: &[[f32; 2]], hh: f32, side: impl Fn(usize) -> Paint, cap: Paint) {
-    let inside = Point3::new(
-        outline.iter().map(|p| p[0]).sum::<f32>() / outline.len() as f32,
-        outline.iter().map(|p| p[1]).sum::<f32>() / outline.len() as f32,
-        0.0,
-    );
-    let n = outline.len();
-    let at = |i: usize, z: f32| Point3::new(outline[i % n][0], outline[i % n][1], z);
-    for i in 0..n {
-        convex_face(m, &[at(i, -hh), at(i + 1, -hh), at(i + 1, hh), at(i, hh)], &inside, side(i));
-    }
-    for z in [-hh, hh] {
-        let pts: Vec<_> = (0..n).map(|i| at(i, z)).collect();
-        convex_face(m, &pts, &inside, cap);
-    }
 }
 
 pub fn tri_prism() -> Built {

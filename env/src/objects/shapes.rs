@@ -210,6 +210,25 @@ pub fn convex_face(m: &mut Mesh, pts: &[Point3<f32>], inside: &Point3<f32>, pain
     }
 }
 
+/// A prism of the convex polygon `outline` (in the xy plane, centred) from
+/// `z = -hh` to `hh`: one flat face a side and the two caps.
+pub fn prism(m: &mut Mesh, outline: &[[f32; 2]], hh: f32, side: impl Fn(usize) -> Paint, cap: Paint) {
+    let inside = Point3::new(
+        outline.iter().map(|p| p[0]).sum::<f32>() / outline.len() as f32,
+        outline.iter().map(|p| p[1]).sum::<f32>() / outline.len() as f32,
+        0.0,
+    );
+    let n = outline.len();
+    let at = |i: usize, z: f32| Point3::new(outline[i % n][0], outline[i % n][1], z);
+    for i in 0..n {
+        convex_face(m, &[at(i, -hh), at(i + 1, -hh), at(i + 1, hh), at(i, hh)], &inside, side(i));
+    }
+    for z in [-hh, hh] {
+        let pts: Vec<_> = (0..n).map(|i| at(i, z)).collect();
+        convex_face(m, &pts, &inside, cap);
+    }
+}
+
 /// The tube's cross-section circle of a torus section at sweep angle `u` (radians):
 /// `nv` points, tube angle 0 pointing away from the z axis, increasing towards +z.
 pub fn tube_ring(major: f32, minor: f32, u: f32, nv: usize) -> Vec<Point3<f32>> {
