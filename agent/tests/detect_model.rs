@@ -88,6 +88,47 @@ fn prototype_logit_trains_saves_and_loads() {
     assert!(serde_json::to_value(&cfg).unwrap() == serde_json::to_value(&base.model).unwrap());
 }
 
+/// Several positive episodes a step: seeded like one, a different training, and a
+/// training config stored before the field existed reads as one episode a step.
+#[test]
+fn several_positive_episodes_a_step_train_deterministically() {
+    let set = common::squares(6, 64, 3, 2, false);
+    assert!((0..set.images.len()).any(|i| {
+        let mut c: Vec<u32> = set.annotations(i).iter().map(|a| a.category_id).collect();
+        c.sort();
+        c.dedup();
+        c.len() > 1
+    }), "the set needs an image with two categories");
+    let one = TrainConfig { steps: 4, ..TrainConfig::smoke() };
+    let many = TrainConfig { positive_episodes: 3, ..one.clone() };
+    let a = train_fsod_on(&many, &set).unwrap().1.losses;
+    assert_eq!(a, train_fsod_on(&many, &set).unwrap().1.losses);
+    assert!(a.iter().all(|l| l.is_finite()));
+    assert_ne!(a, train_fsod_on(&one, &set).unwrap().1.losses);
+    let e = train_fsod_on(&TrainConfig { positive_episodes: 0, ..one.clone() }, &set).err().unwrap().to_string();
+    assert!(e.contains("positive_episodes = 0"), "{e}");
+    let e = train_fsod_on(&TrainConfig { mix_halves: f32::NAN, ..one.clone() }, &set).err().unwrap().to_string();
+    assert!(e.contains("mix_halves = NaN"), "{e}");
+    let mut old = serde_json::to_value(&one).unwrap();
+    old.as_object_mut().unwrap().remove("positive_episodes");
+    old.as_object_mut().unwrap().remove("mix_halves");
+    let back: TrainConfig = serde_json::from_value(old).unwrap();
+    assert_eq!(back, one);
+}
+
+/// Half-mixed queries: seeded like plain ones, and a different training.
+#[test]
+fn half_mixed_queries_train_deterministically() {
+    let set = common::squares(6, 64, 3, 2, false);
+    let plain = TrainConfig { steps: 4, positive_episodes: 3, ..TrainConfig::smoke() };
+    let mixed = TrainConfig { mix_halves: 1.0, ..plain.clone() };
+    let a = train_fsod_on(&mixed, &set).unwrap().1.losses;
+    assert_eq!(a.len(), 4);
+    assert!(a.iter().all(|l| l.is_finite()));
+    assert_eq!(a, train_fsod_on(&mixed, &set).unwrap().1.losses);
+    assert_ne!(a, train_fsod_on(&plain, &set).unwrap().1.losses);
+}
+
 /// A tiny few-shot detector memorises 8 images: AP50 near 1 on them, only boxes of the
 /// supports' category. Numbers measured with seed 0; the bounds leave a margin.
 #[test]

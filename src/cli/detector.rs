@@ -64,6 +64,10 @@ pub struct TrainArgs {
     /// Few-shot model with the prototype-match logit (`DetectorConfig::prototype_logit`).
     #[arg(long)]
     pub prototype_logit: bool,
+    /// Positive episodes a step (fsod): up to this many of the query's categories share
+    /// one query pass (`TrainConfig::positive_episodes`; 1 is DAnA's one a step).
+    #[arg(long, default_value_t = 1)]
+    pub positive_episodes: usize,
 }
 
 fn bar(steps: usize, kind: &str) -> anyhow::Result<ProgressBar> {
@@ -76,7 +80,19 @@ fn bar(steps: usize, kind: &str) -> anyhow::Result<ProgressBar> {
 pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     let base = if a.tiny { DetectorConfig::tiny() } else { DetectorConfig::default() };
     let model = DetectorConfig { query_size: a.size, prototype_logit: a.prototype_logit, ..base };
-    let cfg = TrainConfig { model, steps: a.steps, seed: a.seed, lr: a.lr, shots: a.shots, batch_size: a.batch_size, ..Default::default() };
+    if a.positive_episodes == 0 {
+        bail!("--positive-episodes 0: a step needs at least one positive episode");
+    }
+    let cfg = TrainConfig {
+        model,
+        steps: a.steps,
+        seed: a.seed,
+        lr: a.lr,
+        shots: a.shots,
+        batch_size: a.batch_size,
+        positive_episodes: a.positive_episodes,
+        ..Default::default()
+    };
     let set = ImageSet::load(&a.data).with_context(|| format!("loading {}", a.data.display()))?;
     let bar = bar(a.steps, a.kind.name())?;
     // Mean loss of the last 20 steps: single steps are too noisy to read.
@@ -109,6 +125,9 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
         Kind::Conventional => {
             if a.prototype_logit {
                 bail!("--prototype-logit is a few-shot detector option; the conventional detector has no supports");
+            }
+            if a.positive_episodes != 1 {
+                bail!("--positive-episodes {} is a few-shot detector option; the conventional detector sees every category of an image at once", a.positive_episodes);
             }
             if a.init.is_some() {
                 bail!("--init continues a few-shot checkpoint; conventional training starts fresh");

@@ -32,6 +32,10 @@ pub struct RunArgs {
     /// a checkpoint with the prototype-match logit turns that on for the whole run).
     #[arg(long)]
     pub pretrained: Option<PathBuf>,
+    /// Override the preset's `mix_halves`: the share of the rounds' joint fine-tuning
+    /// steps whose query is two images of other categories side by side (0 to 1).
+    #[arg(long)]
+    pub mix_halves: Option<f32>,
     /// Worker threads: training lanes (one job each: the ODIP chain, the ablation
     /// chains and the baselines side by side) and dataset generation.
     #[arg(long, default_value_t = 2)]
@@ -109,6 +113,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let mut preset = Preset::named(&a.preset)?;
     if let Some(s) = a.seed {
         preset.seed = s;
+    }
+    if let Some(m) = a.mix_halves {
+        preset.mix_halves = m;
     }
     if let Some(p) = &a.pretrained {
         // A checkpoint with the prototype-match logit brings it into every model of the run.

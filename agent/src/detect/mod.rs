@@ -41,7 +41,8 @@
 //! # Library API (for `odip train-detector` / `odip eval`)
 //!
 //! * [`train_fsod`]`(&TrainConfig, data_dir) -> (FewShotModel, TrainReport)`: episodic
-//!   2-way training (a positive and a negative episode per step, flips + colour jitter).
+//!   2-way training (up to `positive_episodes` positive episodes and a negative one per
+//!   step on one query pass, flips + colour jitter, optionally half-mixed queries).
 //! * [`train_conventional`]`(&TrainConfig, data_dir) -> (ConventionalModel, TrainReport)`.
 //! * [`evaluate`]`(&model, data_dir, Some(&supports)) -> EvalReport` with a
 //!   [`CocoSummary`](crate::eval::CocoSummary) (overall + per-category table, serde) and

@@ -40,6 +40,18 @@ pub struct TrainConfig {
     /// Add the 2-way negative episode (a support of another category, usually with no
     /// boxes) to every step. `true`.
     pub negative_episodes: bool,
+    /// Positive episodes a step: up to this many of the query's categories (each with
+    /// supports of its own) share one query forward pass, so a query with several
+    /// categories teaches them all at once. `1` is DAnA's one category a step.
+    #[serde(default = "one")]
+    pub positive_episodes: usize,
+    /// Probability that a step's query is two images side by side: the left half of the
+    /// drawn image and the right half of another of the same size with other categories
+    /// (their boxes clipped at the seam; a box that keeps less than 60 % of its width is
+    /// ignored there). Images of one category each (ODIP's UDO and MOA images) then
+    /// teach the detector to tell categories apart inside one query. `0` by default.
+    #[serde(default)]
+    pub mix_halves: f32,
     /// Support crops come only from non-ignored GT boxes at least this many pixels on
     /// their short side. `6`.
     pub min_support_px: f64,
@@ -51,6 +63,10 @@ pub struct TrainConfig {
 
 fn yes() -> bool {
     true
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for TrainConfig {
@@ -67,6 +83,8 @@ impl Default for TrainConfig {
             flip: true,
             jitter: 0.2,
             negative_episodes: true,
+            positive_episodes: 1,
+            mix_halves: 0.0,
             min_support_px: 6.0,
             cosine: true,
         }
@@ -178,8 +196,8 @@ fn support_pool(set: &ImageSet, cfg: &TrainConfig) -> BTreeMap<u32, Vec<(usize, 
     pool
 }
 
-fn sample_supports(pool: &[(usize, RgbImage)], query: usize, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
-    let others: Vec<&(usize, RgbImage)> = pool.iter().filter(|(i, _)| *i != query).collect();
+fn sample_supports(pool: &[(usize, RgbImage)], query: &[usize], cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
+    let others: Vec<&(usize, RgbImage)> = pool.iter().filter(|(i, _)| !query.contains(i)).collect();
     (0..cfg.shots)
         .map(|_| {
             let crop = &others.choose(rng).expect("non-empty pool").1;
@@ -197,6 +215,35 @@ fn targets_for(q: &Query, category: u32) -> Vec<TargetBox> {
     q.boxes.iter().filter(|b| b.0 == category).map(|b| TargetBox { bbox: b.1, class: 0, ignore: b.2 }).collect()
 }
 
+/// Smallest share of a box's width that keeps it a target when a half-mix cuts it.
+const MIX_KEEP: f32 = 0.6;
+
+/// `left`'s left half beside `right`'s right half (same size), with their boxes clipped
+/// at the seam: a box keeping at least [`MIX_KEEP`] of its width stays as it was marked,
+/// a smaller remainder is ignored, nothing left is dropped.
+fn mix_halves(left: &Query, right: &Query, query_size: usize) -> Query {
+    let w = left.image.width as usize;
+    let half = w / 2;
+    let mut image = left.image.clone();
+    for y in 0..image.height as usize {
+        let row = y * w * 3;
+        image.data[row + half * 3..row + w * 3].copy_from_slice(&right.image.data[row + half * 3..row + w * 3]);
+    }
+    let seam = (half as f32) * query_size as f32 / w as f32;
+    let clip = |b: (u32, [f32; 4], bool), keep_left: bool| -> Option<(u32, [f32; 4], bool)> {
+        let [x0, y0, x1, y1] = b.1;
+        let (c0, c1) = if keep_left { (x0, x1.min(seam)) } else { (x0.max(seam), x1) };
+        if c1 <= c0 {
+            return None;
+        }
+        let kept = (c1 - c0) / (x1 - x0).max(1e-6);
+        Some((b.0, [c0, y0, c1, y1], b.2 || kept < MIX_KEEP))
+    };
+    let mut boxes: Vec<_> = left.boxes.iter().filter_map(|&b| clip(b, true)).collect();
+    boxes.extend(right.boxes.iter().filter_map(|&b| clip(b, false)));
+    Query { image, boxes }
+}
+
 /// Episodic training of a [`FewShotModel`] on an in-memory set; see [`train_fsod`].
 pub fn train_fsod_on(cfg: &TrainConfig, set: &ImageSet) -> Result<(FewShotModel, TrainReport)> {
     let model = FewShotModel::new(&cfg.model, cfg.seed)?;
@@ -206,11 +253,13 @@ pub fn train_fsod_on(cfg: &TrainConfig, set: &ImageSet) -> Result<(FewShotModel,
 
 /// Runs `cfg.steps` episodic steps on an existing model (fine-tuning).
 ///
-/// Each step draws a query image and a category present in it (non-ignored), `shots`
-/// supports cropped from GT boxes of that category in *other* images (DAnA), and — with
-/// `negative_episodes` — a second episode on the same query with supports of another
-/// category (preferably absent from the query, so with no boxes). Targets are the
-/// query's instances of the support category; ignored instances mask the loss.
+/// Each step draws a query image and a category present in it (non-ignored) — up to
+/// `positive_episodes` distinct ones, each an episode of its own on the same query pass —
+/// `shots` supports per episode cropped from GT boxes of its category in *other* images
+/// (DAnA), and — with `negative_episodes` — one more episode on the same query with
+/// supports of another category (preferably absent from the query, so with no boxes).
+/// Targets are the query's instances of the support category; ignored instances mask
+/// the loss.
 pub fn continue_fsod(model: &FewShotModel, cfg: &TrainConfig, set: &ImageSet) -> Result<TrainReport> {
     continue_fsod_with(model, cfg, set, &mut |_, _| {})
 }
@@ -240,6 +289,12 @@ pub fn fine_tune_fsod(
     supports: Option<&SupportSet>,
     keep_going: &mut dyn FnMut(usize, f32) -> bool,
 ) -> Result<TrainReport> {
+    if cfg.positive_episodes == 0 {
+        return Err(AgentError::Data("TrainConfig.positive_episodes = 0: a step needs at least one positive episode".into()));
+    }
+    if !(0.0..=1.0).contains(&cfg.mix_halves) {
+        return Err(AgentError::Data(format!("TrainConfig.mix_halves = {}: a probability, 0 to 1", cfg.mix_halves)));
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_f50d);
     let pool = match supports {
         None => support_pool(set, cfg),
@@ -267,24 +322,56 @@ pub fn fine_tune_fsod(
     let mut opt = Opt::new(model.varmap.all_vars(), cfg)?;
     let mut report = TrainReport::default();
     let t0 = Instant::now();
+    let pick = |cats: &[u32], rng: &mut ChaCha8Rng| -> Vec<u32> {
+        if cfg.positive_episodes <= 1 {
+            vec![*cats.choose(rng).unwrap()]
+        } else {
+            cats.choose_multiple(rng, cfg.positive_episodes).copied().collect()
+        }
+    };
     for step in 0..cfg.steps {
         let (qi, cats) = usable.choose(&mut rng).unwrap();
-        let c = *cats.choose(&mut rng).unwrap();
-        let q = augment_query(set, *qi, cfg, &mut rng);
-        let mut supports = sample_supports(&pool[&c], *qi, cfg, &mut rng);
-        let mut targets = vec![targets_for(&q, c)];
+        let mut positives = pick(cats, &mut rng);
+        let mut q = augment_query(set, *qi, cfg, &mut rng);
+        let mut sources = vec![*qi];
+        if cfg.mix_halves > 0.0 && rng.random::<f32>() < cfg.mix_halves {
+            let size = (set.images[*qi].width, set.images[*qi].height);
+            let partners: Vec<usize> = usable
+                .iter()
+                .filter(|(j, c)| *j != *qi && (set.images[*j].width, set.images[*j].height) == size && c.iter().any(|k| !cats.contains(k)))
+                .map(|(j, _)| *j)
+                .collect();
+            if let Some(&j) = partners.choose(&mut rng) {
+                let mixed = mix_halves(&q, &augment_query(set, j, cfg, &mut rng), cfg.model.query_size);
+                let mut mc: Vec<u32> = mixed.boxes.iter().filter(|b| !b.2).map(|b| b.0).collect();
+                mc.sort();
+                mc.dedup();
+                mc.retain(|&c| pool.get(&c).is_some_and(|p| p.iter().any(|(i, _)| *i != *qi && *i != j)));
+                if !mc.is_empty() {
+                    (q, positives) = (mixed, pick(&mc, &mut rng));
+                    sources.push(j);
+                }
+            }
+        }
+        let mut supports = Vec::new();
+        let mut targets = Vec::new();
+        for &p in &positives {
+            supports.extend(sample_supports(&pool[&p], &sources, cfg, &mut rng));
+            targets.push(targets_for(&q, p));
+        }
         if cfg.negative_episodes {
             let present: Vec<u32> = q.boxes.iter().map(|b| b.0).collect();
-            let negs: Vec<u32> = pool.keys().copied().filter(|&n| n != c && has_other(n, *qi)).collect();
+            let supported = |n: u32| pool[&n].iter().any(|(i, _)| !sources.contains(i));
+            let negs: Vec<u32> = pool.keys().copied().filter(|&n| !positives.contains(&n) && supported(n)).collect();
             let absent: Vec<u32> = negs.iter().copied().filter(|n| !present.contains(n)).collect();
             if let Some(&n) = if absent.is_empty() { negs.choose(&mut rng) } else { absent.choose(&mut rng) } {
-                supports.extend(sample_supports(&pool[&n], *qi, cfg, &mut rng));
+                supports.extend(sample_supports(&pool[&n], &sources, cfg, &mut rng));
                 targets.push(targets_for(&q, n));
             }
         }
         let b = targets.len();
         let qf = model.net.query_features(&images_to_tensor(&[&q.image], cfg.model.query_size)?)?;
-        let qf = if b == 1 { qf } else { Tensor::cat(&[&qf, &qf], 0)? };
+        let qf = if b == 1 { qf } else { Tensor::cat(&vec![&qf; b], 0)? };
         let sf = model.net.support_features(&images_to_tensor(&supports.iter().collect::<Vec<_>>(), cfg.model.support_size)?)?;
         let out = model.net.head(&qf, &sf, cfg.shots)?;
         let (_, _, h, w) = out.dims4()?;
@@ -363,4 +450,40 @@ pub fn fine_tune_conventional(model: &ConventionalModel, cfg: &TrainConfig, set:
 /// Trains the conventional detector on `data_dir`.
 pub fn train_conventional(cfg: &TrainConfig, data_dir: impl AsRef<Path>) -> Result<(ConventionalModel, TrainReport)> {
     train_conventional_on(cfg, &ImageSet::load(data_dir)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn query(colour: u8, boxes: Vec<(u32, [f32; 4], bool)>) -> Query {
+        Query { image: RgbImage::filled(8, 4, [colour; 3]), boxes }
+    }
+
+    #[test]
+    fn mix_halves_takes_each_half_and_clips_boxes_at_the_seam() {
+        // 8 px wide images scaled to a 16 px query: the seam is at x = 8 in query pixels.
+        let left = query(10, vec![(1, [0.0, 0.0, 6.0, 4.0], false), (1, [4.0, 0.0, 12.0, 4.0], false), (1, [6.0, 0.0, 16.0, 4.0], false), (1, [9.0, 0.0, 12.0, 4.0], false)]);
+        let right = query(200, vec![(2, [10.0, 1.0, 14.0, 3.0], false), (2, [6.0, 0.0, 10.0, 4.0], true), (2, [0.0, 0.0, 7.0, 4.0], false)]);
+        let m = mix_halves(&left, &right, 16);
+        for y in 0..4 {
+            for x in 0..8 {
+                assert_eq!(m.image.get(x, y)[0], if x < 4 { 10 } else { 200 }, "pixel ({x}, {y})");
+            }
+        }
+        assert_eq!(
+            m.boxes,
+            vec![
+                (1, [0.0, 0.0, 6.0, 4.0], false), // wholly left: kept
+                (1, [4.0, 0.0, 8.0, 4.0], true),  // half its width left: ignored
+                (1, [6.0, 0.0, 8.0, 4.0], true),  // a fifth left: ignored
+                // wholly right of the seam: dropped
+                (2, [10.0, 1.0, 14.0, 3.0], false),
+                (2, [8.0, 0.0, 10.0, 4.0], true), // ignored stays ignored
+                // wholly left of the seam: dropped
+            ]
+        );
+        let keep = mix_halves(&query(0, vec![(1, [1.0, 0.0, 9.0, 4.0], false)]), &query(0, vec![]), 16);
+        assert_eq!(keep.boxes, vec![(1, [1.0, 0.0, 8.0, 4.0], false)], "7 of 8 px kept: still a target");
+    }
 }

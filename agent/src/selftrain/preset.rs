@@ -34,6 +34,19 @@ use crate::error::{AgentError, Result};
 /// against 11.6 / 6.9 at 200 and 8.6 / 5.6 at 100.
 pub const BASELINE_LR: f64 = 2e-3;
 
+/// Positive episodes a step in every few-shot training of the `quick` and `paper`
+/// presets: up to four of a query's categories, each with its own supports, share one
+/// query pass ([`crate::detect::TrainConfig::positive_episodes`]).
+///
+/// Measured 2026-12-17 (Intel Xeon, 2 cores, two trainings side by side on one thread
+/// each): `f_0` fine-tuned on 800 annotated `finetune` images (seed 800000), 1,600 steps
+/// at 2e-3 — the `paper` preset's few-shot baseline — scored 20.1 / 12.8 YCB2D / Dense
+/// AP with one positive episode a step (338 s) and **35.3 / 23.6** with up to four
+/// (510 s); 100-image test sets of seeds 300 / 310, supports drawn from the fine-tune
+/// images, mean of three draws. One category a step wastes most of a fine-tune
+/// image's boxes: its 4–7 objects are of up to four categories.
+pub const POSITIVE_EPISODES: usize = 4;
+
 /// The peak learning rate of ODIP's joint rounds (and the ablation's) in the `quick` and
 /// `paper` presets. Not [`BASELINE_LR`]: in the same `quick` run, rounds at 2e-3 did
 /// worse than at 5e-4 (stage 4 3.6 / 4.1 against 6.2 / 6.2 test AP, MOA-only stage 1
@@ -193,6 +206,21 @@ pub struct Preset {
     pub max_resets: usize,
     /// Images of each kind drawn into the contact sheets.
     pub sheet_images: usize,
+    /// [`crate::detect::TrainConfig::positive_episodes`] of every few-shot training of
+    /// the run. It changes only images with boxes of several categories: the smoke
+    /// preset's base images and the few-shot baselines' fine-tune images (UDO and MOA
+    /// images hold one category each). Absent in runs stored before it existed: 1.
+    #[serde(default = "one")]
+    pub positive_episodes: usize,
+    /// [`crate::detect::TrainConfig::mix_halves`] of the rounds' joint fine-tuning: the
+    /// share of steps whose query is two images of other categories side by side (UDO
+    /// and MOA images hold one category each). Absent in runs stored before it: 0.
+    #[serde(default)]
+    pub mix_halves: f32,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Preset {
@@ -240,6 +268,8 @@ impl Preset {
             max_attempts: 4,
             max_resets: 5,
             sheet_images: 6,
+            positive_episodes: POSITIVE_EPISODES,
+            mix_halves: 0.0,
         }
     }
 
@@ -293,6 +323,12 @@ impl Preset {
         }
         if self.shots == 0 {
             return bad("shots", self.shots.to_string());
+        }
+        if self.positive_episodes == 0 {
+            return bad("positive_episodes", self.positive_episodes.to_string());
+        }
+        if !(0.0..=1.0).contains(&self.mix_halves) {
+            return bad("mix_halves", format!("{} (a probability, 0 to 1)", self.mix_halves));
         }
         if self.categories.is_empty() || self.categories.iter().any(|c| !c.is_novel()) {
             return bad("categories", format!("{:?} (need one or more novel categories)", self.categories));
@@ -387,5 +423,19 @@ mod tests {
         assert!(p.validate().unwrap_err().to_string().contains("stages = 0"));
         let p = Preset { categories: vec![Category::Sphere], ..Preset::smoke() };
         assert!(p.validate().unwrap_err().to_string().contains("Sphere"));
+        let p = Preset { positive_episodes: 0, ..Preset::smoke() };
+        assert!(p.validate().unwrap_err().to_string().contains("positive_episodes = 0"));
+        let p = Preset { mix_halves: 1.5, ..Preset::smoke() };
+        assert!(p.validate().unwrap_err().to_string().contains("mix_halves = 1.5"));
+    }
+
+    #[test]
+    fn presets_stored_before_positive_episodes_read_as_one() {
+        let mut v = serde_json::to_value(Preset::quick()).unwrap();
+        assert_eq!(v["positive_episodes"], POSITIVE_EPISODES);
+        v.as_object_mut().unwrap().remove("positive_episodes");
+        v.as_object_mut().unwrap().remove("mix_halves");
+        let old: Preset = serde_json::from_value(v).unwrap();
+        assert_eq!(old, Preset { positive_episodes: 1, ..Preset::quick() });
     }
 }

@@ -254,7 +254,7 @@ impl<'a> SelfTrainer<'a> {
                             self.observer.begin("base images", images as u64);
                             let set = dataset(&dir, DatasetKind::Base, images, seed, self.threads, &|_| {})?;
                             self.observer.end();
-                            let tc = TrainConfig { model: cfg.clone(), steps, seed, shots: self.preset.shots, warmup: 1, ..Default::default() };
+                            let tc = TrainConfig { model: cfg.clone(), steps, seed, shots: self.preset.shots, warmup: 1, positive_episodes: self.preset.positive_episodes, ..Default::default() };
                             let m = FewShotModel::new(&cfg, seed)?;
                             self.observer.begin("pretrain f0", steps as u64);
                             let obs = &mut self.observer;
@@ -704,7 +704,7 @@ fn compute_baseline(
     let b = &p.baselines;
     let seed = mix(&[p.seed, 0xba5e, n as u64, (kind == "fsod") as u64]);
     let steps = b.steps_for(n, baseline_batch(kind));
-    let tc = TrainConfig { model: p.detector.clone(), steps, lr: b.lr, shots: p.shots, seed, ..Default::default() };
+    let tc = TrainConfig { model: p.detector.clone(), steps, lr: b.lr, shots: p.shots, seed, positive_episodes: p.positive_episodes, ..Default::default() };
     obs.begin(&format!("train {name}"), steps as u64);
     let mut prog = |s: usize, l: f32| obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
     let (ty, td) = tests;
@@ -786,6 +786,8 @@ fn compute_round(
             warmup: c.warmup,
             shots: p.shots,
             seed: mix(&[p.seed, 0x7a, round.stage as u64, round.known as u64, variant as u64]),
+            positive_episodes: p.positive_episodes,
+            mix_halves: p.mix_halves,
             ..Default::default()
         };
         let (mut sum, mut n, mut prev_mean) = (0f64, 0usize, f64::INFINITY);
@@ -824,6 +826,7 @@ fn compute_round(
                 cosine: false,
                 shots: p.shots,
                 seed: tc.seed ^ 0x30a,
+                positive_episodes: p.positive_episodes,
                 ..Default::default()
             };
             let rm = fine_tune_fsod(&model, &tm, &moa, Some(&support_pool), &mut |_, _| true)?;
