@@ -6,6 +6,8 @@ cd "$(dirname "$0")/.."
 bash scripts/system-deps.sh
 cargo test --quiet
 cargo build --release --quiet   # the binary the Python parity test compares with
+# a fresh smoke run each time: a run folder of an older protocol is refused, by design
+rm -rf out/self_train_smoke
 for ex in gor_episode custom_policy export_dataset self_train; do
   cargo run --release --quiet --example "$ex"
 done
