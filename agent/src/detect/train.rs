@@ -220,7 +220,7 @@ const MIX_KEEP: f32 = 0.6;
 
 /// `left`'s left half beside `right`'s right half (same size), with their boxes clipped
 /// at the seam: a box keeping at least [`MIX_KEEP`] of its width stays as it was marked,
-/// a smaller remainder is ignored, nothing left is dropped.
+/// a smaller remainder is ignored, and a box wholly on the other side is dropped.
 fn mix_halves(left: &Query, right: &Query, query_size: usize) -> Query {
     let w = left.image.width as usize;
     let half = w / 2;
@@ -323,7 +323,8 @@ pub fn fine_tune_fsod(
     let mut report = TrainReport::default();
     let t0 = Instant::now();
     let pick = |cats: &[u32], rng: &mut ChaCha8Rng| -> Vec<u32> {
-        if cfg.positive_episodes <= 1 {
+        if cfg.positive_episodes == 1 {
+            // DAnA's one category a step, drawn as before this option existed
             vec![*cats.choose(rng).unwrap()]
         } else {
             cats.choose_multiple(rng, cfg.positive_episodes).copied().collect()
