@@ -306,13 +306,14 @@ pub fn fine_tune_fsod(
             .map(|(&c, v)| (c, v.iter().map(|im| (usize::MAX, im.resized(cfg.model.support_size as u32, cfg.model.support_size as u32))).collect()))
             .collect(),
     };
-    let has_other = |c: u32, i: usize| pool.get(&c).is_some_and(|p| p.iter().any(|(j, _)| *j != i));
+    // whether category `c` has a support crop from an image outside `sources`
+    let has_other = |c: u32, sources: &[usize]| pool.get(&c).is_some_and(|p| p.iter().any(|(j, _)| !sources.contains(j)));
     let usable: Vec<(usize, Vec<u32>)> = (0..set.images.len())
         .filter_map(|i| {
             let mut cats: Vec<u32> = set.annotations(i).iter().filter(|a| !a.is_ignored()).map(|a| a.category_id).collect();
             cats.sort();
             cats.dedup();
-            cats.retain(|&c| has_other(c, i));
+            cats.retain(|&c| has_other(c, &[i]));
             (!cats.is_empty()).then_some((i, cats))
         })
         .collect();
@@ -347,7 +348,7 @@ pub fn fine_tune_fsod(
                 let mut mc: Vec<u32> = mixed.boxes.iter().filter(|b| !b.2).map(|b| b.0).collect();
                 mc.sort();
                 mc.dedup();
-                mc.retain(|&c| pool.get(&c).is_some_and(|p| p.iter().any(|(i, _)| *i != *qi && *i != j)));
+                mc.retain(|&c| has_other(c, &[*qi, j]));
                 if !mc.is_empty() {
                     (q, positives) = (mixed, pick(&mc, &mut rng));
                     sources.push(j);
@@ -362,8 +363,7 @@ pub fn fine_tune_fsod(
         }
         if cfg.negative_episodes {
             let present: Vec<u32> = q.boxes.iter().map(|b| b.0).collect();
-            let supported = |n: u32| pool[&n].iter().any(|(i, _)| !sources.contains(i));
-            let negs: Vec<u32> = pool.keys().copied().filter(|&n| !positives.contains(&n) && supported(n)).collect();
+            let negs: Vec<u32> = pool.keys().copied().filter(|&n| !positives.contains(&n) && has_other(n, &sources)).collect();
             let absent: Vec<u32> = negs.iter().copied().filter(|n| !present.contains(n)).collect();
             if let Some(&n) = if absent.is_empty() { negs.choose(&mut rng) } else { absent.choose(&mut rng) } {
                 supports.extend(sample_supports(&pool[&n], &sources, cfg, &mut rng));
