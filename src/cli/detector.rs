@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use odip_agent::detect::{
-    continue_fsod_with, draw_report, evaluate_on, train_conventional_with, AnyModel, DetectorConfig, FewShotModel, ImageSet, SupportSet,
+    continue_fsod_with, draw_report, evaluate_on, fine_tune_conventional, train_conventional_with, AnyModel, ConventionalModel, DetectorConfig, FewShotModel, ImageSet, SupportSet,
     TrainConfig, TrainReport,
 };
 
@@ -58,7 +58,9 @@ pub struct TrainArgs {
     /// The tiny model of the tests (widths 8/16/32, 32 px supports), for smoke runs.
     #[arg(long)]
     pub tiny: bool,
-    /// Continue from this few-shot checkpoint instead of a fresh model (fsod only).
+    /// Start from this few-shot checkpoint instead of a fresh model. fsod: continue it
+    /// whole. conventional: copy its trunk (`trunk.*`, the pretrained features, as the
+    /// baselines of `odip run` do) and its architecture; the class head starts fresh.
     #[arg(long)]
     pub init: Option<PathBuf>,
     /// Few-shot model with the prototype-match logit (`DetectorConfig::prototype_logit`).
@@ -83,7 +85,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     if a.positive_episodes == 0 {
         bail!("--positive-episodes 0: a step needs at least one positive episode");
     }
-    let cfg = TrainConfig {
+    let mut cfg = TrainConfig {
         model,
         steps: a.steps,
         seed: a.seed,
@@ -129,17 +131,31 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
             if a.positive_episodes != 1 {
                 bail!("--positive-episodes {} is a few-shot detector option; the conventional detector sees every category of an image at once", a.positive_episodes);
             }
-            if a.init.is_some() {
-                bail!("--init continues a few-shot checkpoint; conventional training starts fresh");
-            }
-            let (m, r) = train_conventional_with(&cfg, &set, &mut progress)?;
+            let (m, r) = match &a.init {
+                Some(p) => {
+                    let f = FewShotModel::load(p).with_context(|| format!("loading {}", p.display()))?;
+                    let arch = f.net.config();
+                    if a.tiny && arch.widths != DetectorConfig::tiny().widths {
+                        bail!("--tiny but the --init checkpoint {} has widths {:?}: the trunk keeps its architecture", p.display(), arch.widths);
+                    }
+                    cfg.model = DetectorConfig { query_size: a.size, ..arch.clone() };
+                    let m = ConventionalModel::new(&cfg.model, &set.category_ids(), cfg.seed)?;
+                    let copied = m.init_trunk_from(&f)?;
+                    if copied == 0 {
+                        bail!("--init {}: no trunk tensor to copy", p.display());
+                    }
+                    let r = fine_tune_conventional(&m, &cfg, &set, &mut progress)?;
+                    (m, r)
+                }
+                None => train_conventional_with(&cfg, &set, &mut progress)?,
+            };
             m.save(&a.out)?;
             r
         }
     };
     bar.finish();
     let log = a.out.with_extension("train.json");
-    std::fs::write(&log, serde_json::to_string(&serde_json::json!({ "config": cfg, "report": report }))?)?;
+    std::fs::write(&log, serde_json::to_string(&serde_json::json!({ "config": cfg, "init": a.init, "report": report }))?)?;
     let first = report.losses.first().copied().unwrap_or(f32::NAN);
     let last = report.losses.last().copied().unwrap_or(f32::NAN);
     println!(

@@ -167,3 +167,24 @@ def test_errors_are_detector_errors(untrained: dict[str, Path], data: Path, tmp_
     (tmp_path / "bad.json").write_text('{"kind": "fsod"}')
     with pytest.raises(odip.DetectorError, match="bad.json"):
         odip.detect.load(tmp_path / "bad")
+
+
+def test_conventional_init_copies_the_few_shot_trunk(untrained: dict[str, Path], data: Path, odip_bin: Path,
+                                                      tmp_path: Path) -> None:
+    """``train-detector conventional --init FSOD`` starts from the few-shot model's trunk, as
+    ``odip run``'s baselines do: after 0 steps every ``trunk.*`` tensor is the few-shot one."""
+    load_file = pytest.importorskip("safetensors.numpy").load_file
+    out = tmp_path / "conv"
+    run = [str(odip_bin), "train-detector", "conventional", "--data", str(data), "--steps", "0", "--size", "64", "--tiny"]
+    subprocess.run([*run, "--out", str(out), "--init", str(untrained["fsod"])], capture_output=True, check=True)
+    subprocess.run([*run, "--out", str(tmp_path / "fresh")], capture_output=True, check=True)
+    fsod = load_file(f"{untrained['fsod']}.safetensors")
+    conv, fresh = load_file(f"{out}.safetensors"), load_file(f"{tmp_path / 'fresh'}.safetensors")
+    trunk = [k for k in conv if k.startswith("trunk.")]
+    assert trunk and set(trunk) <= set(fsod) and set(conv) == set(fresh)
+    assert all(np.array_equal(conv[k], fsod[k]) for k in trunk)
+    assert not all(np.array_equal(fresh[k], fsod[k]) for k in trunk)
+    assert json.loads(out.with_suffix(".train.json").read_text())["init"] == str(untrained["fsod"])
+    # A conventional checkpoint has no few-shot trunk to give: the error names the file.
+    r = subprocess.run([*run, "--out", str(tmp_path / "bad"), "--init", str(out)], capture_output=True, text=True)
+    assert r.returncode != 0 and str(out) in r.stderr and not (tmp_path / "bad.safetensors").exists()
