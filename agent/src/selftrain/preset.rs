@@ -27,8 +27,8 @@ use crate::error::{AgentError, Result};
 ///
 /// The presets had used 5e-4. In a `quick` run with 2e-3 the conventional baseline (256
 /// images, 128 steps) rose from 8.4 / 6.2 to 17.6 / 14.5 test AP; its rate was not
-/// validated on its own (the CLI's conventional training has no `f_0` trunk to start
-/// from). The few-shot baseline (40 images, 100 steps) moved from 8.5 / 7.1 to
+/// validated on its own (the CLI's conventional training had no `f_0` trunk to start
+/// from then; `odip train-detector conventional --init` gives it one now). The few-shot baseline (40 images, 100 steps) moved from 8.5 / 7.1 to
 /// 8.9 / 6.0, within the noise of 24 test images. The table also shows how far 200
 /// steps are from converged: at 5e-4, the rounds' rate, 400 steps gave 16.0 / 9.1
 /// against 11.6 / 6.9 at 200 and 8.6 / 5.6 at 100.
