@@ -19,7 +19,9 @@ swapped one factor at a time and trained by the command line:
 
 Images are in OUT/images (UDO image of GOR g: id 2g, its MOA image: 2g + 1).
 OUT/supports/draw{0,1,2}/ID_NAME/ hold 3 of the robot's close-ups a category (the
-supports a round is evaluated with), for `odip eval --supports`. The truth comes from
+supports a round is evaluated with), for `odip eval --supports`. OUT/model is the
+round's own trained model (the database's `model` row named ROUND, with the run's
+detector config), for `odip eval --model`. The truth comes from
 the database's evaluation-only table: rows marked (truth used) are diagnoses.
 """
 import json
@@ -125,6 +127,13 @@ def main():
             for i, (png,) in enumerate(rng.sample(rows, min(3, len(rows)))):
                 with open(os.path.join(d, f"{i}.png"), "wb") as fh:
                     fh.write(png)
+    row = con.execute("SELECT weights FROM model WHERE name = ?", (name,)).fetchone()
+    if row is not None:
+        detector = json.loads(con.execute("SELECT value FROM meta WHERE key = 'preset'").fetchone()[0])["detector"]
+        with open(os.path.join(out, "model.safetensors"), "wb") as fh:
+            fh.write(row[0])
+        with open(os.path.join(out, "model.json"), "w") as fh:
+            json.dump(dict(kind="fsod", config=detector, category_ids=[]), fh)
     print(f"{out}: {len(gors)} GORs of round {name};",
           ", ".join(f"{f} {len(anns[f])} boxes" for f in FOLDERS))
 

@@ -18,7 +18,10 @@ CREATE TABLE gor (id INTEGER PRIMARY KEY, stage INTEGER NOT NULL, category TEXT 
 CREATE TABLE support (gor_id INTEGER NOT NULL, view INTEGER NOT NULL, png BLOB NOT NULL, PRIMARY KEY (gor_id, view));
 CREATE TABLE truth (gor_id INTEGER PRIMARY KEY, udo_json TEXT NOT NULL, one_shot_iou REAL);
 CREATE TABLE pseudo (name TEXT NOT NULL, gor_id INTEGER NOT NULL, json TEXT NOT NULL, PRIMARY KEY (name, gor_id));
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE model (name TEXT PRIMARY KEY, weights BLOB NOT NULL);
 """
+DETECTOR = {"query_size": 64, "support_size": 32, "widths": [8, 16, 32]}
 
 
 def inst(cat: str, box: tuple[float, float, float, float], occluded: bool = False) -> dict:
@@ -42,6 +45,8 @@ def make_run(tmp_path: Path) -> Path:
         con.execute("INSERT INTO truth VALUES (?, ?, 1.0)", (gid, json.dumps(truth)))
         # one label on the first object (IoU 0.81), one on nothing
         con.execute("INSERT INTO pseudo VALUES ('odip/2', ?, ?)", (gid, json.dumps([[1, 1, 20, 20, 0.9], [60, 60, 80, 80, 0.5]])))
+    con.execute("INSERT INTO meta VALUES ('preset', ?)", (json.dumps({"name": "smoke", "detector": DETECTOR}),))
+    con.execute("INSERT INTO model VALUES ('odip/2', ?)", (b"weights of round 2",))
     con.commit()
     con.close()
     return run
@@ -74,6 +79,8 @@ def test_folders_hold_the_labels_they_promise(tmp_path: Path) -> None:
             files = sorted((out / "supports" / f"draw{draw}" / d).iterdir())
             assert len(files) == 3 and all(f.read_bytes().startswith(b"close-up") for f in files)
     assert (out / "truth" / "images" / "000002.png").read_bytes() == b"udo1"  # the folders share OUT/images
+    assert (out / "model.safetensors").read_bytes() == b"weights of round 2"
+    assert json.loads((out / "model.json").read_text()) == {"kind": "fsod", "config": DETECTOR, "category_ids": []}
 
 
 def test_unknown_round_is_refused_by_name(tmp_path: Path) -> None:
