@@ -31,14 +31,9 @@ import random
 import sqlite3
 import sys
 
+from support_fidelity import iou  # scripts/ is on the path when this runs as a script
+
 FOLDERS = ["pseudo", "pseudo_udo", "pseudo_true", "pseudo_exact", "truth", "truth_half", "truth_jitter", "moa"]
-
-
-def iou(a, b):
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter + 1e-9)
 
 
 def category_ids(run_dir):
@@ -117,11 +112,14 @@ def main():
             os.symlink(os.path.join("..", "images"), link)
         with open(os.path.join(d, "annotations.json"), "w") as fh:
             json.dump(dict(images=[i for i in images if i["id"] in keep], annotations=anns[f], categories=cats), fh)
+    close_ups = {
+        c: con.execute("SELECT s.png FROM support s JOIN gor g ON g.id = s.gor_id WHERE g.category = ? "
+                       "AND g.id IN (%s) ORDER BY s.gor_id, s.view" % ",".join(str(g[0]) for g in gors), (c,)).fetchall()
+        for c in sorted({g[1] for g in gors})
+    }
     rng = random.Random(0)
     for draw in range(3):
-        for cat_name in sorted({g[1] for g in gors}):
-            rows = con.execute("SELECT s.png FROM support s JOIN gor g ON g.id = s.gor_id WHERE g.category = ? "
-                               "AND g.id IN (%s) ORDER BY s.gor_id, s.view" % ",".join(str(g[0]) for g in gors), (cat_name,)).fetchall()
+        for cat_name, rows in close_ups.items():
             d = os.path.join(out, "supports", f"draw{draw}", f"{ids[cat_name]}_{cat_name}")
             os.makedirs(d, exist_ok=True)
             for i, (png,) in enumerate(rng.sample(rows, min(3, len(rows)))):
