@@ -33,6 +33,7 @@ pub fn output_parts<'py>(py: Python<'py>, out: Output, cfg: &odip_env::CellConfi
             let info = convert::to_py(py, &s.info)?;
             if let Some(r) = &s.record {
                 info.set_item("release_point", r.release_point.to_vec())?;
+                info.set_item("pick_box", r.pick_box.map(|b| b.to_xyxy().to_vec()))?;
             }
             (ObsParts::new(s.observation, s.record.take(), cfg), s.reward, s.terminated, s.truncated, info)
         }

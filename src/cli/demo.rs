@@ -35,7 +35,7 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     obs.moa_rgb.save_png(a.out.join("b_table_start.png"))?;
     let mut policy = TopDownPolicy::default();
     let mut rows = Vec::new();
-    let (mut attempts, mut labels, mut ious) = (0, 0, Vec::new());
+    let (mut attempts, mut labels, mut ious, mut pick_ious) = (0, 0, Vec::new(), Vec::new());
     let mut retry = RetryRule::default();
     for _ in 0..a.max_steps {
         let cands = policy.propose(&obs, cell.envelope())?;
@@ -47,6 +47,9 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         if let Some(iou) = out.info.one_shot_iou {
             ious.push(iou);
         }
+        if let Some(iou) = out.info.pick_box_iou {
+            pick_ious.push(iou);
+        }
         if let Some(rec) = &out.record {
             labels += 1;
             // ground truth boxes of the MOA image, drawn in red for the human eye only
@@ -54,11 +57,12 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
             rows.push(sheet::row(rec, truth));
         }
         println!(
-            "step {:>2}: grasp {} reward {} one-shot IoU {} objects left {}",
+            "step {:>2}: grasp {} reward {} one-shot IoU {} pick IoU {} objects left {}",
             out.info.step,
             if out.info.grasp_success { "ok  " } else { "miss" },
             out.reward,
             out.info.one_shot_iou.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into()),
+            out.info.pick_box_iou.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into()),
             out.info.objects_left
         );
         obs = out.observation;
@@ -69,7 +73,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     let sheet_path = a.out.join("contact_sheet.png");
     sheet::stack(&rows).save_png(&sheet_path)?;
     ious.sort_by(f32::total_cmp);
+    pick_ious.sort_by(f32::total_cmp);
     let median = ious.get(ious.len() / 2).copied().unwrap_or(0.0);
-    println!("{labels} labelled GORs in {attempts} attempts; median one-shot IoU {median:.2}; contact sheet {}", sheet_path.display());
+    let pick_median = pick_ious.get(pick_ious.len() / 2).copied().unwrap_or(0.0);
+    println!(
+        "{labels} labelled GORs in {attempts} attempts; median one-shot IoU {median:.2}; {} pick boxes, median IoU {pick_median:.2}; contact sheet {}",
+        pick_ious.len(),
+        sheet_path.display()
+    );
     Ok(())
 }

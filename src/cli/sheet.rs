@@ -19,7 +19,11 @@ pub fn row(rec: &GorRecord, moa_truth: Option<&GroundTruth>) -> RgbImage {
     let gap = 4;
     let w = rec.udo_rgb.width + gap + cols * s + gap + rec.moa_rgb.width;
     let mut out = RgbImage::filled(w, h, [255; 3]);
-    out.blit(&rec.udo_rgb, 0, 0);
+    let mut udo = rec.udo_rgb.clone();
+    if let Some(b) = &rec.pick_box {
+        udo.draw_box(b, ONE_SHOT, 2);
+    }
+    out.blit(&udo, 0, 0);
     for (i, sup) in rec.supports.iter().enumerate() {
         let (c, r) = (i as u32 / 2, i as u32 % 2);
         out.blit(&sup.resized(s, s), rec.udo_rgb.width + gap + c * s, r * s);

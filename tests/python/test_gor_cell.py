@@ -74,6 +74,7 @@ def test_ground_truth_only_through_privileged_accessors() -> None:
     assert env.unwrapped.privileged_moa_truth() is None
     _, _, _, _, info = env.step(0)
     assert "privileged_one_shot_iou" in info and "one_shot_iou" not in info
+    assert "privileged_pick_box_iou" in info and "pick_box_iou" not in info
     assert "privileged_grasped_category" in info and "grasped_category" not in info
     with pytest.raises(ValueError, match="table"):
         env.unwrapped.privileged_ground_truth("x")
@@ -96,6 +97,10 @@ def test_a_labelled_step_fills_supports_box_and_moa_image() -> None:
     assert 0 <= x0 < x1 <= 96 and 0 <= y0 < y1 <= 96
     assert obs["supports"].any()
     assert info["privileged_one_shot_iou"] > 0.3  # the box is on the released object (in the MOA image shown)
+    # the pick box: the same object in the N-table image the grasp was taken from
+    px0, py0, px1, py1 = info["pick_box"]
+    assert 0 <= px0 < px1 <= 96 and 0 <= py0 < py1 <= 96
+    assert info["privileged_pick_box_iou"] > 0.3
 
 
 def test_render_is_the_composite_view() -> None:

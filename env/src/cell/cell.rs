@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use super::cloud::{back_project, sample_fixed, CloudFrame};
 use super::config::CellConfig;
 use super::layout::{self, ReachEnvelope, Table, B_TABLE, N_TABLE};
-use super::labels::{free_spot, one_shot_box};
+use super::labels::{free_spot, one_shot_box, pick_box};
 use super::outcome::{GorRecord, Observation, ResetInfo, StepInfo, StepOutcome};
 use super::scene::{Scene, table_centre};
 use super::truth::GroundTruth;
@@ -167,6 +167,7 @@ impl Cell {
         let mut info = StepInfo::default();
 
         let held = self.grasp(action, rot, &mut info);
+        let held_id = held.map(|i| self.scene.objects[i].instance_id);
         let mut record = None;
         if let Some(index) = held {
             info.grasp_success = true;
@@ -192,6 +193,13 @@ impl Cell {
         info.fell_off += off;
         info.fell_through += through;
         let n_frame = self.scene.render_table(Table::N)?;
+        if let Some(r) = record.as_mut() {
+            r.pick_box = pick_box(&r.udo_depth, &frame_depth(&n_frame), &self.scene.cameras[0], action.point());
+            // evaluation only: against the grasped object's pixels in the UDO image
+            if let (Some(b), Some(t)) = (r.pick_box, held_id.and_then(|id| udo.instance_box(id))) {
+                info.pick_box_iou = Some(b.iou(&t));
+            }
+        }
         let ep = self.episode.as_mut().expect("episode checked above");
         ep.n_frame = n_frame;
         ep.steps += 1;
@@ -429,6 +437,7 @@ impl Cell {
             moa_depth,
             one_shot_box,
             release_point: release_point.coords.into(),
+            pick_box: None,
         }))
     }
 }

@@ -16,7 +16,7 @@ pub use action::{top_down_rotation, GorAction};
 pub use cell::{top_down_height, Cell, ResetOptions, SUPPORT_VIEW};
 pub use cloud::{back_project, sample_fixed, CloudFrame};
 pub use config::{CellConfig, Randomization};
-pub use labels::{free_spot, one_shot_box};
+pub use labels::{free_spot, one_shot_box, pick_box};
 pub use layout::{ReachEnvelope, Table};
 pub use outcome::{GorRecord, Observation, ResetInfo, RewardTerms, StepInfo, StepOutcome};
 pub use scene::{Scene, SceneObject, FIXTURE_ID};

@@ -45,6 +45,10 @@ pub struct GorRecord {
     pub one_shot_box: PixelBox,
     /// Where the object was released (table top), world frame.
     pub release_point: [f32; 3],
+    /// The grasped object's box in the UDO image, from the N-table depth before the
+    /// grasp and after the GOR ([`crate::cell::pick_box`]); `None` when nothing sank
+    /// near the grasp point.
+    pub pick_box: Option<PixelBox>,
 }
 
 /// Reward terms of a step; the reward is their product.
@@ -78,6 +82,9 @@ pub struct StepInfo {
     /// Evaluation only: IoU of the one-shot box against the released object's
     /// ground-truth tight box.
     pub one_shot_iou: Option<f32>,
+    /// Evaluation only: IoU of the pick box against the grasped object's ground-truth
+    /// tight box in the UDO image.
+    pub pick_box_iou: Option<f32>,
     /// Evaluation only: the grasped object's category.
     pub grasped_category: Option<Category>,
 }

@@ -25,6 +25,18 @@ impl Frame {
         v as usize * self.width as usize + u as usize
     }
 
+    /// The tight box (pixels, `x1`/`y1` exclusive) of the pixels showing `instance_id`,
+    /// or `None` when none does. Ground truth: for evaluation only.
+    pub fn instance_box(&self, instance_id: u32) -> Option<crate::image::PixelBox> {
+        let w = self.width as usize;
+        let (mut x0, mut y0, mut x1, mut y1, mut any) = (usize::MAX, usize::MAX, 0, 0, false);
+        for (p, _) in self.ids.iter().enumerate().filter(|(_, &id)| id == instance_id) {
+            let (x, y) = (p % w, p / w);
+            (x0, y0, x1, y1, any) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y), true);
+        }
+        any.then(|| crate::image::PixelBox { x0: x0 as f32, y0: y0 as f32, x1: x1 as f32 + 1.0, y1: y1 as f32 + 1.0 })
+    }
+
     /// Writes the RGB image as an 8-bit RGB PNG.
     pub fn save_rgb_png(&self, path: impl AsRef<Path>) -> Result<()> {
         write_png(path.as_ref(), self.width, self.height, png::ColorType::Rgb, png::BitDepth::Eight, &self.rgb)

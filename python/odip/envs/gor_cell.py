@@ -80,8 +80,14 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
 
     No ground truth is in the observation. It is reachable only through
     :meth:`privileged_ground_truth`, :meth:`privileged_moa_truth` and the
-    info keys ``privileged_one_shot_iou`` and ``privileged_grasped_category``,
-    for evaluation and dataset annotation.
+    info keys ``privileged_one_shot_iou``, ``privileged_pick_box_iou`` and
+    ``privileged_grasped_category``, for evaluation and dataset annotation.
+
+    A step that produced a label also puts in its info ``release_point``
+    (world x, y, z) and ``pick_box``: the grasped object's box ``x0, y0, x1,
+    y1`` in the N-table image the grasp was taken from (the previous
+    observation's ``udo_rgb``), found by the robot where the N-table's depth
+    sank when the object left, or ``None``.
 
     ## Rewards
 

@@ -9,7 +9,11 @@ import numpy as np
 __all__ = ["step_info", "stack_infos"]
 
 #: Rust StepInfo fields that are ground truth, and their info keys.
-PRIVILEGED = {"one_shot_iou": "privileged_one_shot_iou", "grasped_category": "privileged_grasped_category"}
+PRIVILEGED = {
+    "one_shot_iou": "privileged_one_shot_iou",
+    "pick_box_iou": "privileged_pick_box_iou",
+    "grasped_category": "privileged_grasped_category",
+}
 
 
 def step_info(info: dict[str, Any]) -> dict[str, Any]:
