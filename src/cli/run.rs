@@ -36,6 +36,13 @@ pub struct RunArgs {
     /// steps whose query is two images of other categories side by side (0 to 1).
     #[arg(long)]
     pub mix_halves: Option<f32>,
+    /// Override the preset's `pseudo.pick_boxes`, the use of the robot's pick box (where
+    /// the N-table's depth sank when the grasped object left) among a UDO image's labels:
+    /// `off` (Algorithm 1 as published), `add` (in place of the pseudo-labels on that
+    /// object), `only` (the UDO image's only label), `positive` (the only label, the rest
+    /// of the UDO image ignored for its category).
+    #[arg(long)]
+    pub pick_boxes: Option<odip_agent::selftrain::PickBoxes>,
     /// Worker threads: training lanes (one job each: the ODIP chain, the ablation
     /// chains and the baselines side by side) and dataset generation.
     #[arg(long, default_value_t = 2)]
@@ -116,6 +123,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     if let Some(m) = a.mix_halves {
         preset.mix_halves = m;
+    }
+    if let Some(b) = a.pick_boxes {
+        preset.pseudo.pick_boxes = b;
     }
     if let Some(p) = &a.pretrained {
         // A checkpoint with the prototype-match logit brings it into every model of the run.

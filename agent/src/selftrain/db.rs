@@ -1,12 +1,13 @@
 //! The run's database: SQLite (bundled), WAL mode, one transaction per GOR.
 //!
 //! Algorithm 1's three databases (`D_UDO`, `D_MOA`, `D_Support`) are the tables `gor`
-//! (the UDO and MOA images as PNG, the one-shot box) and `support` (the close-ups as
+//! (the UDO and MOA images as PNG, the one-shot box, the pick box when the robot found
+//! one) and `support` (the close-ups as
 //! PNG). Besides them: `meta` (the preset, so a resumed run checks it is the same
 //! protocol), `model` (the safetensors of `f_0` and of each round's model, so a resumed
 //! run can pseudo-label with the previous model), `result` (each finished round and
 //! baseline, as JSON), `pseudo` (the pseudo-labels each round inferred) and `truth`
-//! (the simulator's ground truth of each UDO image and the one-shot box's IoU:
+//! (the simulator's ground truth of each UDO image and the one-shot and pick boxes' IoUs:
 //! **evaluation only**, read by [`Database::udo_truth`] for pseudo-label precision and
 //! recall, never by the training loop).
 //!
@@ -23,8 +24,8 @@ use crate::error::{AgentError, Result};
 
 /// `PRAGMA application_id` of an odip run database: "ODIP" in ASCII.
 pub const APPLICATION_ID: i32 = 0x4F44_4950;
-/// `PRAGMA user_version`: the schema version.
-pub const SCHEMA_VERSION: i32 = 1;
+/// `PRAGMA user_version`: the schema version (2: the pick box and its IoU).
+pub const SCHEMA_VERSION: i32 = 2;
 
 const SCHEMA: &str = "
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -34,11 +35,12 @@ CREATE TABLE gor (
     seed INTEGER NOT NULL, attempts INTEGER NOT NULL, resets INTEGER NOT NULL,
     udo_png BLOB NOT NULL, moa_png BLOB NOT NULL,
     box_x0 REAL NOT NULL, box_y0 REAL NOT NULL, box_x1 REAL NOT NULL, box_y1 REAL NOT NULL,
+    pick_x0 REAL, pick_y0 REAL, pick_x1 REAL, pick_y1 REAL,
     UNIQUE (stage, category, idx)
 );
 CREATE TABLE support (gor_id INTEGER NOT NULL REFERENCES gor(id), view INTEGER NOT NULL, png BLOB NOT NULL,
     PRIMARY KEY (gor_id, view));
-CREATE TABLE truth (gor_id INTEGER PRIMARY KEY REFERENCES gor(id), udo_json TEXT NOT NULL, one_shot_iou REAL);
+CREATE TABLE truth (gor_id INTEGER PRIMARY KEY REFERENCES gor(id), udo_json TEXT NOT NULL, one_shot_iou REAL, pick_iou REAL);
 CREATE TABLE model (name TEXT PRIMARY KEY, weights BLOB NOT NULL);
 CREATE TABLE result (name TEXT PRIMARY KEY, json TEXT NOT NULL);
 CREATE TABLE pseudo (name TEXT NOT NULL, gor_id INTEGER NOT NULL, json TEXT NOT NULL, PRIMARY KEY (name, gor_id));
@@ -60,6 +62,8 @@ pub struct GorEntry {
     pub moa: RgbImage,
     /// The one-shot box in the MOA image (pixels).
     pub one_shot: PixelBox,
+    /// The pick box in the UDO image (pixels), when the robot found one.
+    pub pick: Option<PixelBox>,
     pub supports: Vec<RgbImage>,
 }
 
@@ -74,10 +78,13 @@ pub struct NewGor<'a> {
     pub udo: &'a RgbImage,
     pub moa: &'a RgbImage,
     pub one_shot: PixelBox,
+    pub pick: Option<PixelBox>,
     pub supports: &'a [RgbImage],
-    /// Evaluation only: the UDO image's ground truth (JSON) and the one-shot IoU.
+    /// Evaluation only: the UDO image's ground truth (JSON) and the one-shot and pick
+    /// boxes' IoUs.
     pub truth_json: Option<String>,
     pub one_shot_iou: Option<f32>,
+    pub pick_iou: Option<f32>,
 }
 
 /// The run database (see the module docs).
@@ -214,9 +221,11 @@ impl Database {
         let e = sql(&path);
         let tx = self.conn.transaction().map_err(&e)?;
         let b = g.one_shot;
+        let pk = g.pick.map(|p| [p.x0 as f64, p.y0 as f64, p.x1 as f64, p.y1 as f64]);
         tx.execute(
-            "INSERT INTO gor (stage, category, idx, seed, attempts, resets, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
+            "INSERT INTO gor (stage, category, idx, seed, attempts, resets, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1,
+                              pick_x0, pick_y0, pick_x1, pick_y1)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
             params![
                 g.stage as i64,
                 g.category.name(),
@@ -229,7 +238,11 @@ impl Database {
                 b.x0 as f64,
                 b.y0 as f64,
                 b.x1 as f64,
-                b.y1 as f64
+                b.y1 as f64,
+                pk.map(|p| p[0]),
+                pk.map(|p| p[1]),
+                pk.map(|p| p[2]),
+                pk.map(|p| p[3])
             ],
         )
         .map_err(&e)?;
@@ -238,7 +251,10 @@ impl Database {
             tx.execute("INSERT INTO support (gor_id, view, png) VALUES (?1, ?2, ?3)", params![id, v as i64, png]).map_err(&e)?;
         }
         if let Some(t) = &g.truth_json {
-            tx.execute("INSERT INTO truth (gor_id, udo_json, one_shot_iou) VALUES (?1, ?2, ?3)", params![id, t, g.one_shot_iou.map(|v| v as f64)])
+            tx.execute(
+                "INSERT INTO truth (gor_id, udo_json, one_shot_iou, pick_iou) VALUES (?1, ?2, ?3, ?4)",
+                params![id, t, g.one_shot_iou.map(|v| v as f64), g.pick_iou.map(|v| v as f64)],
+            )
                 .map_err(&e)?;
         }
         tx.commit().map_err(&e)?;
@@ -269,7 +285,8 @@ impl Database {
         let mut st = self
             .conn
             .prepare(
-                "SELECT id, stage, category, idx, seed, attempts, resets, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1
+                "SELECT id, stage, category, idx, seed, attempts, resets, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1,
+                        pick_x0, pick_y0, pick_x1, pick_y1
                  FROM gor WHERE stage <= ?1 ORDER BY id",
             )
             .map_err(self.err())?;
@@ -286,12 +303,13 @@ impl Database {
                     r.get::<_, Vec<u8>>(7)?,
                     r.get::<_, Vec<u8>>(8)?,
                     [r.get::<_, f64>(9)?, r.get::<_, f64>(10)?, r.get::<_, f64>(11)?, r.get::<_, f64>(12)?],
+                    [r.get::<_, Option<f64>>(13)?, r.get::<_, Option<f64>>(14)?, r.get::<_, Option<f64>>(15)?, r.get::<_, Option<f64>>(16)?],
                 ))
             })
             .map_err(self.err())?;
         let mut out = Vec::new();
         for row in rows {
-            let (id, stage, cat, idx, seed, attempts, resets, udo, moa, b) = row.map_err(self.err())?;
+            let (id, stage, cat, idx, seed, attempts, resets, udo, moa, b, pk) = row.map_err(self.err())?;
             let category = Category::from_name(&cat)?;
             if !categories.contains(&category) {
                 continue;
@@ -307,6 +325,10 @@ impl Database {
                 udo: decode_png(&udo)?,
                 moa: decode_png(&moa)?,
                 one_shot: PixelBox { x0: b[0] as f32, y0: b[1] as f32, x1: b[2] as f32, y1: b[3] as f32 },
+                pick: match pk {
+                    [Some(x0), Some(y0), Some(x1), Some(y1)] => Some(PixelBox { x0: x0 as f32, y0: y0 as f32, x1: x1 as f32, y1: y1 as f32 }),
+                    _ => None,
+                },
                 supports: self.supports_of(id)?,
             });
         }
@@ -327,6 +349,19 @@ impl Database {
     /// Evaluation only: the one-shot boxes' IoUs against the ground truth.
     pub fn one_shot_ious(&self) -> Result<Vec<f32>> {
         let mut st = self.conn.prepare("SELECT one_shot_iou FROM truth WHERE one_shot_iou IS NOT NULL ORDER BY gor_id").map_err(self.err())?;
+        let v: Vec<f64> = st.query_map([], |r| r.get(0)).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
+        Ok(v.into_iter().map(|x| x as f32).collect())
+    }
+
+    /// How many GORs have a pick box.
+    pub fn pick_box_count(&self) -> Result<usize> {
+        let n: i64 = self.conn.query_row("SELECT count(*) FROM gor WHERE pick_x0 IS NOT NULL", [], |r| r.get(0)).map_err(self.err())?;
+        Ok(n as usize)
+    }
+
+    /// Evaluation only: the pick boxes' IoUs against the ground truth (GORs with a pick box).
+    pub fn pick_ious(&self) -> Result<Vec<f32>> {
+        let mut st = self.conn.prepare("SELECT pick_iou FROM truth WHERE pick_iou IS NOT NULL ORDER BY gor_id").map_err(self.err())?;
         let v: Vec<f64> = st.query_map([], |r| r.get(0)).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
         Ok(v.into_iter().map(|x| x as f32).collect())
     }
@@ -399,7 +434,7 @@ impl Database {
         let mut h = Sha256::new();
         let mut st = self
             .conn
-            .prepare("SELECT id, stage, category, idx, seed, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1 FROM gor ORDER BY id")
+            .prepare("SELECT id, stage, category, idx, seed, udo_png, moa_png, box_x0, box_y0, box_x1, box_y1, pick_x0, pick_y0, pick_x1, pick_y1 FROM gor ORDER BY id")
             .map_err(self.err())?;
         let mut rows = st.query([]).map_err(self.err())?;
         while let Some(r) = rows.next().map_err(self.err())? {
@@ -411,6 +446,9 @@ impl Database {
             h.update(r.get::<_, Vec<u8>>(6).map_err(self.err())?);
             for i in 7..11 {
                 h.update(r.get::<_, f64>(i).map_err(self.err())?.to_le_bytes());
+            }
+            for i in 11..15 {
+                h.update(r.get::<_, Option<f64>>(i).map_err(self.err())?.map_or([0xff; 8], f64::to_le_bytes));
             }
         }
         let mut st = self.conn.prepare("SELECT gor_id, view, png FROM support ORDER BY gor_id, view").map_err(self.err())?;
@@ -439,9 +477,11 @@ mod tests {
             udo: img,
             moa: img,
             one_shot: PixelBox { x0: 1.0, y0: 2.0, x1: 5.0, y1: 6.0 },
+            pick: (idx == 0).then_some(PixelBox { x0: 0.0, y0: 1.0, x1: 3.0, y1: 4.0 }),
             supports: sup,
             truth_json: Some("[]".into()),
             one_shot_iou: Some(0.9),
+            pick_iou: Some(0.8),
         }
     }
 
@@ -464,6 +504,7 @@ mod tests {
         assert_eq!(db.gor_count(1, Category::Cube).unwrap(), 1);
         let g = &db.gors(1, &[Category::Cube]).unwrap()[0];
         assert_eq!((g.udo.data.clone(), g.supports.len(), g.one_shot.x1), (img.data.clone(), 2, 5.0));
+        assert_eq!(g.pick, Some(PixelBox { x0: 0.0, y0: 1.0, x1: 3.0, y1: 4.0 }));
         let h = db.content_hash().unwrap();
         assert_eq!(h.len(), 64);
         drop(db);

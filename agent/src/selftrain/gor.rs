@@ -27,9 +27,11 @@ pub struct CollectedGor {
     pub attempts: usize,
     pub resets: usize,
     /// Evaluation only: the truth of the UDO image the object was picked from, and the
-    /// one-shot box's IoU against the released object's tight box.
+    /// one-shot box's IoU against the released object's tight box, and the pick box's
+    /// against the grasped object's tight box in the UDO image.
     pub udo_truth: GroundTruth,
     pub one_shot_iou: Option<f32>,
+    pub pick_iou: Option<f32>,
 }
 
 /// Runs GOR attempts on fresh piles of `category` until one completes: each pile is
@@ -67,6 +69,7 @@ pub fn collect_gor(
                     resets: reset,
                     udo_truth: truth,
                     one_shot_iou: out.info.one_shot_iou,
+                    pick_iou: out.info.pick_box_iou,
                 });
             }
             retry.record(c, out.info.grasp_success);

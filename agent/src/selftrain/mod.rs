@@ -29,8 +29,8 @@ mod trainer;
 
 pub use db::{Database, GorEntry};
 pub use gor::{collect_gor, mix, CollectedGor};
-pub use preset::{Baselines, Convergence, Cutoff, Preset, Pretrained, PseudoLabelConfig, Round, TestSets};
-pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, PseudoQuality};
+pub use preset::{Baselines, Convergence, Cutoff, PickBoxes, Preset, Pretrained, PseudoLabelConfig, Round, TestSets, PICK_BOX_OVERLAP};
+pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
 pub use trainer::{det_rows, training_set, BaselineResult, Observer, Quiet, RoundResult, SelfTrainer, TrainSummary, Variant, DB_FILE};
 
 /// Makes candle's CPU kernels single-threaded unless `RAYON_NUM_THREADS` is already set.

@@ -88,7 +88,52 @@ pub struct PseudoLabelConfig {
     pub cutoff: Cutoff,
     /// At most this many boxes an image (the densest piles hold 22 objects).
     pub max_per_image: usize,
+    /// What the robot's pick boxes ([`odip_env::cell::pick_box`]: where the N-table's
+    /// depth sank when the grasped object left it) do among the UDO images' labels.
+    /// Absent in runs stored before they existed: off.
+    #[serde(default)]
+    pub pick_boxes: PickBoxes,
 }
+
+/// The use of the pick boxes: one box a GOR, of the grasped object in its UDO image,
+/// which the robot knows from its own grasp as it knows the one-shot box on the
+/// B-table. Not in the original, whose robot kept no N-table image after the grasp:
+/// [`PickBoxes::Off`] is Algorithm 1 as published.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PickBoxes {
+    /// The UDO labels are the model's pseudo-labels only.
+    #[default]
+    Off,
+    /// The pick box replaces the pseudo-labels overlapping it at IoU ≥
+    /// [`PICK_BOX_OVERLAP`]; the other pseudo-labels stay.
+    Add,
+    /// The pick box is a UDO image's only label (no model pseudo-labels); the image's
+    /// other objects of its category are negatives.
+    Only,
+    /// The pick box is a UDO image's only label, and the rest of the image is ignored
+    /// for its category (neither positive nor negative): the UDO images add exact
+    /// positives in dense piles and no false negatives. Their other categories' episodes
+    /// (the negative supports) still see the whole image as background.
+    Positive,
+}
+
+impl std::str::FromStr for PickBoxes {
+    type Err = AgentError;
+    fn from_str(s: &str) -> Result<PickBoxes> {
+        match s {
+            "off" => Ok(PickBoxes::Off),
+            "add" => Ok(PickBoxes::Add),
+            "only" => Ok(PickBoxes::Only),
+            "positive" => Ok(PickBoxes::Positive),
+            other => Err(AgentError::Data(format!("unknown pick-box use {other:?} (expected off, add, only or positive)"))),
+        }
+    }
+}
+
+/// A pseudo-label overlapping the pick box at this IoU or more is the same object: the
+/// pick box replaces it ([`PickBoxes::Add`]).
+pub const PICK_BOX_OVERLAP: f32 = 0.3;
 
 /// How a round decides the score a pseudo-label needs.
 ///
@@ -251,7 +296,7 @@ impl Preset {
             categories: Category::NOVEL.to_vec(),
             sequential_first_stage: true,
             convergence: Convergence { lr: ROUND_LR, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
-            pseudo: PseudoLabelConfig { nms_iou: 0.3, cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 }, max_per_image: 30 },
+            pseudo: PseudoLabelConfig { nms_iou: 0.3, cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 }, max_per_image: 30, pick_boxes: PickBoxes::Off },
             detector: DetectorConfig::default(),
             pretrained: Pretrained::Shipped,
             test: TestSets { ycb2d: 200, dense_ycb2d: 200, seed: 900_000 },
@@ -435,7 +480,19 @@ mod tests {
         assert_eq!(v["positive_episodes"], POSITIVE_EPISODES);
         v.as_object_mut().unwrap().remove("positive_episodes");
         v.as_object_mut().unwrap().remove("mix_halves");
+        v["pseudo"].as_object_mut().unwrap().remove("pick_boxes");
         let old: Preset = serde_json::from_value(v).unwrap();
-        assert_eq!(old, Preset { positive_episodes: 1, ..Preset::quick() });
+        let q = Preset::quick();
+        assert_eq!(old, Preset { positive_episodes: 1, pseudo: PseudoLabelConfig { pick_boxes: PickBoxes::Off, ..q.pseudo.clone() }, ..q });
+    }
+
+    #[test]
+    fn pick_box_uses_parse_by_name_and_serialise_in_snake_case() {
+        for (name, v) in [("off", PickBoxes::Off), ("add", PickBoxes::Add), ("only", PickBoxes::Only), ("positive", PickBoxes::Positive)] {
+            assert_eq!(name.parse::<PickBoxes>().unwrap(), v);
+            assert_eq!(serde_json::to_value(v).unwrap(), name);
+        }
+        let e = "all".parse::<PickBoxes>().unwrap_err().to_string();
+        assert!(e.contains("\"all\"") && e.contains("off, add, only or positive"), "{e}");
     }
 }

@@ -24,6 +24,14 @@ pub fn pseudo_label(model: &FewShotModel, udo: &RgbImage, shots: &[RgbImage], ca
     Ok(kept)
 }
 
+/// `labels` with the robot's pick box in place of those overlapping it at IoU ≥
+/// `overlap` (the same object, boxed by the model): the pick box first, at score 1.
+pub fn with_pick_box(labels: Vec<Detection>, pick: &[f32; 4], category_id: u32, overlap: f32) -> Vec<Detection> {
+    let mut out = vec![Detection { bbox: *pick, score: 1.0, category_id }];
+    out.extend(labels.into_iter().filter(|d| iou(&d.bbox, pick) < overlap));
+    out
+}
+
 /// Every detection of one image: one detection pass per support shot (1-shot each, as
 /// the original), the results concatenated, NMS at `nms_iou`.
 pub fn candidates(model: &FewShotModel, image: &RgbImage, shots: &[RgbImage], category_id: u32, nms_iou: f32) -> Result<Vec<Detection>> {
@@ -139,6 +147,16 @@ mod tests {
         assert_eq!(relative_cutoff(&[0.0, 0.0, 0.3], 0.5, 0.05), 0.05);
         assert_eq!(relative_cutoff(&[], 0.5, 0.05), 0.05);
         assert_eq!(relative_cutoff(&[f32::NAN, 0.6], 0.5, 0.05), 0.3);
+    }
+
+    #[test]
+    fn the_pick_box_replaces_the_labels_of_its_object() {
+        let d = |b: [f32; 4], s: f32| Detection { bbox: b, score: s, category_id: 3 };
+        let labels = vec![d([0.0, 0.0, 12.0, 12.0], 0.4), d([20.0, 20.0, 30.0, 30.0], 0.3), d([2.0, 2.0, 8.0, 8.0], 0.2)];
+        let out = with_pick_box(labels, &[0.0, 0.0, 10.0, 10.0], 3, 0.3);
+        // the loose box of the picked object (IoU 0.69) and the one inside it (0.36) go
+        assert_eq!(out, vec![d([0.0, 0.0, 10.0, 10.0], 1.0), d([20.0, 20.0, 30.0, 30.0], 0.3)]);
+        assert_eq!(with_pick_box(Vec::new(), &[1.0, 1.0, 2.0, 2.0], 3, 0.3).len(), 1);
     }
 
     #[test]

@@ -89,6 +89,12 @@ pub struct Results {
     pub grasp_policy: String,
     pub gors: usize,
     pub one_shot_iou_median: Option<f32>,
+    /// GORs whose pick box the robot found, and those boxes' median IoU against the
+    /// grasped object's tight box in the UDO image (evaluation only).
+    #[serde(default)]
+    pub pick_boxes: usize,
+    #[serde(default)]
+    pub pick_iou_median: Option<f32>,
     pub odip: Vec<RoundResult>,
     pub udo_only: Vec<RoundResult>,
     pub moa_only: Vec<RoundResult>,
@@ -208,6 +214,8 @@ pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFile
     let ious = trainer.database().one_shot_ious()?;
     let mut sorted = ious.clone();
     sorted.sort_by(f32::total_cmp);
+    let mut picks = trainer.database().pick_ious()?;
+    picks.sort_by(f32::total_cmp);
     let mut meta = meta.clone();
     meta.run_seconds = trainer.run_seconds()?;
     let grasp_policy = trainer.database().meta("grasp_policy")?.unwrap_or_default();
@@ -217,6 +225,8 @@ pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFile
         grasp_policy,
         gors: trainer.database().row_counts()?[0],
         one_shot_iou_median: sorted.get(sorted.len() / 2).copied(),
+        pick_boxes: trainer.database().pick_box_count()?,
+        pick_iou_median: picks.get(picks.len() / 2).copied(),
         odip: trainer.round_results(Variant::Joint)?,
         udo_only: trainer.round_results(Variant::UdoOnly)?,
         moa_only: trainer.round_results(Variant::MoaOnly)?,
@@ -247,7 +257,7 @@ fn markdown(res: &Results) -> String {
     let p = &res.preset;
     let mut s = format!("# ODIP run: preset `{}`\n\n", p.name);
     s += &format!(
-        "- command: `{}`\n- date: {}\n- machine: {}\n- run wall time: {}\n- protocol: T = {}, N = {} GORs a category a stage, k = {}, L = {}, η = {:e}, categories {}\n- GORs stored: {}; one-shot box median IoU vs ground truth (evaluation only): {}\n- test sets: YCB2D {} images, Dense-YCB2D {} images (seeds {} / {}, disjoint from training)\n\n",
+        "- command: `{}`\n- date: {}\n- machine: {}\n- run wall time: {}\n- protocol: T = {}, N = {} GORs a category a stage, k = {}, L = {}, η = {:e}, categories {}\n- GORs stored: {}; one-shot box median IoU vs ground truth (evaluation only): {}; pick boxes found: {} (median IoU {}){}\n- test sets: YCB2D {} images, Dense-YCB2D {} images (seeds {} / {}, disjoint from training)\n\n",
         res.meta.command,
         res.meta.date,
         res.meta.machine,
@@ -260,6 +270,14 @@ fn markdown(res: &Results) -> String {
         p.categories.iter().map(|c| c.name()).collect::<Vec<_>>().join(", "),
         res.gors,
         res.one_shot_iou_median.map(|v| format!("{v:.2}")).unwrap_or("-".into()),
+        res.pick_boxes,
+        res.pick_iou_median.map(|v| format!("{v:.2}")).unwrap_or("-".into()),
+        match p.pseudo.pick_boxes {
+            super::preset::PickBoxes::Off => ", not used",
+            super::preset::PickBoxes::Add => ", each in place of the pseudo-labels on its object",
+            super::preset::PickBoxes::Only => ", each its UDO image's only label",
+            super::preset::PickBoxes::Positive => ", each its UDO image's only label, the rest of the image ignored",
+        },
         p.test.ycb2d,
         p.test.dense_ycb2d,
         p.test.seed,

@@ -17,9 +17,9 @@ use std::time::{Duration, Instant};
 
 use super::db::{Database, GorEntry, NewGor};
 use super::gor::{collect_gor, mix};
-use super::preset::{Preset, Pretrained, Round};
+use super::preset::{PickBoxes, Preset, Pretrained, Round, PICK_BOX_OVERLAP};
 use super::preset::Cutoff;
-use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, PseudoQuality};
+use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
 use super::testsets::{dataset, first, restrict, score, TestScore};
 use crate::detect::{
     continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, FewShotModel, ImageSet, SupportSet, TrainConfig,
@@ -330,14 +330,16 @@ impl<'a> SelfTrainer<'a> {
                     udo: &r.udo_rgb,
                     moa: &r.moa_rgb,
                     one_shot: r.one_shot_box,
+                    pick: r.pick_box,
                     supports: &r.supports,
                     truth_json,
                     one_shot_iou: g.one_shot_iou,
+                    pick_iou: g.pick_iou,
                 })?;
                 done += 1;
                 self.observer.advance(done, category.name());
                 let rec = serde_json::json!({"event": "gor", "id": id, "stage": round.stage, "category": category.name(), "idx": idx,
-                    "seed": g.seed, "attempts": g.attempts, "resets": g.resets, "policy": self.policy.name(), "one_shot_iou": g.one_shot_iou});
+                    "seed": g.seed, "attempts": g.attempts, "resets": g.resets, "policy": self.policy.name(), "one_shot_iou": g.one_shot_iou, "pick_iou": g.pick_iou});
                 self.log(rec);
             }
         }
@@ -761,7 +763,16 @@ fn compute_round(
                 relative_cutoff(&scores, fraction, floor)
             }
         };
-        let labels = par_map(&jobs, |(i, shots)| pseudo_label(prev, &gors[*i].udo, shots, gors[*i].category.coco_id(), &p.pseudo, cutoff))?;
+        let labels = par_map(&jobs, |(i, shots)| {
+            let g = &gors[*i];
+            let cat = g.category.coco_id();
+            let mode = p.pseudo.pick_boxes;
+            let labels = if matches!(mode, PickBoxes::Only | PickBoxes::Positive) { Vec::new() } else { pseudo_label(prev, &g.udo, shots, cat, &p.pseudo, cutoff)? };
+            Ok(match g.pick {
+                Some(b) if mode != PickBoxes::Off => with_pick_box(labels, &b.to_xyxy(), cat, PICK_BOX_OVERLAP),
+                _ => labels,
+            })
+        })?;
         pseudo = gors.iter().map(|g| g.id).zip(labels).collect();
         obs.advance(gors.len() as u64, "");
         obs.end();
@@ -769,7 +780,7 @@ fn compute_round(
     // D_All = D_Pseudo ⊕ D_MOA (by variant); D_Support for the episodes
     let with_udo = variant != Variant::MoaOnly;
     let with_moa = variant != Variant::UdoOnly;
-    let set = training_set(gors, &pseudo, with_udo, with_moa);
+    let set = training_set(gors, &pseudo, with_udo, with_moa, p.pseudo.pick_boxes == PickBoxes::Positive);
     let support_pool = SupportSet {
         by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
     };
@@ -817,7 +828,7 @@ fn compute_round(
         train.first_loss = r.losses.first().copied().unwrap_or(f32::NAN);
         train.last_window_loss = last_window;
         if with_moa && p.moa_steps > 0 {
-            let moa = training_set(gors, &[], false, true);
+            let moa = training_set(gors, &[], false, true, false);
             let tm = TrainConfig {
                 model: p.detector.clone(),
                 steps: p.moa_steps,
@@ -892,7 +903,10 @@ pub fn det_rows(d: &[Detection]) -> Vec<[f32; 5]> {
 /// `D_All` as an image set: UDO images with their pseudo-labels (`with_udo`) and MOA
 /// images with their one-shot boxes (`with_moa`). Image ids: `2·gor` (UDO), `2·gor + 1`
 /// (MOA). UDO images without a pseudo-label carry no annotation (and are not sampled).
-pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_udo: bool, with_moa: bool) -> ImageSet {
+/// With `ignore_rest_of_udo`, a UDO image with labels also carries an ignored box of its
+/// category over the whole image: its labels are positives, and nothing else in it is a
+/// negative of its category ([`PickBoxes::Positive`]).
+pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_udo: bool, with_moa: bool, ignore_rest_of_udo: bool) -> ImageSet {
     let by_id: BTreeMap<i64, &Vec<Detection>> = pseudo.iter().map(|(i, d)| (*i, d)).collect();
     let mut coco = CocoDataset::default();
     let mut images = Vec::new();
@@ -900,7 +914,7 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
     cats.sort();
     cats.dedup();
     coco.categories = cats.iter().map(|c| CocoCategory { id: c.coco_id(), name: c.name().into(), supercategory: "novel".into() }).collect();
-    let ann = |coco: &mut CocoDataset, image_id: u64, category_id: u32, b: [f32; 4]| {
+    let ann = |coco: &mut CocoDataset, image_id: u64, category_id: u32, b: [f32; 4], ignore: u8| {
         let id = coco.annotations.len() as u64 + 1;
         let bbox = [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64];
         coco.annotations.push(CocoAnnotation {
@@ -910,7 +924,7 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
             bbox,
             area: Some(bbox[2] * bbox[3]),
             iscrowd: 0,
-            ignore: 0,
+            ignore,
             visibility: None,
             amodal_bbox: None,
         });
@@ -920,17 +934,49 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
             let id = 2 * g.id as u64;
             coco.images.push(CocoImage { id, file_name: format!("udo/{}.png", g.id), width: g.udo.width, height: g.udo.height });
             images.push(g.udo.clone());
-            for d in by_id.get(&g.id).map(|v| v.as_slice()).unwrap_or(&[]) {
-                ann(&mut coco, id, g.category.coco_id(), d.bbox);
+            let labels = by_id.get(&g.id).map(|v| v.as_slice()).unwrap_or(&[]);
+            if ignore_rest_of_udo && !labels.is_empty() {
+                ann(&mut coco, id, g.category.coco_id(), [0.0, 0.0, g.udo.width as f32, g.udo.height as f32], 1);
+            }
+            for d in labels {
+                ann(&mut coco, id, g.category.coco_id(), d.bbox, 0);
             }
         }
         if with_moa {
             let id = 2 * g.id as u64 + 1;
             coco.images.push(CocoImage { id, file_name: format!("moa/{}.png", g.id), width: g.moa.width, height: g.moa.height });
             images.push(g.moa.clone());
-            ann(&mut coco, id, g.category.coco_id(), g.one_shot.to_xyxy());
+            ann(&mut coco, id, g.category.coco_id(), g.one_shot.to_xyxy(), 0);
         }
     }
     ImageSet::from_parts(coco, images)
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use odip_env::image::PixelBox;
+
+    fn gor(id: i64, category: Category) -> GorEntry {
+        let img = RgbImage::filled(40, 30, [9, 9, 9]);
+        let b = PixelBox { x0: 1.0, y0: 2.0, x1: 11.0, y1: 12.0 };
+        GorEntry { id, stage: 1, category, idx: 0, seed: 0, attempts: 1, resets: 0, udo: img.clone(), moa: img, one_shot: b, pick: Some(b), supports: vec![] }
+    }
+
+    #[test]
+    fn the_rest_of_a_labelled_udo_image_is_ignored_only_when_asked() {
+        let gors = [gor(1, Category::Cube), gor(2, Category::Can)];
+        let d = |b: [f32; 4], c: u32| Detection { bbox: b, score: 1.0, category_id: c };
+        // GOR 1 has a label, GOR 2 none: its UDO image gets no ignored box either
+        let pseudo = vec![(1, vec![d([1.0, 2.0, 11.0, 12.0], 1)]), (2, vec![])];
+        let plain = training_set(&gors, &pseudo, true, true, false);
+        let anns = |s: &ImageSet, image: u64| s.coco.annotations.iter().filter(|a| a.image_id == image).map(|a| (a.bbox, a.ignore)).collect::<Vec<_>>();
+        assert_eq!(anns(&plain, 2), vec![([1.0, 2.0, 10.0, 10.0], 0)]);
+        let ignoring = training_set(&gors, &pseudo, true, true, true);
+        assert_eq!(anns(&ignoring, 2), vec![([0.0, 0.0, 40.0, 30.0], 1), ([1.0, 2.0, 10.0, 10.0], 0)]);
+        assert!(anns(&ignoring, 4).is_empty());
+        // MOA images keep their one-shot box alone
+        assert_eq!(anns(&ignoring, 3), vec![([1.0, 2.0, 10.0, 10.0], 0)]);
+    }
+}
