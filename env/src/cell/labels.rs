@@ -57,6 +57,14 @@ pub fn pick_box(before: &DepthImage, after: &DepthImage, camera: &Camera, grasp:
         .0;
     let d = &before.data;
     let mut seen = vec![false; w * h];
+    let (n, b) = flood(w, h, start, &mut seen, |p, q| sunk[q] && (d[q] - d[p]).abs() < SURFACE_STEP, |_| {});
+    (n >= MIN_REGION).then_some(b)
+}
+
+/// Fills the 4-connected region from `start` (a pixel of a `w × h` image), stepping
+/// from a pixel `p` of it to an unseen neighbour `q` where `joins(p, q)`; marks the
+/// region in `seen` and calls `visit` on each of its pixels. Returns its size and box.
+fn flood(w: usize, h: usize, start: usize, seen: &mut [bool], joins: impl Fn(usize, usize) -> bool, mut visit: impl FnMut(usize)) -> (usize, PixelBox) {
     let (mut n, mut x0, mut y0, mut x1, mut y1) = (0usize, usize::MAX, usize::MAX, 0, 0);
     let mut stack = vec![start];
     seen[start] = true;
@@ -64,58 +72,34 @@ pub fn pick_box(before: &DepthImage, after: &DepthImage, camera: &Camera, grasp:
         let (x, y) = (p % w, p / w);
         n += 1;
         (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-        let mut push = |q: usize| {
-            if sunk[q] && !seen[q] && (d[q] - d[p]).abs() < SURFACE_STEP {
+        visit(p);
+        let neighbours = [(x > 0).then(|| p - 1), (x + 1 < w).then(|| p + 1), (y > 0).then(|| p - w), (y + 1 < h).then(|| p + w)];
+        for q in neighbours.into_iter().flatten() {
+            if !seen[q] && joins(p, q) {
                 seen[q] = true;
                 stack.push(q);
             }
-        };
-        if x > 0 { push(p - 1); }
-        if x + 1 < w { push(p + 1); }
-        if y > 0 { push(p - w); }
-        if y + 1 < h { push(p + w); }
+        }
     }
-    (n >= MIN_REGION).then(|| PixelBox { x0: x0 as f32, y0: y0 as f32, x1: x1 as f32 + 1.0, y1: y1 as f32 + 1.0 })
+    (n, PixelBox { x0: x0 as f32, y0: y0 as f32, x1: x1 as f32 + 1.0, y1: y1 as f32 + 1.0 })
 }
 
 /// The box of the 4-connected region of `changed` (a `w × h` mask) of at least
 /// [`MIN_REGION`] pixels nearest to `seed` (pixel coordinates), or `None` when the
 /// nearest is farther than 15 % of the width.
 fn region_near(changed: &[bool], w: usize, h: usize, seed: Point2<f32>) -> Option<PixelBox> {
-    let mut label = vec![0u32; w * h];
+    let mut seen = vec![false; w * h];
     let mut best: Option<(f32, PixelBox)> = None;
-    let mut next = 1;
-    let mut stack = Vec::new();
     for start in 0..w * h {
-        if !changed[start] || label[start] != 0 {
+        if !changed[start] || seen[start] {
             continue;
         }
-        let (mut n, mut x0, mut y0, mut x1, mut y1, mut dmin) = (0usize, usize::MAX, usize::MAX, 0, 0, f32::MAX);
-        label[start] = next;
-        stack.push(start);
-        while let Some(p) = stack.pop() {
-            let (x, y) = (p % w, p / w);
-            n += 1;
-            x0 = x0.min(x);
-            y0 = y0.min(y);
-            x1 = x1.max(x);
-            y1 = y1.max(y);
-            let d = (x as f32 + 0.5 - seed.x).hypot(y as f32 + 0.5 - seed.y);
-            dmin = dmin.min(d);
-            let mut push = |q: usize| {
-                if changed[q] && label[q] == 0 {
-                    label[q] = next;
-                    stack.push(q);
-                }
-            };
-            if x > 0 { push(p - 1); }
-            if x + 1 < w { push(p + 1); }
-            if y > 0 { push(p - w); }
-            if y + 1 < h { push(p + w); }
-        }
-        next += 1;
+        let mut dmin = f32::MAX;
+        let (n, b) = flood(w, h, start, &mut seen, |_, q| changed[q], |p| {
+            dmin = dmin.min(((p % w) as f32 + 0.5 - seed.x).hypot((p / w) as f32 + 0.5 - seed.y));
+        });
         if n >= MIN_REGION && best.as_ref().is_none_or(|(d, _)| dmin < *d) {
-            best = Some((dmin, PixelBox { x0: x0 as f32, y0: y0 as f32, x1: x1 as f32 + 1.0, y1: y1 as f32 + 1.0 }));
+            best = Some((dmin, b));
         }
     }
     // a region far from where the robot acted is not it
