@@ -11,7 +11,10 @@
 //! held-out `ycb2d` and `dense-ycb2d` sets with the robot's supports.
 //!
 //! No ground truth is read in the loop: the GOR's one-shot box comes from the cell's
-//! release pose and depth images, pseudo-labels from the model. The simulator's truth
+//! release pose and depth images, pseudo-labels from the model. The cell's pick box
+//! (the grasped object's box in its UDO image, from the N-table depth before and after
+//! the GOR) is stored with each GOR; [`PickBoxes`] says whether it joins the UDO labels
+//! (off by default: Algorithm 1 as published). The simulator's truth
 //! of each UDO image is stored in an evaluation-only table and read only to report
 //! the pseudo-labels' precision and recall ([`PseudoQuality`]).
 //!
