@@ -108,8 +108,9 @@ pub enum PickBoxes {
     /// The pick box replaces the pseudo-labels overlapping it at IoU ≥
     /// [`PICK_BOX_OVERLAP`]; the other pseudo-labels stay.
     Add,
-    /// The pick box is a UDO image's only label (no model pseudo-labels); the image's
-    /// other objects of its category are negatives.
+    /// The pick box is a UDO image's only label (no model pseudo-labels, so no cutoff:
+    /// the round's `pseudo_cutoff` is 0); the image's other objects of its category
+    /// are negatives.
     Only,
     /// The pick box is a UDO image's only label, and the rest of the image is ignored
     /// for its category (neither positive nor negative): the UDO images add exact

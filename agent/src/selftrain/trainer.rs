@@ -750,7 +750,10 @@ fn compute_round(
         obs.begin(&format!("pseudo-label {name}"), gors.len() as u64);
         // supports drawn in order (deterministic), detection on two threads
         let jobs: Vec<(usize, Vec<RgbImage>)> = (0..gors.len()).map(|i| (i, sample_supports(gors, gors[i].category, p.shots, &mut rng))).collect();
+        // no model pseudo-labels when the pick box is a UDO image's only label: no cutoff
+        let model_labels = !matches!(p.pseudo.pick_boxes, PickBoxes::Only | PickBoxes::Positive);
         cutoff = match p.pseudo.cutoff {
+            _ if !model_labels => 0.0,
             Cutoff::Fixed(s) => s,
             Cutoff::OneShotRelative { fraction, floor } => {
                 // the MOA images' supports: a stream of their own, so the UDO passes keep theirs
@@ -766,10 +769,9 @@ fn compute_round(
         let labels = par_map(&jobs, |(i, shots)| {
             let g = &gors[*i];
             let cat = g.category.coco_id();
-            let mode = p.pseudo.pick_boxes;
-            let labels = if matches!(mode, PickBoxes::Only | PickBoxes::Positive) { Vec::new() } else { pseudo_label(prev, &g.udo, shots, cat, &p.pseudo, cutoff)? };
+            let labels = if model_labels { pseudo_label(prev, &g.udo, shots, cat, &p.pseudo, cutoff)? } else { Vec::new() };
             Ok(match g.pick {
-                Some(b) if mode != PickBoxes::Off => with_pick_box(labels, &b.to_xyxy(), cat, PICK_BOX_OVERLAP),
+                Some(b) if p.pseudo.pick_boxes != PickBoxes::Off => with_pick_box(labels, &b.to_xyxy(), cat, PICK_BOX_OVERLAP),
                 _ => labels,
             })
         })?;
