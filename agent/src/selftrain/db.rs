@@ -348,9 +348,7 @@ impl Database {
 
     /// Evaluation only: the one-shot boxes' IoUs against the ground truth.
     pub fn one_shot_ious(&self) -> Result<Vec<f32>> {
-        let mut st = self.conn.prepare("SELECT one_shot_iou FROM truth WHERE one_shot_iou IS NOT NULL ORDER BY gor_id").map_err(self.err())?;
-        let v: Vec<f64> = st.query_map([], |r| r.get(0)).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
-        Ok(v.into_iter().map(|x| x as f32).collect())
+        self.truth_ious("one_shot_iou")
     }
 
     /// How many GORs have a pick box.
@@ -361,7 +359,12 @@ impl Database {
 
     /// Evaluation only: the pick boxes' IoUs against the ground truth (GORs with a pick box).
     pub fn pick_ious(&self) -> Result<Vec<f32>> {
-        let mut st = self.conn.prepare("SELECT pick_iou FROM truth WHERE pick_iou IS NOT NULL ORDER BY gor_id").map_err(self.err())?;
+        self.truth_ious("pick_iou")
+    }
+
+    /// The non-null values of an IoU column of `truth`, in GOR order.
+    fn truth_ious(&self, column: &str) -> Result<Vec<f32>> {
+        let mut st = self.conn.prepare(&format!("SELECT {column} FROM truth WHERE {column} IS NOT NULL ORDER BY gor_id")).map_err(self.err())?;
         let v: Vec<f64> = st.query_map([], |r| r.get(0)).map_err(self.err())?.collect::<std::result::Result<_, _>>().map_err(self.err())?;
         Ok(v.into_iter().map(|x| x as f32).collect())
     }

@@ -211,11 +211,6 @@ pub fn claims(res: &Results) -> Vec<Claim> {
 pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFiles> {
     let out = trainer.out().to_path_buf();
     let p = trainer.preset().clone();
-    let ious = trainer.database().one_shot_ious()?;
-    let mut sorted = ious.clone();
-    sorted.sort_by(f32::total_cmp);
-    let mut picks = trainer.database().pick_ious()?;
-    picks.sort_by(f32::total_cmp);
     let mut meta = meta.clone();
     meta.run_seconds = trainer.run_seconds()?;
     let grasp_policy = trainer.database().meta("grasp_policy")?.unwrap_or_default();
@@ -224,9 +219,9 @@ pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFile
         preset: p.clone(),
         grasp_policy,
         gors: trainer.database().row_counts()?[0],
-        one_shot_iou_median: sorted.get(sorted.len() / 2).copied(),
+        one_shot_iou_median: upper_median(trainer.database().one_shot_ious()?),
         pick_boxes: trainer.database().pick_box_count()?,
-        pick_iou_median: picks.get(picks.len() / 2).copied(),
+        pick_iou_median: upper_median(trainer.database().pick_ious()?),
         odip: trainer.round_results(Variant::Joint)?,
         udo_only: trainer.round_results(Variant::UdoOnly)?,
         moa_only: trainer.round_results(Variant::MoaOnly)?,
@@ -251,6 +246,13 @@ pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFile
         summary += &format!("[{}] {} ({})\n", match c.holds { Some(true) => "holds", Some(false) => "fails", None => "n/a" }, c.claim, c.evidence);
     }
     Ok(ReportFiles { markdown: markdown_path, json, plot, sheets, summary })
+}
+
+/// The middle value of `v` (the upper of the two middle ones of an even count), or
+/// `None` when empty.
+fn upper_median(mut v: Vec<f32>) -> Option<f32> {
+    v.sort_by(f32::total_cmp);
+    v.get(v.len() / 2).copied()
 }
 
 fn markdown(res: &Results) -> String {
