@@ -86,72 +86,94 @@ impl Geom {
         let hi = if self.w + self.pad > kx { ((self.w - 1 + self.pad - kx) / self.stride + 1).min(wo) } else { 0 };
         (lo, hi.max(lo))
     }
-    /// im2col of one batch item by rows: zero runs and (strided) copies, no per-tap
-    /// closure and no pre-zeroed buffer. Appends `ckk · Ho·Wo` values to `out`.
-    fn im2col_rows<T: Copy + Default>(&self, x: &[T], out: &mut Vec<T>) {
+    /// im2col of one channel of one batch item by rows: zero runs and (strided) copies,
+    /// no per-tap closure. Fills `out`, that channel's `k·k · Ho·Wo` values.
+    fn im2col_channel<T: Copy + Default>(&self, x: &[T], c: usize, out: &mut [T]) {
         let (ho, wo) = self.out();
         let z = T::default();
-        for c in 0..self.c {
-            for ky in 0..self.k {
-                for kx in 0..self.k {
-                    let (lo, hi) = self.ox_range(kx);
-                    for oy in 0..ho {
-                        let iy = (oy * self.stride + ky) as isize - self.pad as isize;
-                        if iy < 0 || iy >= self.h as isize {
-                            out.extend(std::iter::repeat_n(z, wo));
-                            continue;
-                        }
-                        let row = &x[(c * self.h + iy as usize) * self.w..][..self.w];
-                        out.extend(std::iter::repeat_n(z, lo));
-                        let first = lo * self.stride + kx - self.pad;
-                        if self.stride == 1 {
-                            out.extend_from_slice(&row[first..first + (hi - lo)]);
-                        } else {
-                            out.extend(row[first..].iter().step_by(self.stride).take(hi - lo));
-                        }
-                        out.extend(std::iter::repeat_n(z, wo - hi));
+        let mut at = 0;
+        for ky in 0..self.k {
+            for kx in 0..self.k {
+                let (lo, hi) = self.ox_range(kx);
+                for oy in 0..ho {
+                    let dst = &mut out[at..at + wo];
+                    at += wo;
+                    let iy = (oy * self.stride + ky) as isize - self.pad as isize;
+                    if iy < 0 || iy >= self.h as isize {
+                        dst.fill(z);
+                        continue;
+                    }
+                    let row = &x[(c * self.h + iy as usize) * self.w..][..self.w];
+                    dst[..lo].fill(z);
+                    let first = lo * self.stride + kx - self.pad;
+                    if self.stride == 1 {
+                        dst[lo..hi].copy_from_slice(&row[first..first + (hi - lo)]);
+                    } else {
+                        dst[lo..hi].iter_mut().zip(row[first..].iter().step_by(self.stride)).for_each(|(d, &v)| *d = v);
+                    }
+                    dst[hi..].fill(z);
+                }
+            }
+        }
+    }
+    /// col2im of one channel of one batch item by rows (the adjoint of
+    /// [`Self::im2col_channel`]): `out` (zeroed, that channel's `H·W` plane) accumulates
+    /// the taps of the channel's `k·k` rows of `cols` (all `C·k·k` rows of the item).
+    fn col2im_channel<T: Copy + std::ops::AddAssign>(&self, cols: &[T], c: usize, out: &mut [T]) {
+        let (ho, wo) = self.out();
+        for ky in 0..self.k {
+            for kx in 0..self.k {
+                let (lo, hi) = self.ox_range(kx);
+                let r = (c * self.k + ky) * self.k + kx;
+                for oy in 0..ho {
+                    let iy = (oy * self.stride + ky) as isize - self.pad as isize;
+                    if iy < 0 || iy >= self.h as isize || hi == lo {
+                        continue;
+                    }
+                    let src = &cols[(r * ho + oy) * wo + lo..(r * ho + oy) * wo + hi];
+                    let first = lo * self.stride + kx - self.pad;
+                    let dst = &mut out[iy as usize * self.w + first..(iy as usize + 1) * self.w];
+                    if self.stride == 1 {
+                        // A plain zip vectorises; `step_by(1)` did not.
+                        dst.iter_mut().zip(src).for_each(|(d, &v)| *d += v);
+                    } else {
+                        dst.iter_mut().step_by(self.stride).zip(src).for_each(|(d, &v)| *d += v);
                     }
                 }
             }
         }
     }
-    /// col2im of one batch item by rows (the adjoint of [`Self::im2col_rows`]): `out`
-    /// (zeroed, `C·H·W`) accumulates the taps.
-    fn col2im_rows<T: Copy + std::ops::AddAssign>(&self, cols: &[T], out: &mut [T]) {
-        let (ho, wo) = self.out();
-        for c in 0..self.c {
-            for ky in 0..self.k {
-                for kx in 0..self.k {
-                    let (lo, hi) = self.ox_range(kx);
-                    let r = (c * self.k + ky) * self.k + kx;
-                    for oy in 0..ho {
-                        let iy = (oy * self.stride + ky) as isize - self.pad as isize;
-                        if iy < 0 || iy >= self.h as isize || hi == lo {
-                            continue;
-                        }
-                        let src = &cols[(r * ho + oy) * wo + lo..(r * ho + oy) * wo + hi];
-                        let first = lo * self.stride + kx - self.pad;
-                        let dst = &mut out[(c * self.h + iy as usize) * self.w + first..(c * self.h + iy as usize + 1) * self.w];
-                        if self.stride == 1 {
-                            // A plain zip vectorises; `step_by(1)` did not.
-                            dst.iter_mut().zip(src).for_each(|(d, &v)| *d += v);
-                        } else {
-                            dst.iter_mut().step_by(self.stride).zip(src).for_each(|(d, &v)| *d += v);
-                        }
-                    }
-                }
-            }
+    /// col2im of one batch item, `out` (zeroed, `C·H·W`): its channels in parallel where
+    /// the work is large enough (each channel's sums in the same order either way).
+    fn col2im_rows<T: Copy + std::ops::AddAssign + Send + Sync>(&self, cols: &[T], out: &mut [T]) {
+        use rayon::prelude::*;
+        let plane = self.h * self.w;
+        if parallel_copies(cols.len()) {
+            out.par_chunks_mut(plane).enumerate().for_each(|(c, o)| self.col2im_channel(cols, c, o));
+        } else {
+            out.chunks_mut(plane).enumerate().for_each(|(c, o)| self.col2im_channel(cols, c, o));
         }
     }
 }
 
-/// im2col of a batch with the row kernel.
-fn im2col_fast<T: Copy + Default>(x: &[T], g: &Geom, b: usize) -> Vec<T> {
+/// Whether a copy pass over `n` values is worth rayon's hand-off (more than one thread
+/// and at least 2¹⁶ values).
+fn parallel_copies(n: usize) -> bool {
+    n >= 1 << 16 && gemm_threads() > 1
+}
+
+/// im2col of a batch with the row kernel, one channel of one item a task (in parallel
+/// where the work is large enough; the same values either way).
+fn im2col_fast<T: Copy + Default + Send + Sync>(x: &[T], g: &Geom, b: usize) -> Vec<T> {
+    use rayon::prelude::*;
     let (ho, wo) = g.out();
-    let per_in = g.c * g.h * g.w;
-    let mut out = Vec::with_capacity(b * g.ckk() * ho * wo);
-    for i in 0..b {
-        g.im2col_rows(&x[i * per_in..(i + 1) * per_in], &mut out);
+    let (per_in, per_c) = (g.c * g.h * g.w, g.k * g.k * ho * wo);
+    let mut out = vec![T::default(); b * g.c * per_c];
+    let task = |(j, o): (usize, &mut [T])| g.im2col_channel(&x[(j / g.c) * per_in..(j / g.c + 1) * per_in], j % g.c, o);
+    if parallel_copies(out.len()) {
+        out.par_chunks_mut(per_c).enumerate().for_each(task);
+    } else {
+        out.chunks_mut(per_c).enumerate().for_each(task);
     }
     out
 }
@@ -261,41 +283,136 @@ impl ConvScalar for f64 {
 }
 
 /// `dst (m×n) = lhs (m×k) · rhs (k×n)`, each matrix a slice with its row and column
-/// strides. The same `gemm` call (and threading) as
-/// candle's CPU matmul, so a product gives the same bits as `Tensor::matmul` would.
+/// strides: the `gemm` call candle's CPU matmul makes, so a product gives the same bits
+/// as `Tensor::matmul` would. With more than one thread and at least [`SPLIT_MIN_MACS`]
+/// multiply-adds, the product is cut along the longer of `dst`'s two sides into one
+/// block per thread, each a single-threaded `gemm` run on rayon's pool. On the trunk's
+/// forward products two such blocks ran 1.0–2.0× one thread, where `gemm`'s own
+/// two-thread split ran 0.8–2.0×, and on the stride-4 ones (64 × 4,096 outputs) 1.5–1.7×
+/// against 0.8× (`gemm_shapes` example, 2026-12-20). A block's entries are the same dot products
+/// where `gemm` takes the same path for a block as for the whole (`same_gemm_path`; the
+/// product runs as one call where it would not), so the bits do not depend on the thread
+/// count (tested).
 #[allow(clippy::too_many_arguments)]
 fn gemm_into<T: ConvScalar>(m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+    let threads = gemm_threads();
+    let parts = if threads > 1 && m * n * k >= SPLIT_MIN_MACS { threads } else { 1 };
+    gemm_parts(parts, m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
+}
+
+/// Runs `f(i, out_i, split)` on each image's `per` values of `out`: the images in
+/// parallel, each product on one thread (`split` false), where there are several images
+/// and threads; otherwise one after another, each product cut into blocks
+/// ([`gemm_into`], `split` true). The same values either way.
+fn for_images<T: Send>(out: &mut [T], per: usize, f: impl Fn(usize, &mut [T], bool) + Sync) {
+    use rayon::prelude::*;
+    if out.len() > per && gemm_threads() > 1 {
+        out.par_chunks_mut(per).enumerate().for_each(|(i, o)| f(i, o, false));
+    } else {
+        out.chunks_mut(per).enumerate().for_each(|(i, o)| f(i, o, true));
+    }
+}
+
+/// [`gemm_into`] where `split`, else one single-threaded call: the same bits.
+#[allow(clippy::too_many_arguments)]
+fn product<T: ConvScalar>(split: bool, m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+    if split {
+        gemm_into(m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
+    } else {
+        gemm_parts(1, m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
+    }
+}
+
+/// The threads products may use: candle's count, at most rayon's pool.
+fn gemm_threads() -> usize {
+    candle_core::utils::get_num_threads().min(rayon::current_num_threads())
+}
+
+/// Products smaller than this many multiply-adds run on one thread (a rayon hand-off
+/// costs microseconds; 2²⁰ multiply-adds take about 40 µs here).
+const SPLIT_MIN_MACS: usize = 1 << 20;
+
+/// A raw pointer that blocks of one product share; each block writes its own entries.
+#[derive(Clone, Copy)]
+struct SharedMut<T>(*mut T);
+// SAFETY: only used by `gemm_parts`, whose blocks write disjoint entries of `dst`.
+unsafe impl<T> Send for SharedMut<T> {}
+unsafe impl<T> Sync for SharedMut<T> {}
+impl<T> SharedMut<T> {
+    fn ptr(self) -> *mut T {
+        self.0
+    }
+}
+
+/// [`gemm_into`] in `parts` blocks (1: one call).
+#[allow(clippy::too_many_arguments)]
+fn gemm_parts<T: ConvScalar>(parts: usize, m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+    use rayon::prelude::*;
     let last = |rows: usize, cols: usize, rs: usize, cs: usize| (rows.max(1) - 1) * rs + (cols.max(1) - 1) * cs;
     assert!(dst.len() >= m * n, "gemm: destination of {} for {m}×{n}", dst.len());
     assert!(m * k == 0 || lhs.len() > last(m, k, lhs_rs, lhs_cs), "gemm: lhs of {} for {m}×{k}", lhs.len());
     assert!(k * n == 0 || rhs.len() > last(k, n, rhs_rs, rhs_cs), "gemm: rhs of {} for {k}×{n}", rhs.len());
-    let threads = candle_core::utils::get_num_threads();
-    let parallelism = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
-    // SAFETY: the asserts above keep every index the strides reach inside the slices, and
-    // `dst` (exclusively borrowed) overlaps neither input.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            false,
-            lhs.as_ptr(),
-            lhs_cs as isize,
-            lhs_rs as isize,
-            rhs.as_ptr(),
-            rhs_cs as isize,
-            rhs_rs as isize,
-            T::ZERO,
-            T::ONE,
-            false,
-            false,
-            false,
-            parallelism,
-        )
+    let (width, height) = (n.div_ceil(parts.max(1)).next_multiple_of(16), m.div_ceil(parts.max(1)));
+    // the smallest block: the last one
+    let smallest = if n >= m { (m, n - (n.div_ceil(width) - 1) * width) } else { (m - (m.div_ceil(height) - 1) * height, n) };
+    if parts <= 1 || m * n == 0 || !same_gemm_path((m, n), smallest) {
+        // SAFETY: the asserts above keep every index the strides reach inside the slices,
+        // and `dst` (exclusively borrowed) overlaps neither input.
+        unsafe { gemm_raw(m, n, k, dst.as_mut_ptr(), n, lhs.as_ptr(), lhs_rs, lhs_cs, rhs.as_ptr(), rhs_rs, rhs_cs) };
+    } else if n >= m {
+        // column blocks, multiples of 16 wide: block j is dst[.., c0..c0 + w] = lhs · rhs[.., c0..c0 + w]
+        let out = SharedMut(dst.as_mut_ptr());
+        (0..n.div_ceil(width)).into_par_iter().for_each(|j| {
+            let (c0, w) = (j * width, width.min(n - j * width));
+            // SAFETY: as above, and the blocks write disjoint columns of `dst`.
+            unsafe { gemm_raw(m, w, k, out.ptr().add(c0), n, lhs.as_ptr(), lhs_rs, lhs_cs, rhs.as_ptr().add(c0 * rhs_cs), rhs_rs, rhs_cs) };
+        });
+    } else {
+        // row blocks: block j is dst[r0..r0 + h, ..] = lhs[r0..r0 + h, ..] · rhs
+        dst[..m * n].par_chunks_mut(height * n).enumerate().for_each(|(j, d)| {
+            let r0 = j * height;
+            // SAFETY: as above; `d` is this block's rows of `dst`.
+            unsafe { gemm_raw(d.len() / n, n, k, d.as_mut_ptr(), n, lhs.as_ptr().add(r0 * lhs_rs), lhs_rs, lhs_cs, rhs.as_ptr(), rhs_rs, rhs_cs) };
+        });
     }
+}
+
+/// Whether `gemm` (0.19) takes the same path, and so sums each entry in the same order,
+/// for an `m×n` destination as for the `block` cut from it: it sums dot products of up
+/// to 16×16 entries with its horizontal kernels, and gives destinations of at most
+/// 64×64 another k-blocking (`kc = min(k, 512)`) than larger ones.
+fn same_gemm_path((m, n): (usize, usize), (mb, nb): (usize, usize)) -> bool {
+    (m * n <= 256) == (mb * nb <= 256) && (m <= 64 && n <= 64) == (mb <= 64 && nb <= 64)
+}
+
+/// One single-threaded `gemm` call: `dst` row-major with row stride `dst_rs`.
+///
+/// # Safety
+/// Every index the sizes and strides reach must be inside the allocations, and `dst`'s
+/// entries must overlap neither input nor another thread's writes.
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_raw<T: ConvScalar>(m: usize, n: usize, k: usize, dst: *mut T, dst_rs: usize, lhs: *const T, lhs_rs: usize, lhs_cs: usize, rhs: *const T, rhs_rs: usize, rhs_cs: usize) {
+    gemm::gemm(
+        m,
+        n,
+        k,
+        dst,
+        1,
+        dst_rs as isize,
+        false,
+        lhs,
+        lhs_cs as isize,
+        lhs_rs as isize,
+        rhs,
+        rhs_cs as isize,
+        rhs_rs as isize,
+        T::ZERO,
+        T::ONE,
+        false,
+        false,
+        false,
+        gemm::Parallelism::None,
+    )
 }
 
 /// The convolution `x (B, C, H, W)` ⊛ `w (O, C, k, k)` as one op: im2col of each image
@@ -334,9 +451,7 @@ impl Conv2d {
         let cols = (!g.pointwise()).then(|| im2col_fast(x, g, b));
         let src = cols.as_deref().unwrap_or(x);
         let mut y = vec![T::default(); b * o * l];
-        for i in 0..b {
-            gemm_into(o, l, ckk, &mut y[i * o * l..(i + 1) * o * l], w, ckk, 1, &src[i * ckk * l..(i + 1) * ckk * l], l, 1);
-        }
+        for_images(&mut y, o * l, |i, yi, split| product(split, o, l, ckk, yi, w, ckk, 1, &src[i * ckk * l..(i + 1) * ckk * l], l, 1));
         (y, cols)
     }
     /// `(dX, dW)`; `dX` only when `want_dx`.
@@ -345,31 +460,36 @@ impl Conv2d {
         let ((ho, wo), ckk) = (g.out(), g.ckk());
         let (l, per_in) = (ho * wo, g.c * g.h * g.w);
         let src = cols.unwrap_or(x);
-        // dW = Σ_b dY_b (O × L) · cols_bᵀ (L × C·k·k), each product on its own and then
-        // summed in batch order: the arithmetic of candle's batched matmul followed by its
-        // sum over the broadcast batch, so the same bits for any batch.
+        // dWᵀ = Σ_b cols_b (C·k·k × L) · dY_bᵀ (L × O), each product on its own and then
+        // summed in batch order, then transposed. The gemm crate runs this product about
+        // twice as fast as dW = dY · colsᵀ here (it packs `cols` along its rows instead of
+        // gathering it across them; `gemm_shapes` example). Each entry is the same dot
+        // product over L; the batch sum is candle's order (sum over the broadcast batch).
+        let mut parts = vec![T::default(); b * ckk * o];
+        for_images(&mut parts, ckk * o, |i, d, split| product(split, ckk, o, l, d, &src[i * ckk * l..(i + 1) * ckk * l], l, 1, &dy[i * o * l..(i + 1) * o * l], 1, l));
+        let (dwt, rest) = parts.split_at_mut(ckk * o);
+        for part in rest.chunks_exact(ckk * o) {
+            dwt.iter_mut().zip(part).for_each(|(d, &p)| *d += p);
+        }
         let mut dw = vec![T::default(); o * ckk];
-        let mut part = if b > 1 { vec![T::default(); o * ckk] } else { Vec::new() };
-        for i in 0..b {
-            let dst = if i == 0 { &mut dw } else { &mut part };
-            gemm_into(o, ckk, l, dst, &dy[i * o * l..(i + 1) * o * l], l, 1, &src[i * ckk * l..(i + 1) * ckk * l], 1, l);
-            if i > 0 {
-                dw.iter_mut().zip(&part).for_each(|(d, &p)| *d += p);
+        for (r, row) in dwt.chunks_exact(o).enumerate() {
+            for (oi, &v) in row.iter().enumerate() {
+                dw[oi * ckk + r] = v;
             }
         }
         let dx = want_dx.then(|| {
             let mut dx = vec![T::default(); b * per_in];
-            let mut dcols = if g.pointwise() { Vec::new() } else { vec![T::default(); ckk * l] };
-            for i in 0..b {
+            for_images(&mut dx, per_in, |i, dxi, split| {
                 let dyi = &dy[i * o * l..(i + 1) * o * l];
                 // Wᵀ (C·k·k × O) · dY_b (O × L)
                 if g.pointwise() {
-                    gemm_into(ckk, l, o, &mut dx[i * per_in..(i + 1) * per_in], w, 1, ckk, dyi, l, 1);
+                    product(split, ckk, l, o, dxi, w, 1, ckk, dyi, l, 1);
                 } else {
-                    gemm_into(ckk, l, o, &mut dcols, w, 1, ckk, dyi, l, 1);
-                    g.col2im_rows(&dcols, &mut dx[i * per_in..(i + 1) * per_in]);
+                    let mut dcols = vec![T::default(); ckk * l];
+                    product(split, ckk, l, o, &mut dcols, w, 1, ckk, dyi, l, 1);
+                    g.col2im_rows(&dcols, dxi);
                 }
-            }
+            });
             dx
         });
         (dx, dw)
@@ -506,4 +626,43 @@ pub fn position_encoding(h: usize, w: usize, dim: usize) -> Result<Tensor> {
         }
     }
     Ok(Tensor::from_vec(v, (h * w, dim), &candle_core::Device::Cpu)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values<T: ConvScalar + From<f32>>(n: usize, seed: u32) -> Vec<T> {
+        (0..n).map(|i| T::from(((i as u32).wrapping_mul(2654435761).wrapping_add(seed) >> 8) as f32 / (1u32 << 24) as f32 - 0.5)).collect()
+    }
+
+    /// Cut into blocks, a product has the bits of the single call, along either side and
+    /// with transposed operands; and it is the product.
+    fn blocks_keep_the_bits<T: ConvScalar + From<f32> + Into<f64> + PartialEq + std::fmt::Debug>() {
+        // (m, n, k, lhs transposed, rhs transposed): wide and tall destinations, a k long
+        // enough for several of gemm's k-blocks, and sides that are no multiple of 16.
+        // 128×64 and 60×100 would cut into blocks of at most 64×64, which gemm sums in
+        // other k-blocks: they must stay whole.
+        for (m, n, k, lt, rt) in [(64, 300, 77, false, false), (300, 40, 50, false, true), (37, 1030, 700, true, false), (200, 201, 9, true, true), (128, 64, 1152, false, false), (60, 100, 1500, true, true)] {
+            let (lhs, rhs) = (values::<T>(m * k, 1), values::<T>(k * n, 2));
+            let (lrs, lcs) = if lt { (1, m) } else { (k, 1) };
+            let (rrs, rcs) = if rt { (1, k) } else { (n, 1) };
+            let mut one = vec![T::default(); m * n];
+            gemm_parts(1, m, n, k, &mut one, &lhs, lrs, lcs, &rhs, rrs, rcs);
+            for parts in [2, 3, 5] {
+                let mut split = vec![T::default(); m * n];
+                gemm_parts(parts, m, n, k, &mut split, &lhs, lrs, lcs, &rhs, rrs, rcs);
+                assert!(one == split, "{m}×{n}×{k} in {parts} blocks differs");
+            }
+            let (i, j) = (m / 2, n - 1);
+            let naive: f64 = (0..k).map(|t| lhs[i * lrs + t * lcs].into() * rhs[t * rrs + j * rcs].into()).sum();
+            assert!((one[i * n + j].into() - naive).abs() < 1e-3, "{m}×{n}×{k}: {:?} against {naive}", one[i * n + j]);
+        }
+    }
+
+    #[test]
+    fn gemm_blocks_keep_the_bits_of_one_call() {
+        blocks_keep_the_bits::<f32>();
+        blocks_keep_the_bits::<f64>();
+    }
 }
