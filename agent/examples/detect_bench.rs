@@ -4,7 +4,10 @@
 //! peak resident memory. It runs twice in one process, side by side: `reference` (candle's
 //! GroupNorm + add + relu, per-tap im2col op + candle's batched matmul) and `fused` (the
 //! fused GroupNorm op, the convolution as one op with row im2col/col2im), so that the two
-//! figures share the machine's load; `speedup` divides them.
+//! figures share the machine's load; `speedup` divides them. It also measures the
+//! machine's fp32 peak on as many threads (independent fused multiply-adds in registers,
+//! AVX-512 where the CPU has it, else AVX2: `fma_peak_gflops`, before and after the
+//! detectors) and gives each training figure as a share of it (`*_of_peak`).
 use odip_agent::detect::ops::set_fused_kernels;
 use odip_agent::detect::{evaluate_on, train_conventional_on, train_fsod_on, DetectorConfig, ImageSet, SupportSet, TrainConfig};
 
@@ -13,16 +16,83 @@ fn peak_rss_mib() -> f64 {
     s.lines().find(|l| l.starts_with("VmHWM")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0) / 1024.0
 }
 
+/// fp32 GFLOP/s of 12 independent FMA chains per thread, 200 M iterations each, on
+/// `threads` threads (AVX-512 where available, else AVX2 + FMA; 0 elsewhere).
+fn fma_peak_gflops(threads: usize) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        #[target_feature(enable = "avx512f")]
+        unsafe fn chains512(iters: usize) -> f32 {
+            let (a, b) = (_mm512_set1_ps(1.000_001), _mm512_set1_ps(-0.000_001));
+            let mut acc = [_mm512_set1_ps(1.0); 12];
+            for _ in 0..iters {
+                for v in acc.iter_mut() {
+                    *v = _mm512_fmadd_ps(*v, a, b);
+                }
+            }
+            acc.iter().map(|&v| _mm512_reduce_add_ps(v)).sum()
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn chains256(iters: usize) -> f32 {
+            let (a, b) = (_mm256_set1_ps(1.000_001), _mm256_set1_ps(-0.000_001));
+            let mut acc = [_mm256_set1_ps(1.0); 12];
+            for _ in 0..iters {
+                for v in acc.iter_mut() {
+                    *v = _mm256_fmadd_ps(*v, a, b);
+                }
+            }
+            let mut out = [0f32; 8];
+            _mm256_storeu_ps(out.as_mut_ptr(), acc.iter().fold(_mm256_setzero_ps(), |s, &v| _mm256_add_ps(s, v)));
+            out.iter().sum()
+        }
+        let lanes = if std::is_x86_feature_detected!("avx512f") {
+            16
+        } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            8
+        } else {
+            return 0.0;
+        };
+        let iters = 200_000_000 / lanes;
+        let t = std::time::Instant::now();
+        let sum: f32 = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..threads)
+                .map(|_| {
+                    // SAFETY: the features were detected above.
+                    s.spawn(move || unsafe { if lanes == 16 { chains512(iters) } else { chains256(iters) } })
+                })
+                .collect();
+            hs.into_iter().map(|h| h.join().unwrap()).sum()
+        });
+        std::hint::black_box(sum);
+        (threads * iters * 12 * lanes * 2) as f64 / t.elapsed().as_secs_f64() / 1e9
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = threads;
+        0.0
+    }
+}
+
 fn main() -> odip_agent::Result<()> {
     let a: Vec<String> = std::env::args().collect();
     let train = ImageSet::load(&a[1])?;
     let test = ImageSet::load(&a[2])?;
     let size: usize = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(256);
     let steps: usize = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(20);
+    let threads = candle_core::utils::get_num_threads();
+    let peak_before = fma_peak_gflops(threads);
     set_fused_kernels(false);
-    let reference = bench(&train, &test, size, steps)?;
+    let mut reference = bench(&train, &test, size, steps)?;
     set_fused_kernels(true);
-    let fused = bench(&train, &test, size, steps)?;
+    let mut fused = bench(&train, &test, size, steps)?;
+    let peak = 0.5 * (peak_before + fma_peak_gflops(threads));
+    for run in [&mut reference, &mut fused] {
+        for k in ["fsod_train", "conv_train"] {
+            let share = run[format!("{k}_gflops")].as_f64().unwrap() / peak;
+            run[format!("{k}_of_peak")] = serde_json::json!(share);
+        }
+    }
     let mut speedup = serde_json::Map::new();
     for (k, v) in fused.as_object().unwrap() {
         if k.ends_with("images_per_s") {
@@ -34,7 +104,7 @@ fn main() -> odip_agent::Result<()> {
     let losses = |v: &serde_json::Value| v["fsod_losses"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>();
     let max_rel_loss_diff = losses(&reference).iter().zip(losses(&fused)).map(|(a, b)| (a - b).abs() / a.abs().max(1e-9)).fold(0.0, f64::max);
     let out = serde_json::json!({
-        "query_size": size, "steps": steps, "threads": std::env::var("RAYON_NUM_THREADS").ok(),
+        "query_size": size, "steps": steps, "threads": threads, "fma_peak_gflops": peak,
         "reference": reference, "fused": fused, "speedup": speedup,
         "peak_rss_mib": peak_rss_mib(), "fsod_max_rel_loss_diff": max_rel_loss_diff,
     });
