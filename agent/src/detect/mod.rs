@@ -53,7 +53,25 @@
 //!   ones) write `NAME.safetensors` + `NAME.json`; tensor names are listed in [`model`].
 //! * Box utilities: [`iou`], [`nms`], [`top_k`], [`xyxy_to_xywh`], [`xywh_to_xyxy`].
 //!
-//! # Measured (2-core Xeon, shared machine; `detect_bench`, `conv_bench` examples)
+//! # Measured (2-core Xeon, shared machine; `detect_bench`, `conv_bench`, `gemm_shapes` examples)
+//!
+//! 2026-12-20: the convolution's products were changed so that a second thread helps
+//! (gemm's own two-thread split ran the stride-4 products at 0.7× one thread): each
+//! product is cut into one single-threaded gemm block per thread where gemm's summation
+//! path stays the same (`ops::gemm_into`), the images of a batch and the im2col/col2im
+//! channels run in parallel, and the weight gradient is written as `cols · dYᵀ`, which
+//! gemm runs 1.1–1.4× as fast as `dY · colsᵀ` on the trunk's products (`gemm_shapes`).
+//! Checkpoints after 30 few-shot steps (on 1 and 2 threads) and 20 conventional ones are
+//! byte-identical to the previous build's. `detect_bench TRAIN TEST 256 10`, the old
+//! build and the new in turn, one pair each (a busy host; measured fp32 FMA peak 188
+//! GFLOP/s on 2 threads, 96 on 1, against the ~296 of a quiet one): on 2 threads few-shot
+//! training 1.75 → 1.85 steps/s (17.3 GFLOP/s, 9 % of the measured peak), conventional
+//! training 2.83 → 3.54 images/s (26.0 GFLOP/s, 14 %), inference 1.14× and 1.26×; on 1
+//! thread within the noise (1.57 → 1.40 few-shot steps/s, 2.02 → 2.11 conventional).
+//! With gemm's AVX-512 kernels as well (its `x86-v4` feature) few-shot training ran at
+//! 1.29–1.30× the old build on 2 threads (2.24–3.30 steps/s, 15–16 % of the measured
+//! peak), but they also reach candle's matmul and change the learned grasp policy's
+//! proposals, and with them the piles: not enabled (`agent/Cargo.toml`).
 //!
 //! `RAYON_NUM_THREADS=1 detect_bench TRAIN TEST 256 10` (`odip dataset finetune`: 40
 //! training images, seed 1, and 30 test images, seed 2), reference kernels vs fused, side

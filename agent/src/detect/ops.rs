@@ -287,9 +287,9 @@ impl ConvScalar for f64 {
 /// as `Tensor::matmul` would. With more than one thread and at least [`SPLIT_MIN_MACS`]
 /// multiply-adds, the product is cut along the longer of `dst`'s two sides into one
 /// block per thread, each a single-threaded `gemm` run on rayon's pool. On the trunk's
-/// forward products two such blocks ran 1.0–2.0× one thread, where `gemm`'s own
-/// two-thread split ran 0.8–2.0×, and on the stride-4 ones (64 × 4,096 outputs) 1.5–1.7×
-/// against 0.8× (`gemm_shapes` example, 2026-12-20). A block's entries are the same dot products
+/// forward products two such blocks ran 1.3–2.2× one thread, where `gemm`'s own
+/// two-thread split ran 0.7–2.0×, and on the stride-4 ones (64 × 4,096 outputs) 1.7–1.9×
+/// against 0.7× (`gemm_shapes` example, two runs, 2026-12-20). A block's entries are the same dot products
 /// where `gemm` takes the same path for a block as for the whole (`same_gemm_path`; the
 /// product runs as one call where it would not), so the bits do not depend on the thread
 /// count (tested).
@@ -461,9 +461,9 @@ impl Conv2d {
         let (l, per_in) = (ho * wo, g.c * g.h * g.w);
         let src = cols.unwrap_or(x);
         // dWᵀ = Σ_b cols_b (C·k·k × L) · dY_bᵀ (L × O), each product on its own and then
-        // summed in batch order, then transposed. The gemm crate runs this product about
-        // twice as fast as dW = dY · colsᵀ here (it packs `cols` along its rows instead of
-        // gathering it across them; `gemm_shapes` example). Each entry is the same dot
+        // summed in batch order, then transposed. The gemm crate runs this product
+        // 1.1–1.4× as fast as dW = dY · colsᵀ on the trunk's products (`gemm_shapes`
+        // example; 1.7–2.6× with its AVX-512 kernels). Each entry is the same dot
         // product over L; the batch sum is candle's order (sum over the broadcast batch).
         let mut parts = vec![T::default(); b * ckk * o];
         for_images(&mut parts, ckk * o, |i, d, split| product(split, ckk, o, l, d, &src[i * ckk * l..(i + 1) * ckk * l], l, 1, &dy[i * o * l..(i + 1) * o * l], 1, l));
