@@ -148,6 +148,9 @@ impl Geom {
     fn col2im_rows<T: Copy + std::ops::AddAssign + Send + Sync>(&self, cols: &[T], out: &mut [T]) {
         use rayon::prelude::*;
         let plane = self.h * self.w;
+        if plane == 0 {
+            return; // an empty input has no taps to take
+        }
         if parallel_copies(cols.len()) {
             out.par_chunks_mut(plane).enumerate().for_each(|(c, o)| self.col2im_channel(cols, c, o));
         } else {
@@ -169,6 +172,9 @@ fn im2col_fast<T: Copy + Default + Send + Sync>(x: &[T], g: &Geom, b: usize) -> 
     let (ho, wo) = g.out();
     let (per_in, per_c) = (g.c * g.h * g.w, g.k * g.k * ho * wo);
     let mut out = vec![T::default(); b * g.c * per_c];
+    if per_c == 0 {
+        return out; // no taps or no output positions
+    }
     let task = |(j, o): (usize, &mut [T])| g.im2col_channel(&x[(j / g.c) * per_in..(j / g.c + 1) * per_in], j % g.c, o);
     if parallel_copies(out.len()) {
         out.par_chunks_mut(per_c).enumerate().for_each(task);
@@ -306,6 +312,9 @@ fn gemm_into<T: ConvScalar>(m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[
 /// ([`gemm_into`], `split` true). The same values either way.
 fn for_images<T: Send>(out: &mut [T], per: usize, f: impl Fn(usize, &mut [T], bool) + Sync) {
     use rayon::prelude::*;
+    if per == 0 {
+        return; // nothing to compute (a zero-sized output)
+    }
     if out.len() > per && gemm_threads() > 1 {
         out.par_chunks_mut(per).enumerate().for_each(|(i, o)| f(i, o, false));
     } else {
@@ -465,16 +474,18 @@ impl Conv2d {
         // 1.1–1.4× as fast as dW = dY · colsᵀ on the trunk's products (`gemm_shapes`
         // example; 1.7–2.6× with its AVX-512 kernels). Each entry is the same dot
         // product over L; the batch sum is candle's order (sum over the broadcast batch).
-        let mut parts = vec![T::default(); b * ckk * o];
-        for_images(&mut parts, ckk * o, |i, d, split| product(split, ckk, o, l, d, &src[i * ckk * l..(i + 1) * ckk * l], l, 1, &dy[i * o * l..(i + 1) * o * l], 1, l));
-        let (dwt, rest) = parts.split_at_mut(ckk * o);
-        for part in rest.chunks_exact(ckk * o) {
-            dwt.iter_mut().zip(part).for_each(|(d, &p)| *d += p);
-        }
         let mut dw = vec![T::default(); o * ckk];
-        for (r, row) in dwt.chunks_exact(o).enumerate() {
-            for (oi, &v) in row.iter().enumerate() {
-                dw[oi * ckk + r] = v;
+        if b > 0 && o * ckk > 0 {
+            let mut parts = vec![T::default(); b * ckk * o];
+            for_images(&mut parts, ckk * o, |i, d, split| product(split, ckk, o, l, d, &src[i * ckk * l..(i + 1) * ckk * l], l, 1, &dy[i * o * l..(i + 1) * o * l], 1, l));
+            let (dwt, rest) = parts.split_at_mut(ckk * o);
+            for part in rest.chunks_exact(ckk * o) {
+                dwt.iter_mut().zip(part).for_each(|(d, &p)| *d += p);
+            }
+            for (r, row) in dwt.chunks_exact(o).enumerate() {
+                for (oi, &v) in row.iter().enumerate() {
+                    dw[oi * ckk + r] = v;
+                }
             }
         }
         let dx = want_dx.then(|| {
@@ -657,6 +668,21 @@ mod tests {
             let (i, j) = (m / 2, n - 1);
             let naive: f64 = (0..k).map(|t| lhs[i * lrs + t * lcs].into() * rhs[t * rrs + j * rcs].into()).sum();
             assert!((one[i * n + j].into() - naive).abs() < 1e-3, "{m}×{n}×{k}: {:?} against {naive}", one[i * n + j]);
+        }
+    }
+
+    /// Zero-sized convolutions (no output channels, an empty batch) give empty outputs
+    /// and gradients instead of a panic in the parallel passes.
+    #[test]
+    fn zero_sized_convolutions_are_empty_not_a_panic() {
+        use candle_core::{Device, Var};
+        for (x_shape, w_shape) in [((1, 3, 8, 8), (0, 3, 3, 3)), ((0, 3, 8, 8), (4, 3, 3, 3))] {
+            let x = Var::zeros(x_shape, candle_core::DType::F32, &Device::Cpu).unwrap();
+            let w = Var::zeros(w_shape, candle_core::DType::F32, &Device::Cpu).unwrap();
+            let y = conv2d_im2col(&x, &w, None, 1, 1).unwrap();
+            assert_eq!(y.dims(), &[x_shape.0, w_shape.0, 8, 8]);
+            let g = y.sum_all().unwrap().backward().unwrap();
+            assert_eq!(g.get(&w).unwrap().dims(), w.dims());
         }
     }
 
