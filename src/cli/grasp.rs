@@ -206,7 +206,8 @@ pub struct GraspEvalArgs {
     /// candidate of the fresh proposal instead (see `RetryRule`).
     #[arg(long, default_value_t = 0.04)]
     pub retry_radius: f32,
-    /// Folder for the results JSON and the proposal pictures.
+    /// Folder for the results JSON and the proposal pictures (the first pile of each
+    /// category, and what was left of each pile not cleared within the cap).
     #[arg(long, default_value = "out/grasp_eval")]
     pub out: PathBuf,
 }
@@ -222,7 +223,24 @@ struct Tally {
     first_attempts: usize,
     first_successes: usize,
     cleared_piles: usize,
+    /// Attempts and objects of the piles that were cleared: issue 5's "a pile
+    /// cleared with at most 1.2 attempts per object" reads these.
+    cleared_attempts: usize,
+    cleared_objects: usize,
     propose_ms: Vec<f64>,
+    /// One entry a pile, in the order they were run.
+    per_pile: Vec<PileTally>,
+}
+
+/// How one pile went: its reset seed, its size, the attempts made, the objects
+/// removed and whether it was cleared within the attempt cap.
+#[derive(Serialize, Default, Clone)]
+struct PileTally {
+    seed: u64,
+    objects: usize,
+    attempts: usize,
+    removed: usize,
+    cleared: bool,
 }
 
 #[derive(Serialize)]
@@ -232,11 +250,15 @@ struct Row {
     first_attempt_success: f64,
     success_per_attempt: f64,
     attempts_per_object: f64,
+    /// Attempts per object over the cleared piles only (an uncleared pile spends
+    /// its whole attempt cap on the objects it could not remove).
+    attempts_per_object_cleared: f64,
     objects_removed: usize,
     objects: usize,
     cleared_piles: usize,
     piles: usize,
     ms_per_proposal: f64,
+    per_pile: Vec<PileTally>,
 }
 
 fn row(policy: &str, category: &str, t: &Tally) -> Row {
@@ -247,11 +269,13 @@ fn row(policy: &str, category: &str, t: &Tally) -> Row {
         first_attempt_success: d(t.first_successes, t.first_attempts),
         success_per_attempt: d(t.successes, t.attempts),
         attempts_per_object: d(t.attempts, t.successes),
+        attempts_per_object_cleared: d(t.cleared_attempts, t.cleared_objects),
         objects_removed: t.successes,
         objects: t.objects,
         cleared_piles: t.cleared_piles,
         piles: t.piles,
         ms_per_proposal: t.propose_ms.iter().sum::<f64>() / t.propose_ms.len().max(1) as f64,
+        per_pile: t.per_pile.clone(),
     }
 }
 
@@ -277,6 +301,9 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                 t.objects += info.pile_size;
                 let cap = (a.attempt_cap * info.pile_size as f32).ceil() as usize;
                 let mut retry = RetryRule::new(a.retry_radius);
+                let (attempts0, successes0) = (t.attempts, t.successes);
+                let mut cleared = false;
+                let mut last_cands = Vec::new();
                 for attempt in 0..cap {
                     let t0 = Instant::now();
                     let cands = policy.propose(&obs, cell.envelope())?;
@@ -294,16 +321,31 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                     t.successes += out.info.grasp_success as usize;
                     retry.record(c, out.info.grasp_success);
                     obs = out.observation;
+                    last_cands = cands;
                     if out.terminated {
-                        t.cleared_piles += 1;
+                        cleared = true;
                         break;
                     }
                 }
+                let pile = PileTally { seed, objects: info.pile_size, attempts: t.attempts - attempts0, removed: t.successes - successes0, cleared };
+                if !cleared {
+                    // what was left and what the policy still proposed for it
+                    let stem = format!("{name}_{}_seed{seed}_left", cat.name());
+                    obs.udo_rgb.save_png(a.out.join(format!("{stem}_rgb.png")))?;
+                    // (the last attempt's proposal: proposing again would move a seeded policy's generator)
+                    draw_proposals(&obs, &last_cands, 8).save_png(a.out.join(format!("{stem}.png")))?;
+                }
+                if cleared {
+                    t.cleared_piles += 1;
+                    t.cleared_attempts += pile.attempts;
+                    t.cleared_objects += pile.removed;
+                }
+                t.per_pile.push(pile);
             }
             let r = row(name, cat.name(), &t);
             println!(
-                "{name:>10} {:>7}: first-attempt {:5.1} %  per attempt {:5.1} %  attempts/object {:.2}  removed {}/{}  cleared {}/{}  {:.1} ms/proposal",
-                cat.name(), 100.0 * r.first_attempt_success, 100.0 * r.success_per_attempt, r.attempts_per_object, r.objects_removed, r.objects, r.cleared_piles, r.piles, r.ms_per_proposal
+                "{name:>10} {:>7}: first-attempt {:5.1} %  per attempt {:5.1} %  attempts/object {:.2} ({:.2} in cleared piles)  removed {}/{}  cleared {}/{}  {:.1} ms/proposal",
+                cat.name(), 100.0 * r.first_attempt_success, 100.0 * r.success_per_attempt, r.attempts_per_object, r.attempts_per_object_cleared, r.objects_removed, r.objects, r.cleared_piles, r.piles, r.ms_per_proposal
             );
             rows.push(r);
             all.piles += t.piles;
@@ -313,14 +355,17 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
             all.first_attempts += t.first_attempts;
             all.first_successes += t.first_successes;
             all.cleared_piles += t.cleared_piles;
+            all.cleared_attempts += t.cleared_attempts;
+            all.cleared_objects += t.cleared_objects;
             all.propose_ms.extend(t.propose_ms);
+            all.per_pile.extend(t.per_pile);
         }
         let k = rows.len();
         let mean_first = rows[k - 4..].iter().map(|r| r.first_attempt_success).sum::<f64>() / 4.0;
         let r = row(name, "all", &all);
         println!(
-            "{name:>10}     all: first-attempt {:5.1} % (mean of categories {:5.1} %)  attempts/object {:.2}  {:.1} ms/proposal",
-            100.0 * r.first_attempt_success, 100.0 * mean_first, r.attempts_per_object, r.ms_per_proposal
+            "{name:>10}     all: first-attempt {:5.1} % (mean of categories {:5.1} %)  attempts/object {:.2} ({:.2} in the {} cleared piles of {})  {:.1} ms/proposal",
+            100.0 * r.first_attempt_success, 100.0 * mean_first, r.attempts_per_object, r.attempts_per_object_cleared, r.cleared_piles, r.piles, r.ms_per_proposal
         );
         rows.push(r);
     }
