@@ -1,5 +1,5 @@
 //! One GOR episode with the top-down policy: reset a pile of cans, grasp,
-//! observe, release until the N-table is empty (or 30 steps), and check what
+//! observe, release until the tray is empty (or 30 steps), and check what
 //! each completed GOR yields.
 //!
 //! `cargo run --release --example gor_episode`

@@ -159,7 +159,7 @@ impl Cell {
             return Err(EnvError::State("step called before reset".into()));
         };
         if ep.terminated {
-            return Err(EnvError::State("the episode has terminated (N-table empty); call reset".into()));
+            return Err(EnvError::State("the episode has terminated (the tray is empty); call reset".into()));
         }
         let rot = action.validate(&self.envelope, self.config.gripper.max_opening)?;
         let t0 = self.scene.world.time;
@@ -204,7 +204,8 @@ impl Cell {
         ep.n_frame = n_frame;
         ep.steps += 1;
         info.step = ep.steps;
-        info.objects_left = self.scene.on_table(Table::N).len();
+        info.objects_left = self.scene.in_tray().len();
+        info.objects_out_of_tray = self.scene.on_table(Table::N).len() - info.objects_left;
         ep.terminated = info.objects_left == 0;
         let terminated = ep.terminated;
         let truncated = self.config.max_steps.is_some_and(|m| ep.steps >= m) && !terminated;
@@ -536,6 +537,36 @@ mod tests {
     /// A window that reaches the edge of its view: the object is cut off there.
     fn touches_edge(w: [u32; 4], cam: &Camera) -> bool {
         w[0] == 0 || w[1] == 0 || w[2] >= cam.intrinsics.width || w[3] >= cam.intrinsics.height
+    }
+
+    /// Moves object `i` of the cell to rest on the N-table at `(x, y)`.
+    fn put_on_table(cell: &mut Cell, i: usize, x: f32, y: f32) {
+        let h = cell.scene.objects[i].body;
+        let body = cell.scene.world.bodies.get_mut(h).unwrap();
+        body.set_position(Isometry3::translation(x, y, 0.04), true);
+        body.set_linvel(Vector3::zeros(), true);
+        body.set_angvel(Vector3::zeros(), true);
+    }
+
+    #[test]
+    fn objects_thrown_out_of_the_tray_do_not_keep_an_episode_going() {
+        let cfg = CellConfig { image_size: 64, support_views: 1, support_size: 32, pile_size: Some((2, 2)), base_objects: (0, 0), ..Default::default() };
+        let mut cell = Cell::new(cfg).unwrap();
+        cell.reset(3, &ResetOptions { category: Some(Category::Cube), pile_size: None }).unwrap();
+        // a grasp at an empty corner of the tray: a miss that leaves the pile as it is
+        let miss = cell.top_down_action(0.14, -0.14, 0.0, 0.08).unwrap();
+        // one cube beyond a wall, on the table (out of reach and out of view)
+        put_on_table(&mut cell, 0, 0.0, 0.24);
+        let out = cell.step(&miss).unwrap();
+        assert!(!out.info.grasp_success);
+        assert_eq!((out.info.objects_left, out.info.objects_out_of_tray, out.info.fell_off), (1, 1, 0));
+        assert!(!out.terminated);
+        // the other one too: the tray is empty, the episode ends
+        put_on_table(&mut cell, 1, -0.24, 0.1);
+        let out = cell.step(&miss).unwrap();
+        assert_eq!((out.info.objects_left, out.info.objects_out_of_tray), (0, 2));
+        assert!(out.terminated);
+        assert!(matches!(cell.step(&miss), Err(EnvError::State(_))));
     }
 
     #[test]

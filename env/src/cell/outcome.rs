@@ -69,8 +69,11 @@ pub struct StepInfo {
     pub grasp_success: bool,
     /// Finger gap after the lift, metres.
     pub finger_gap: f32,
-    /// Objects still on the N-table.
+    /// Objects still in the N-table's tray; the episode ends when none is.
     pub objects_left: usize,
+    /// Objects on the N-table but outside its tray (thrown over a wall by a grasp
+    /// that lost them): out of reach and mostly out of view, so not in `objects_left`.
+    pub objects_out_of_tray: usize,
     /// Objects that left a table's edge this step (removed from the scene).
     pub fell_off: usize,
     /// Objects found below a table top within its footprint (a physics failure; expected 0).
@@ -109,7 +112,7 @@ pub struct StepOutcome {
     pub observation: Observation,
     /// 1 for a completed GOR (grasped, released, labelled), 0 otherwise.
     pub reward: f32,
-    /// The N-table is empty.
+    /// The N-table's tray is empty.
     pub terminated: bool,
     /// `config.max_steps` was reached.
     pub truncated: bool,

@@ -236,6 +236,20 @@ impl Scene {
         (0..self.objects.len()).filter(|&i| self.objects[i].table == table).collect()
     }
 
+    /// Indices of the N-table's objects whose centre is inside the tray: the ones the
+    /// robot can reach and see. An object thrown over a wall stays on the table, out of
+    /// reach and mostly out of view.
+    pub fn in_tray(&self) -> Vec<usize> {
+        let h = layout::TRAY_HALF;
+        self.on_table(Table::N)
+            .into_iter()
+            .filter(|&i| {
+                let p = self.world.pose(self.objects[i].body).map(|p| p.translation.vector).unwrap_or_default();
+                (p.x - N_TABLE.x).abs() < h && (p.y - N_TABLE.y).abs() < h
+            })
+            .collect()
+    }
+
     /// Removes objects that left their table (fell off its edge). Returns how
     /// many, and how many were found *below* the table top within its
     /// footprint (fell through: a physics bug that tests pin at zero).

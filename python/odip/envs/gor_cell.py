@@ -106,7 +106,10 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
 
     ## Episode End
 
-    Terminated when the N-table is empty. Truncated by gymnasium's
+    Terminated when the N-table's tray is empty. An object a lost grasp threw
+    over a wall stays on the table, out of reach and mostly out of view; it is
+    counted in ``info["objects_out_of_tray"]``, not in ``info["objects_left"]``.
+    Truncated by gymnasium's
     ``TimeLimit`` after ``max_episode_steps`` (40 as registered).
 
     ## Arguments
@@ -131,7 +134,8 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version. Since 2026-12-20 an episode ends when the tray is empty:
+      objects thrown out of it no longer keep it going until truncation.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
