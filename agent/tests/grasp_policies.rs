@@ -2,7 +2,7 @@
 //! the antipodal sampler on one isolated object of each category, and clear
 //! errors for clouds no policy can use.
 
-use odip_agent::grasp::{C2fConfig, C2fModel};
+use odip_agent::grasp::{action_pose, C2fConfig, C2fModel, GripperShape};
 use odip_agent::{AgentError, AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, TopDownPolicy};
 use odip_env::cell::ReachEnvelope;
 use odip_env::{Category, Cell, CellConfig, GorAction, Observation, ResetOptions};
@@ -193,4 +193,67 @@ fn the_neighbour_index_matches_brute_force() {
             }
         }
     }
+}
+
+/// The learned detector and the antipodal sampler keep both fingers inside the tray:
+/// its walls reach the cloud only as a thin sheet of points on their inner faces, so
+/// a grasp across a wall looks clear to a collision check against the cloud alone
+/// (before the footprint check, the learned policy spent its attempts on such grasps
+/// once a pile's last object sat in a corner or none was left in the tray). Checked
+/// on two small piles and on an empty tray, where both policies put fingers beyond a
+/// wall without the check.
+#[test]
+fn no_proposed_grasp_puts_a_finger_beyond_the_tray_walls() {
+    let mut cell = small_cell();
+    let shape = GripperShape::new(CellConfig::default().gripper);
+    let (lim, wall_top) = (cell.envelope().xy_half, cell.envelope().wall_height);
+    let model = C2fModel::shipped().expect("the shipped grasp detector");
+    let mut policies: Vec<Box<dyn GraspPolicy>> = vec![Box::new(C2fPolicy::new(model, CellConfig::default().gripper)), Box::new(AntipodalPolicy::default())];
+    let mut beyond = Vec::new();
+    for (seed, cat, size) in [(2, Category::Cube, Some(1)), (9, Category::Box, Some(2))] {
+        let (obs, _) = cell.reset(seed, &ResetOptions { category: Some(cat), pile_size: size }).unwrap();
+        for p in policies.iter_mut() {
+            let cands = p.propose(&obs, cell.envelope()).unwrap();
+            assert!(!cands.is_empty(), "{}: no candidate for an object in the open", p.name());
+            for c in &cands {
+                if !shape.fingers_within(&action_pose(&c.action), c.action.width, lim, wall_top) {
+                    beyond.push(format!("{} on pile {seed}: TCP {:?}", p.name(), c.action.position));
+                }
+            }
+        }
+    }
+    // an empty tray, once its only cube is picked: nothing to grasp but the walls' sheets
+    let (obs, _) = cell.reset(2, &ResetOptions { category: Some(Category::Cube), pile_size: Some(1) }).unwrap();
+    let first = policies[0].propose(&obs, cell.envelope()).unwrap();
+    let out = cell.step(&first[0].action).unwrap();
+    assert!(out.info.grasp_success && out.terminated, "the learned policy's best grasp should pick a lone cube");
+    for p in policies.iter_mut() {
+        for c in p.propose(&out.observation, cell.envelope()).unwrap() {
+            if !shape.fingers_within(&action_pose(&c.action), c.action.width, lim, wall_top) {
+                beyond.push(format!("{} on the empty tray: TCP {:?}", p.name(), c.action.position));
+            }
+        }
+    }
+    assert!(beyond.is_empty(), "grasps with a finger beyond a wall:\n{}", beyond.join("\n"));
+}
+
+/// The footprint check itself: a top-down hand in the open, across a wall, and across
+/// a wall but high enough for its fingers to pass over the wall's top.
+#[test]
+fn a_finger_over_a_wall_is_only_allowed_above_its_top() {
+    let shape = GripperShape::new(CellConfig::default().gripper);
+    let env = ReachEnvelope::default();
+    let (lim, top) = (env.xy_half, env.wall_height);
+    let at = |x: f32, z: f32, yaw: f32, width: f32| action_pose(&GorAction::top_down(x, 0.0, z, yaw, width));
+    // closing along x at the centre of the tray
+    assert!(shape.fingers_within(&at(0.0, 0.02, 0.0, 0.085), 0.085, lim, top));
+    // 2 cm from the +x wall, closing along x: the outer finger comes down behind the wall
+    assert!(!shape.fingers_within(&at(lim - 0.02, 0.02, 0.0, 0.085), 0.085, lim, top));
+    // the same spot closing along y (fingers parallel to the wall): clear of it
+    assert!(shape.fingers_within(&at(lim - 0.02, 0.02, std::f32::consts::FRAC_PI_2, 0.03), 0.03, lim, top));
+    // across the wall but with the fingertips above its top: allowed
+    let tip = CellConfig::default().gripper.tip_beyond_tcp;
+    assert!(shape.fingers_within(&at(lim - 0.02, top + tip + 0.005, 0.0, 0.085), 0.085, lim, top));
+    // the same a centimetre lower: the tips would strike the wall's top
+    assert!(!shape.fingers_within(&at(lim - 0.02, top + tip - 0.01, 0.0, 0.085), 0.085, lim, top));
 }

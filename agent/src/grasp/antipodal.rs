@@ -15,8 +15,10 @@
 //!    The TCP goes [`AntipodalPolicy::grasp_depth`] along the approach beyond
 //!    the pair's midpoint.
 //! 4. The swept gripper ([`GripperShape`]: fingers at the pre-grasp opening,
-//!    palm) is checked against every cloud point, table and tray included;
-//!    the narrowest collision-free opening of three is kept.
+//!    palm) is checked against every cloud point, table and tray included,
+//!    and its fingers must stay inside the tray below the walls' top
+//!    ([`GripperShape::fingers_within`]: the cloud shows a wall only as its
+//!    inner face); the narrowest collision-free opening of three is kept.
 //! 5. Score = antipodality + 0.6·verticality + 0.4·clearance (per cm, capped
 //!    at 1) + 0.5·height (per 10 cm, capped at 1); grasp NMS at 2 cm and 5°.
 
@@ -161,7 +163,7 @@ impl AntipodalPolicy {
     fn poses(&self, index: &CloudIndex, pairs: &[Pair], envelope: &ReachEnvelope) -> Vec<GraspCandidate> {
         let p = self.shape.params();
         let max_w = p.max_opening;
-        let lim = envelope.xy_half;
+        let (lim, wall_top) = (envelope.xy_half, self.table_z + envelope.wall_height);
         let mut out = Vec::new();
         for pair in pairs {
             let (pa, pb) = (index.points[pair.a], index.points[pair.b]);
@@ -192,7 +194,7 @@ impl AntipodalPolicy {
                 }
                 let pose = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(tcp.coords), rot);
                 for width in [len + 0.02, len + 0.035, max_w] {
-                    if width > max_w + 1e-6 {
+                    if width > max_w + 1e-6 || !self.shape.fingers_within(&pose, width, lim, wall_top) {
                         continue;
                     }
                     // the points within 20 cm of the pair's middle that can be within the

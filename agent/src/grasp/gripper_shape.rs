@@ -111,6 +111,44 @@ impl GripperShape {
         Some(best)
     }
 
+    /// Whether both fingers of the hand at `tcp` (world), opened to `opening`, stay
+    /// clear of the tray's walls: no part of a finger lower than `wall_top` (world z)
+    /// lies beyond the square `|x|, |y| <= xy_half`, the reach envelope's footprint and
+    /// the inside of the tray. The cloud (points within the footprint) shows a wall
+    /// only as a thin sheet of points on its inner face, so a grasp *across a wall*
+    /// would otherwise look clear. Exact for the finger boxes: the lowest point of a
+    /// box beyond a wall's plane is a corner beyond it or where an edge crosses it.
+    pub fn fingers_within(&self, tcp: &Isometry3<f32>, opening: f32, xy_half: f32, wall_top: f32) -> bool {
+        let p = &self.params;
+        let h = p.finger_half();
+        (0..2).all(|f| {
+            let c = p.finger_center(f, opening);
+            let corners: [Point3<f32>; 8] = std::array::from_fn(|i| {
+                tcp * Point3::new(c.x + if i & 1 == 0 { -h.x } else { h.x }, c.y + if i & 2 == 0 { -h.y } else { h.y }, c.z + if i & 4 == 0 { -h.z } else { h.z })
+            });
+            // how far each corner is beyond each wall's inner plane (x > h, x < -h, y > h, y < -h)
+            (0..4).all(|wall| {
+                let beyond = |q: &Point3<f32>| match wall {
+                    0 => q.x - xy_half,
+                    1 => -q.x - xy_half,
+                    2 => q.y - xy_half,
+                    _ => -q.y - xy_half,
+                };
+                let d: [f32; 8] = std::array::from_fn(|i| beyond(&corners[i]));
+                let low_corner = (0..8).any(|i| d[i] > 0.0 && corners[i].z < wall_top);
+                // the 12 edges join corners that differ in one bit
+                let low_crossing = (0..8).flat_map(|i| [1, 2, 4].map(move |b| (i, i | b))).filter(|&(i, j)| i != j).any(|(i, j)| {
+                    if (d[i] > 0.0) == (d[j] > 0.0) {
+                        return false;
+                    }
+                    let t = d[i] / (d[i] - d[j]);
+                    corners[i].z + t * (corners[j].z - corners[i].z) < wall_top
+                });
+                !low_corner && !low_crossing
+            })
+        })
+    }
+
     /// Whether any point is inside (or within the margin of) the hand.
     pub fn collides<'a>(&self, tcp: &Isometry3<f32>, opening: f32, points: impl Iterator<Item = &'a Point3<f32>>) -> bool {
         self.clearance(tcp, opening, points, self.margin * 2.0).is_none()

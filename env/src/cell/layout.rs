@@ -50,7 +50,9 @@ pub const HOME_TCP: Point3<f32> = Point3::new(0.35, 0.6, 0.6);
 /// between `z_min` and `z_max` above its top, and its approach axis must be
 /// within `max_tilt_deg` of straight down (the original rejected approaches
 /// more than 80° from vertical). Release points must lie within `±release_half`
-/// of the B-table centre.
+/// of the B-table centre. The `±xy_half` square is the inside of the N-table's
+/// tray, whose walls stand `wall_height` above the table top: a finger that
+/// comes down beyond it lower than that lands on or behind a wall.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ReachEnvelope {
     pub xy_half: f32,
@@ -58,10 +60,16 @@ pub struct ReachEnvelope {
     pub z_max: f32,
     pub max_tilt_deg: f32,
     pub release_half: f32,
+    #[serde(default = "tray_wall_height")]
+    pub wall_height: f32,
+}
+
+fn tray_wall_height() -> f32 {
+    TRAY_WALL_HEIGHT
 }
 
 impl Default for ReachEnvelope {
     fn default() -> Self {
-        ReachEnvelope { xy_half: TRAY_HALF, z_min: 0.0, z_max: 0.3, max_tilt_deg: 80.0, release_half: B_REGION_HALF }
+        ReachEnvelope { xy_half: TRAY_HALF, z_min: 0.0, z_max: 0.3, max_tilt_deg: 80.0, release_half: B_REGION_HALF, wall_height: TRAY_WALL_HEIGHT }
     }
 }

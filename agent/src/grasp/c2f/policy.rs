@@ -20,7 +20,8 @@ pub struct C2fPolicy {
     pub model: C2fModel,
     /// (point, bin) pairs decoded per proposal, best score first. `1000` by default.
     pub decode: usize,
-    /// Drop decoded grasps whose swept gripper hits the cloud. `true` by default.
+    /// Drop decoded grasps whose swept gripper hits the cloud, or whose fingers leave
+    /// the tray below the walls' top ([`GripperShape::fingers_within`]). `true` by default.
     pub collision_check: bool,
     /// Candidates returned after NMS. `16` by default.
     pub candidates: usize,
@@ -75,7 +76,7 @@ impl GraspPolicy for C2fPolicy {
         at.dedup();
         let fine = self.model.fine_at(&hidden, &at)?;
         let p = self.shape.params();
-        let lim = envelope.xy_half;
+        let (lim, wall_top) = (envelope.xy_half, self.table_z + envelope.wall_height);
         // the points the fine stage's checks need: those in the hand's bounding ball
         let (ball_centre, ball_r) = self.shape.bounding_ball(2.0 * self.shape.margin);
         // grasp NMS as the grasps are decoded, best first: a grasp a kept one
@@ -106,7 +107,9 @@ impl GraspPolicy for C2fPolicy {
                 // the points of the hand's box, read lazily: most decoded grasps collide,
                 // and the check stops at the first point in the way
                 let (lo, hi) = self.shape.world_aabb(&pose, &[width, p.max_opening], 2.0 * self.shape.margin);
-                width_ok = [width, p.max_opening].into_iter().find(|&w| !self.shape.collides(&pose, w, index.aabb_points(lo, hi)));
+                width_ok = [width, p.max_opening]
+                    .into_iter()
+                    .find(|&w| self.shape.fingers_within(&pose, w, lim, wall_top) && !self.shape.collides(&pose, w, index.aabb_points(lo, hi)));
             }
             if let Some(w) = width_ok {
                 nms.keep(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
@@ -133,7 +136,7 @@ impl GraspPolicy for C2fPolicy {
                     if !on_axis {
                         index.ball_by_stacks(&(v * ball_centre), ball_r, &mut near);
                     }
-                    if self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
+                    if !self.shape.fingers_within(&v, c.action.width, lim, wall_top) || self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
                         continue;
                     }
                 }
