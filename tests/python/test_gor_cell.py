@@ -97,6 +97,8 @@ def test_a_labelled_step_fills_supports_box_and_moa_image() -> None:
     assert 0 <= x0 < x1 <= 96 and 0 <= y0 < y1 <= 96
     assert obs["supports"].any()
     assert info["privileged_one_shot_iou"] > 0.3  # the box is on the released object (in the MOA image shown)
+    # the picked object left the tray; none was thrown out of it
+    assert info["objects_out_of_tray"] == 0 and 3 <= info["objects_left"] <= 4
     # the pick box: the same object in the N-table image the grasp was taken from
     px0, py0, px1, py1 = info["pick_box"]
     assert 0 <= px0 < px1 <= 96 and 0 <= py0 < py1 <= 96
