@@ -79,6 +79,10 @@ impl GraspNms {
         let pose = action_pose(&c.action);
         self.kept.push((c, pose));
     }
+    /// No candidate is kept yet.
+    pub fn is_empty(&self) -> bool {
+        self.kept.is_empty()
+    }
     pub fn into_kept(self) -> Vec<GraspCandidate> {
         self.kept.into_iter().map(|(c, _)| c).collect()
     }

@@ -34,6 +34,10 @@ pub struct C2fPolicy {
     shape: GripperShape,
 }
 
+/// TCP shifts along the closing axis (metres) the decoder's second pass tries, in
+/// turn, when no decoded grasp clears the cloud as decoded.
+const CENTRING_SHIFTS: [f32; 4] = [0.005, -0.005, 0.01, -0.01];
+
 impl C2fPolicy {
     pub fn new(model: C2fModel, params: GripperParameters) -> Self {
         C2fPolicy { model, decode: 1000, collision_check: true, candidates: 16, shortlist: 64, table_z: 0.0, shape: GripperShape::new(params) }
@@ -83,36 +87,48 @@ impl GraspPolicy for C2fPolicy {
         // suppresses needs no collision check, and decoding stops once enough are kept
         // (the same grasps as decoding all `decode` and suppressing after)
         let mut nms = GraspNms::new(0.02, 5f32.to_radians(), self.shortlist);
-        for q in order {
-            if nms.is_full() {
+        // the decoded grasps as decoded; if none of them clears the cloud (a lone flat box
+        // whose decoded TCPs sit a few millimetres off its middle, so that one finger lands
+        // on it), a second pass tries each with its TCP moved along the closing axis
+        for shifts in [&[0.0f32][..], &CENTRING_SHIFTS[..]] {
+            if !nms.is_empty() || (shifts.len() > 1 && !self.collision_check) {
                 break;
             }
-            let (r, b) = (q / BINS, q % BINS);
-            let i = rows[r] as usize;
-            let k = at.binary_search(&(r as u32)).expect("decoded points have fine outputs");
-            let f = &fine[(k * BINS + b) * FINE..(k * BINS + b + 1) * FINE];
-            let (a, x) = decode(b, [f[3], f[4]], f[5]);
-            let rot = rotation_from_axes(&a, &x);
-            let mut pos = index.points[i] + nalgebra::Vector3::new(f[0], f[1], f[2]) * 0.02;
-            pos.x = pos.x.clamp(-lim, lim);
-            pos.y = pos.y.clamp(-lim, lim);
-            pos.z = pos.z.max(self.table_z + 0.003 + p.tip_beyond_tcp * (-a.z)).min(self.table_z + envelope.z_max);
-            let width = (f[6] * p.max_opening + 0.01).clamp(0.02, p.max_opening);
-            if nms.suppresses(&action_pose(&action_from(pos, &rot, width))) {
-                continue;
-            }
-            let mut width_ok = Some(width);
-            if self.collision_check {
-                let pose = Isometry3::from_parts(Translation3::from(pos.coords), rot);
-                // the points of the hand's box, read lazily: most decoded grasps collide,
-                // and the check stops at the first point in the way
-                let (lo, hi) = self.shape.world_aabb(&pose, &[width, p.max_opening], 2.0 * self.shape.margin);
-                width_ok = [width, p.max_opening]
-                    .into_iter()
-                    .find(|&w| self.shape.fingers_within(&pose, w, lim, wall_top) && !self.shape.collides(&pose, w, index.aabb_points(lo, hi)));
-            }
-            if let Some(w) = width_ok {
-                nms.keep(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
+            for &q in &order {
+                if nms.is_full() {
+                    break;
+                }
+                let (r, b) = (q / BINS, q % BINS);
+                let i = rows[r] as usize;
+                let k = at.binary_search(&(r as u32)).expect("decoded points have fine outputs");
+                let f = &fine[(k * BINS + b) * FINE..(k * BINS + b + 1) * FINE];
+                let (a, x) = decode(b, [f[3], f[4]], f[5]);
+                let rot = rotation_from_axes(&a, &x);
+                let decoded = index.points[i] + nalgebra::Vector3::new(f[0], f[1], f[2]) * 0.02;
+                let width = (f[6] * p.max_opening + 0.01).clamp(0.02, p.max_opening);
+                for &shift in shifts {
+                    let mut pos = decoded + x * shift;
+                    pos.x = pos.x.clamp(-lim, lim);
+                    pos.y = pos.y.clamp(-lim, lim);
+                    pos.z = pos.z.max(self.table_z + 0.003 + p.tip_beyond_tcp * (-a.z)).min(self.table_z + envelope.z_max);
+                    if nms.suppresses(&action_pose(&action_from(pos, &rot, width))) {
+                        continue;
+                    }
+                    let mut width_ok = Some(width);
+                    if self.collision_check {
+                        let pose = Isometry3::from_parts(Translation3::from(pos.coords), rot);
+                        // the points of the hand's box, read lazily: most decoded grasps collide,
+                        // and the check stops at the first point in the way
+                        let (lo, hi) = self.shape.world_aabb(&pose, &[width, p.max_opening], 2.0 * self.shape.margin);
+                        width_ok = [width, p.max_opening]
+                            .into_iter()
+                            .find(|&w| self.shape.fingers_within(&pose, w, lim, wall_top) && !self.shape.collides(&pose, w, index.aabb_points(lo, hi)));
+                    }
+                    if let Some(w) = width_ok {
+                        nms.keep(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
+                        break;
+                    }
+                }
             }
         }
         // the fine stage: at each kept grasp's TCP, every closing-axis direction (15° apart,
