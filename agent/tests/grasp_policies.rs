@@ -2,7 +2,8 @@
 //! the antipodal sampler on one isolated object of each category, and clear
 //! errors for clouds no policy can use.
 
-use odip_agent::grasp::{action_pose, C2fConfig, C2fModel, GripperShape};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use odip_agent::grasp::{action_pose, rotation_from_axes, C2fConfig, C2fModel, GripperShape};
 use odip_agent::{AgentError, AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, TopDownPolicy};
 use odip_env::cell::ReachEnvelope;
 use odip_env::{Category, Cell, CellConfig, GorAction, Observation, ResetOptions};
@@ -216,7 +217,7 @@ fn no_proposed_grasp_puts_a_finger_beyond_the_tray_walls() {
             let cands = p.propose(&obs, cell.envelope()).unwrap();
             assert!(!cands.is_empty(), "{}: no candidate for an object in the open", p.name());
             for c in &cands {
-                if !shape.fingers_within(&action_pose(&c.action), c.action.width, lim, wall_top) {
+                if !shape.clear_of_walls(&action_pose(&c.action), c.action.width, lim, wall_top) {
                     beyond.push(format!("{} on pile {seed}: TCP {:?}", p.name(), c.action.position));
                 }
             }
@@ -229,7 +230,7 @@ fn no_proposed_grasp_puts_a_finger_beyond_the_tray_walls() {
     assert!(out.info.grasp_success && out.terminated, "the learned policy's best grasp should pick a lone cube");
     for p in policies.iter_mut() {
         for c in p.propose(&out.observation, cell.envelope()).unwrap() {
-            if !shape.fingers_within(&action_pose(&c.action), c.action.width, lim, wall_top) {
+            if !shape.clear_of_walls(&action_pose(&c.action), c.action.width, lim, wall_top) {
                 beyond.push(format!("{} on the empty tray: TCP {:?}", p.name(), c.action.position));
             }
         }
@@ -237,8 +238,8 @@ fn no_proposed_grasp_puts_a_finger_beyond_the_tray_walls() {
     assert!(beyond.is_empty(), "grasps with a finger beyond a wall:\n{}", beyond.join("\n"));
 }
 
-/// The footprint check itself: a top-down hand in the open, across a wall, and across
-/// a wall but high enough for its fingers to pass over the wall's top.
+/// The wall check itself: a top-down hand in the open, across a wall, across a wall but
+/// high enough to pass over the wall's top, and a tilted hand whose path crosses a wall.
 #[test]
 fn a_finger_over_a_wall_is_only_allowed_above_its_top() {
     let shape = GripperShape::new(CellConfig::default().gripper);
@@ -246,14 +247,33 @@ fn a_finger_over_a_wall_is_only_allowed_above_its_top() {
     let (lim, top) = (env.xy_half, env.wall_height);
     let at = |x: f32, z: f32, yaw: f32, width: f32| action_pose(&GorAction::top_down(x, 0.0, z, yaw, width));
     // closing along x at the centre of the tray
-    assert!(shape.fingers_within(&at(0.0, 0.02, 0.0, 0.085), 0.085, lim, top));
+    assert!(shape.clear_of_walls(&at(0.0, 0.02, 0.0, 0.085), 0.085, lim, top));
     // 2 cm from the +x wall, closing along x: the outer finger comes down behind the wall
-    assert!(!shape.fingers_within(&at(lim - 0.02, 0.02, 0.0, 0.085), 0.085, lim, top));
+    assert!(!shape.clear_of_walls(&at(lim - 0.02, 0.02, 0.0, 0.085), 0.085, lim, top));
     // the same spot closing along y (fingers parallel to the wall): clear of it
-    assert!(shape.fingers_within(&at(lim - 0.02, 0.02, std::f32::consts::FRAC_PI_2, 0.03), 0.03, lim, top));
+    assert!(shape.clear_of_walls(&at(lim - 0.02, 0.02, std::f32::consts::FRAC_PI_2, 0.03), 0.03, lim, top));
     // across the wall but with the fingertips above its top: allowed
     let tip = CellConfig::default().gripper.tip_beyond_tcp;
-    assert!(shape.fingers_within(&at(lim - 0.02, top + tip + 0.005, 0.0, 0.085), 0.085, lim, top));
+    assert!(shape.clear_of_walls(&at(lim - 0.02, top + tip + 0.005, 0.0, 0.085), 0.085, lim, top));
     // the same a centimetre lower: the tips would strike the wall's top
-    assert!(!shape.fingers_within(&at(lim - 0.02, top + tip - 0.01, 0.0, 0.085), 0.085, lim, top));
+    assert!(!shape.clear_of_walls(&at(lim - 0.02, top + tip - 0.01, 0.0, 0.085), 0.085, lim, top));
+    // a hand tilted 45° that comes in over the +x wall (closing along the wall): every
+    // corner beyond the wall's plane is above its top, but the swept boxes cross the
+    // plane below it, so only the edge crossings find the wall in the path
+    let tilted = |dir: f32| {
+        let approach = Vector3::new(-dir, 0.0, -1.0).normalize();
+        Isometry3::from_parts(Translation3::new(lim - 0.03, 0.0, 0.02), rotation_from_axes(&approach, &Vector3::y()))
+    };
+    let pose = tilted(1.0);
+    let beyond_low = shape.boxes(0.03)[..2].iter().any(|(b, c)| {
+        let h = c.half_extents;
+        (0..8).any(|i| {
+            let q = pose * (b * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
+            q.x > lim && q.z < top
+        })
+    });
+    assert!(!beyond_low, "the case is meant for the edge crossings: no corner beyond the wall is low");
+    assert!(!shape.clear_of_walls(&pose, 0.03, lim, top));
+    // the same hand coming in from the tray's side, away from the wall: clear
+    assert!(shape.clear_of_walls(&tilted(-1.0), 0.03, lim, top));
 }

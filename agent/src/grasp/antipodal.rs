@@ -17,7 +17,7 @@
 //! 4. The swept gripper ([`GripperShape`]: fingers at the pre-grasp opening,
 //!    palm) is checked against every cloud point, table and tray included,
 //!    and its fingers must stay inside the tray below the walls' top
-//!    ([`GripperShape::fingers_within`]: the cloud shows a wall only as its
+//!    ([`GripperShape::clear_of_walls`]: the cloud shows a wall only as its
 //!    inner face); the narrowest collision-free opening of three is kept.
 //! 5. Score = antipodality + 0.6·verticality + 0.4·clearance (per cm, capped
 //!    at 1) + 0.5·height (per 10 cm, capped at 1); grasp NMS at 2 cm and 5°.
@@ -194,7 +194,7 @@ impl AntipodalPolicy {
                 }
                 let pose = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(tcp.coords), rot);
                 for width in [len + 0.02, len + 0.035, max_w] {
-                    if width > max_w + 1e-6 || !self.shape.fingers_within(&pose, width, lim, wall_top) {
+                    if width > max_w + 1e-6 || !self.shape.clear_of_walls(&pose, width, lim, wall_top) {
                         continue;
                     }
                     // the points within 20 cm of the pair's middle that can be within the

@@ -111,20 +111,21 @@ impl GripperShape {
         Some(best)
     }
 
-    /// Whether both fingers of the hand at `tcp` (world), opened to `opening`, stay
-    /// clear of the tray's walls: no part of a finger lower than `wall_top` (world z)
-    /// lies beyond the square `|x|, |y| <= xy_half`, the reach envelope's footprint and
-    /// the inside of the tray. The cloud (points within the footprint) shows a wall
-    /// only as a thin sheet of points on its inner face, so a grasp *across a wall*
-    /// would otherwise look clear. Exact for the finger boxes: the lowest point of a
-    /// box beyond a wall's plane is a corner beyond it or where an edge crosses it.
-    pub fn fingers_within(&self, tcp: &Isometry3<f32>, opening: f32, xy_half: f32, wall_top: f32) -> bool {
-        let p = &self.params;
-        let h = p.finger_half();
-        (0..2).all(|f| {
-            let c = p.finger_center(f, opening);
+    /// Whether the swept fingers at `tcp` (world), opened to `opening`, stay clear of the
+    /// tray's walls: no part of the finger boxes (stretched back along the approach by
+    /// the stroke, as in [`Self::collides`]) lower than `wall_top` (world z) lies beyond
+    /// the square `|x|, |y| <= xy_half`, the reach envelope's footprint and the inside of
+    /// the tray. The cloud (points within the footprint) shows a wall only as a thin
+    /// sheet of points on its inner face, so a grasp *across a wall* would otherwise look
+    /// clear. Exact for the boxes: the lowest point of a box beyond a wall's plane is a
+    /// corner beyond it or where an edge crosses it. The palm is left out: in the cell it
+    /// is kinematic and passes through the fixed walls, where the dynamic fingers are
+    /// stopped by them (with the palm in, `grasp-eval` cleared fewer piles, 2026-12-20).
+    pub fn clear_of_walls(&self, tcp: &Isometry3<f32>, opening: f32, xy_half: f32, wall_top: f32) -> bool {
+        self.boxes(opening)[..2].iter().all(|(pose, cuboid)| {
+            let h = cuboid.half_extents;
             let corners: [Point3<f32>; 8] = std::array::from_fn(|i| {
-                tcp * Point3::new(c.x + if i & 1 == 0 { -h.x } else { h.x }, c.y + if i & 2 == 0 { -h.y } else { h.y }, c.z + if i & 4 == 0 { -h.z } else { h.z })
+                tcp * (pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }))
             });
             // how far each corner is beyond each wall's inner plane (x > h, x < -h, y > h, y < -h)
             (0..4).all(|wall| {

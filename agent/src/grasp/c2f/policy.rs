@@ -21,7 +21,7 @@ pub struct C2fPolicy {
     /// (point, bin) pairs decoded per proposal, best score first. `1000` by default.
     pub decode: usize,
     /// Drop decoded grasps whose swept gripper hits the cloud, or whose fingers leave
-    /// the tray below the walls' top ([`GripperShape::fingers_within`]). `true` by default.
+    /// the tray below the walls' top ([`GripperShape::clear_of_walls`]). `true` by default.
     pub collision_check: bool,
     /// Candidates returned after NMS. `16` by default.
     pub candidates: usize,
@@ -122,7 +122,7 @@ impl GraspPolicy for C2fPolicy {
                         let (lo, hi) = self.shape.world_aabb(&pose, &[width, p.max_opening], 2.0 * self.shape.margin);
                         width_ok = [width, p.max_opening]
                             .into_iter()
-                            .find(|&w| self.shape.fingers_within(&pose, w, lim, wall_top) && !self.shape.collides(&pose, w, index.aabb_points(lo, hi)));
+                            .find(|&w| self.shape.clear_of_walls(&pose, w, lim, wall_top) && !self.shape.collides(&pose, w, index.aabb_points(lo, hi)));
                     }
                     if let Some(w) = width_ok {
                         nms.keep(GraspCandidate { action: action_from(pos, &rot, w), score: scores[q] });
@@ -152,7 +152,7 @@ impl GraspPolicy for C2fPolicy {
                     if !on_axis {
                         index.ball_by_stacks(&(v * ball_centre), ball_r, &mut near);
                     }
-                    if !self.shape.fingers_within(&v, c.action.width, lim, wall_top) || self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
+                    if !self.shape.clear_of_walls(&v, c.action.width, lim, wall_top) || self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
                         continue;
                     }
                 }
