@@ -303,7 +303,8 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                 let mut retry = RetryRule::new(a.retry_radius);
                 let (attempts0, successes0) = (t.attempts, t.successes);
                 let mut cleared = false;
-                let mut last_cands = Vec::new();
+                // the last proposal and the observation it was made for
+                let mut last: Option<(Observation, Vec<GraspCandidate>)> = None;
                 for attempt in 0..cap {
                     let t0 = Instant::now();
                     let cands = policy.propose(&obs, cell.envelope())?;
@@ -311,7 +312,10 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                     if attempt == 0 && p == 0 {
                         draw_proposals(&obs, &cands, 8).save_png(a.out.join(format!("{name}_{}.png", cat.name())))?;
                     }
-                    let Some(c) = retry.choose(&cands) else { break };
+                    let Some(c) = retry.choose(&cands) else {
+                        last = Some((obs.clone(), cands));
+                        break;
+                    };
                     let out = cell.step(&c.action)?;
                     t.attempts += 1;
                     if retry.misses() == 0 {
@@ -320,8 +324,8 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                     }
                     t.successes += out.info.grasp_success as usize;
                     retry.record(c, out.info.grasp_success);
-                    obs = out.observation;
-                    last_cands = cands;
+                    let before = std::mem::replace(&mut obs, out.observation);
+                    last = Some((before, cands));
                     if out.terminated {
                         cleared = true;
                         break;
@@ -329,11 +333,13 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                 }
                 let pile = PileTally { seed, objects: info.pile_size, attempts: t.attempts - attempts0, removed: t.successes - successes0, cleared };
                 if !cleared {
-                    // what was left and what the policy still proposed for it
+                    // what was left, and the last proposal on the cloud it was made for (empty
+                    // when the policy gave up; proposing again would move a seeded policy's generator)
                     let stem = format!("{name}_{}_seed{seed}_left", cat.name());
                     obs.udo_rgb.save_png(a.out.join(format!("{stem}_rgb.png")))?;
-                    // (the last attempt's proposal: proposing again would move a seeded policy's generator)
-                    draw_proposals(&obs, &last_cands, 8).save_png(a.out.join(format!("{stem}.png")))?;
+                    if let Some((seen, cands)) = &last {
+                        draw_proposals(seen, cands, 8).save_png(a.out.join(format!("{stem}.png")))?;
+                    }
                 }
                 if cleared {
                     t.cleared_piles += 1;
