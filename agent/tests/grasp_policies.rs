@@ -2,8 +2,8 @@
 //! the antipodal sampler on one isolated object of each category, and clear
 //! errors for clouds no policy can use.
 
-use nalgebra::{Isometry3, Point3, Translation3, Vector3};
-use odip_agent::grasp::{action_pose, rotation_from_axes, C2fConfig, C2fModel, GripperShape};
+use nalgebra::{Isometry3, Translation3, Vector3};
+use odip_agent::grasp::{action_pose, box_corners, rotation_from_axes, C2fConfig, C2fModel, GripperShape};
 use odip_agent::{AgentError, AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, TopDownPolicy};
 use odip_env::cell::ReachEnvelope;
 use odip_env::{Category, Cell, CellConfig, GorAction, Observation, ResetOptions};
@@ -265,13 +265,10 @@ fn a_finger_over_a_wall_is_only_allowed_above_its_top() {
         Isometry3::from_parts(Translation3::new(lim - 0.03, 0.0, 0.02), rotation_from_axes(&approach, &Vector3::y()))
     };
     let pose = tilted(1.0);
-    let beyond_low = shape.boxes(0.03)[..2].iter().any(|(b, c)| {
-        let h = c.half_extents;
-        (0..8).any(|i| {
-            let q = pose * (b * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
-            q.x > lim && q.z < top
-        })
-    });
+    let beyond_low = shape.boxes(0.03)[..2].iter().any(|(b, c)| box_corners(b, &c.half_extents).iter().any(|q| {
+        let q = pose * q;
+        q.x > lim && q.z < top
+    }));
     assert!(!beyond_low, "the case is meant for the edge crossings: no corner beyond the wall is low");
     assert!(!shape.clear_of_walls(&pose, 0.03, lim, top));
     // the same hand coming in from the tray's side, away from the wall: clear

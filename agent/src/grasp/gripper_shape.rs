@@ -56,10 +56,7 @@ impl GripperShape {
         let corners: Vec<Point3<f32>> = [0.0, self.params.max_opening]
             .into_iter()
             .flat_map(|o| self.boxes(o))
-            .flat_map(|(pose, c)| {
-                let h = c.half_extents;
-                (0..8).map(move |i| pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }))
-            })
+            .flat_map(|(pose, c)| box_corners(&pose, &c.half_extents))
             .collect();
         let (lo, hi) = corners.iter().fold((Vector3::repeat(f32::MAX), Vector3::repeat(f32::MIN)), |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)));
         let centre = Point3::from((lo + hi) / 2.0);
@@ -75,9 +72,8 @@ impl GripperShape {
         let (mut lo, mut hi) = (Vector3::repeat(f32::MAX), Vector3::repeat(f32::MIN));
         for &o in openings {
             for (pose, c) in self.boxes(o) {
-                let h = c.half_extents;
-                for i in 0..8 {
-                    let p = tcp * (pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
+                for q in box_corners(&pose, &c.half_extents) {
+                    let p = tcp * q;
                     (lo, hi) = (lo.inf(&p.coords), hi.sup(&p.coords));
                 }
             }
@@ -123,10 +119,7 @@ impl GripperShape {
     /// stopped by them (with the palm in, `grasp-eval` cleared fewer piles, 2026-12-20).
     pub fn clear_of_walls(&self, tcp: &Isometry3<f32>, opening: f32, xy_half: f32, wall_top: f32) -> bool {
         self.boxes(opening)[..2].iter().all(|(pose, cuboid)| {
-            let h = cuboid.half_extents;
-            let corners: [Point3<f32>; 8] = std::array::from_fn(|i| {
-                tcp * (pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }))
-            });
+            let corners = box_corners(pose, &cuboid.half_extents).map(|q| tcp * q);
             // how far each corner is beyond each wall's inner plane (x > h, x < -h, y > h, y < -h)
             (0..4).all(|wall| {
                 let beyond = |q: &Point3<f32>| match wall {
@@ -137,7 +130,7 @@ impl GripperShape {
                 };
                 let d: [f32; 8] = std::array::from_fn(|i| beyond(&corners[i]));
                 let low_corner = (0..8).any(|i| d[i] > 0.0 && corners[i].z < wall_top);
-                // the 12 edges join corners that differ in one bit
+                // the 12 edges join corners that differ in one bit (see `box_corners`)
                 let low_crossing = (0..8).flat_map(|i| [1, 2, 4].map(move |b| (i, i | b))).filter(|&(i, j)| i != j).any(|(i, j)| {
                     if (d[i] > 0.0) == (d[j] > 0.0) {
                         return false;
@@ -154,4 +147,11 @@ impl GripperShape {
     pub fn collides<'a>(&self, tcp: &Isometry3<f32>, opening: f32, points: impl Iterator<Item = &'a Point3<f32>>) -> bool {
         self.clearance(tcp, opening, points, self.margin * 2.0).is_none()
     }
+}
+
+/// The eight corners of a box of half extents `h` placed at `pose`. Corner `i` takes
+/// `+h` along x, y, z where bit 0, 1, 2 of `i` is set, so the box's 12 edges join the
+/// corners whose indices differ in one bit.
+pub fn box_corners(pose: &Isometry3<f32>, h: &Vector3<f32>) -> [Point3<f32>; 8] {
+    std::array::from_fn(|i| pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }))
 }

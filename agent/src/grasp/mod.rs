@@ -16,7 +16,7 @@ pub use builtin::{builtin, BUILTIN};
 pub use c2f::quality;
 pub use c2f::{load_samples, save_samples, train_c2f, train_c2f_from, C2fConfig, C2fHidden, C2fModel, C2fPolicy, GraspSample, INDEX_K, TrainGraspConfig, TrainGraspReport};
 pub use cloud_index::CloudIndex;
-pub use gripper_shape::GripperShape;
+pub use gripper_shape::{box_corners, GripperShape};
 pub use policy::{GraspCandidate, GraspPolicy};
 pub use pose::{action_from, action_pose, grasp_angle, grasp_nms, rotation_from_axes, GraspNms};
 pub use random::RandomPolicy;
