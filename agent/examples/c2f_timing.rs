@@ -3,8 +3,10 @@
 //! and grasp NMS), on dense N-table piles of the four novel categories, one thread.
 //! Also prints a digest of the proposed grasps: a faster build must propose the same.
 //!
-//! `RAYON_NUM_THREADS=1 cargo run --release --example c2f_timing [PILES] [default-malloc] [--model PATH]`
+//! `RAYON_NUM_THREADS=1 cargo run --release --example c2f_timing [PILES] [default-malloc] [c2f] [--pairs SEEDS PAIRS] [--model PATH]`
 //! (`default-malloc`: skip [`odip_agent::keep_freed_memory`], as the CLI does not;
+//! `c2f`: the network's decoded grasps alone, as the built-in policy `c2f`;
+//! `--pairs`: the antipodal sampler's seeds and pairs of the `learned` policy;
 //! `--model`: a checkpoint instead of the shipped one).
 use nalgebra::Point3;
 use odip_agent::grasp::{C2fModel, C2fPolicy, CloudIndex, GraspPolicy, INDEX_K};
@@ -24,6 +26,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         None => C2fModel::shipped()?,
     };
     let mut policy = C2fPolicy::new(model, cfg.gripper.clone());
+    if args.iter().any(|a| a == "c2f") {
+        policy.analytic = None;
+    }
+    if let (Some(i), Some(a)) = (args.iter().position(|a| a == "--pairs"), policy.analytic.as_mut()) {
+        let mut nums = args[i + 1..].iter().map_while(|s| s.parse::<usize>().ok());
+        a.seeds = nums.next().unwrap_or(a.seeds);
+        a.pairs = nums.next().unwrap_or(a.pairs);
+    }
+    match &policy.analytic {
+        Some(a) => println!("policy learned: decoded grasps and antipodal pairs ({} seeds, {} pairs)", a.seeds, a.pairs),
+        None => println!("policy c2f: decoded grasps alone"),
+    }
     const REPEAT: usize = 5;
     let (mut t_index, mut t_net, mut t_all) = (0.0, 0.0, 0.0);
     let mut digest = 0u64;

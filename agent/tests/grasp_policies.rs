@@ -209,7 +209,10 @@ fn no_proposed_grasp_puts_a_finger_beyond_the_tray_walls() {
     let shape = GripperShape::new(CellConfig::default().gripper);
     let (lim, wall_top) = (cell.envelope().xy_half, cell.envelope().wall_height);
     let model = C2fModel::shipped().expect("the shipped grasp detector");
-    let mut policies: Vec<Box<dyn GraspPolicy>> = vec![Box::new(C2fPolicy::new(model, CellConfig::default().gripper)), Box::new(AntipodalPolicy::default())];
+    let mut network_only = C2fPolicy::new(C2fModel::shipped().unwrap(), CellConfig::default().gripper);
+    network_only.analytic = None;
+    let mut policies: Vec<Box<dyn GraspPolicy>> =
+        vec![Box::new(C2fPolicy::new(model, CellConfig::default().gripper)), Box::new(network_only), Box::new(AntipodalPolicy::default())];
     let mut beyond = Vec::new();
     for (seed, cat, size) in [(2, Category::Cube, Some(1)), (9, Category::Box, Some(2))] {
         let (obs, _) = cell.reset(seed, &ResetOptions { category: Some(cat), pile_size: size }).unwrap();
@@ -273,4 +276,38 @@ fn a_finger_over_a_wall_is_only_allowed_above_its_top() {
     assert!(!shape.clear_of_walls(&pose, 0.03, lim, top));
     // the same hand coming in from the tray's side, away from the wall: clear
     assert!(shape.clear_of_walls(&tilted(-1.0), 0.03, lim, top));
+}
+
+/// The learned policy's antipodal pairs go through the same checks as its decoded grasps
+/// and are ranked by the same quality heads: with nothing decoded (`decode` 0), `c2f`
+/// proposes nothing and `learned` proposes the sampler's pairs, each clear of the cloud
+/// and the walls, scored by the heads (probabilities, best first).
+#[test]
+fn the_learned_policy_ranks_antipodal_pairs_with_its_quality_heads() {
+    let mut cell = small_cell();
+    let gripper = CellConfig::default().gripper;
+    let shape = GripperShape::new(gripper.clone());
+    let (lim, wall_top) = (cell.envelope().xy_half, cell.envelope().wall_height);
+    let model = C2fModel::shipped().expect("the shipped grasp detector");
+    let (obs, _) = cell.reset(9, &ResetOptions { category: Some(Category::Box), pile_size: Some(3) }).unwrap();
+    let mut learned = C2fPolicy::new(model, gripper.clone());
+    let full = learned.propose(&obs, cell.envelope()).unwrap();
+    learned.decode = 0;
+    let mut network_only = C2fPolicy::new(C2fModel::shipped().unwrap(), gripper);
+    network_only.analytic = None;
+    network_only.decode = 0;
+    assert_eq!(network_only.name(), "c2f");
+    assert!(network_only.propose(&obs, cell.envelope()).unwrap().is_empty(), "c2f with nothing decoded should propose nothing");
+    let pairs = learned.propose(&obs, cell.envelope()).unwrap();
+    assert!(!pairs.is_empty(), "no antipodal pair on three boxes in the open");
+    let cloud: Vec<nalgebra::Point3<f32>> = obs.cloud.iter().map(|p| nalgebra::Point3::new(p[0], p[1], p[2])).collect();
+    for c in &pairs {
+        let pose = action_pose(&c.action);
+        assert!(!shape.collides(&pose, c.action.width, cloud.iter()), "pair grasp at {:?} hits the cloud", c.action.position);
+        assert!(shape.clear_of_walls(&pose, c.action.width, lim, wall_top), "pair grasp at {:?} crosses a wall", c.action.position);
+        assert!(c.score > 0.0 && c.score < 1.0, "score {} is not a quality head's probability", c.score);
+    }
+    assert!(pairs.windows(2).all(|w| w[0].score >= w[1].score), "pair grasps are not ranked best first");
+    // with its decoded grasps back, the best candidate is at least as good by the heads
+    assert!(full[0].score >= pairs[0].score, "decoding more grasps lowered the best score: {} < {}", full[0].score, pairs[0].score);
 }

@@ -28,7 +28,7 @@ from odip import _core
 __all__ = ["run", "BUILTIN_POLICIES"]
 
 #: The grasp policies :func:`run` knows by name.
-BUILTIN_POLICIES = ("random", "top-down", "antipodal", "learned")
+BUILTIN_POLICIES = ("random", "top-down", "antipodal", "learned", "c2f")
 
 PathLike = Union[str, "os.PathLike[str]"]
 GraspPolicy = Union[str, Callable[[dict], Any], None]
@@ -70,7 +70,7 @@ def run(
         progress: Progress bars and the AP of each round on ``sys.stderr``.
         record_truth: Store the simulator's truth of UDO images (read only to report the
             pseudo-labels' precision and recall).
-        grasp_model: The C2F checkpoint of ``grasp_policy="learned"``
+        grasp_model: The C2F checkpoint of ``grasp_policy="learned"`` (or ``"c2f"``)
             (default: the shipped ``models/grasp/c2f``, compiled into the package).
 
     Returns:

@@ -49,6 +49,10 @@ pub struct GraspDataArgs {
     /// Grasps `--learned` shortlists for its fine stage (default: the policy's, 64).
     #[arg(long)]
     pub learned_shortlist: Option<usize>,
+    /// How `--learned` proposes: `learned` (its decoded grasps and antipodal pairs,
+    /// ranked by its quality heads) or `c2f` (its decoded grasps alone).
+    #[arg(long, default_value = "learned")]
+    pub learned_policy: String,
 }
 
 /// Runs the antipodal (50 %), top-down (35 %) and random (15 %) proposers in
@@ -65,6 +69,11 @@ pub fn data(a: GraspDataArgs) -> anyhow::Result<()> {
             let mut p = C2fPolicy::new(C2fModel::load(path)?, cfg.gripper.clone());
             p.decode = a.learned_decode.unwrap_or(p.decode);
             p.shortlist = a.learned_shortlist.unwrap_or(p.shortlist);
+            match a.learned_policy.as_str() {
+                "learned" => {}
+                "c2f" => p.analytic = None,
+                other => anyhow::bail!("--learned-policy {other:?} is neither learned nor c2f"),
+            }
             Some(p)
         }
         None => None,
@@ -186,7 +195,7 @@ pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
 
 #[derive(clap::Args)]
 pub struct GraspEvalArgs {
-    /// Policies, comma-separated: random, top-down, antipodal, learned.
+    /// Policies, comma-separated: random, top-down, antipodal, learned, c2f.
     #[arg(long, default_value = "top-down,antipodal,learned")]
     pub policy: String,
     /// Checkpoint of the learned policy (default: the shipped `models/grasp/c2f`, compiled in).

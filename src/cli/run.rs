@@ -18,10 +18,11 @@ pub struct RunArgs {
     /// results.md, results.json, plot.png, sheets/, log.jsonl.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
-    /// Grasp policy of the GORs: top-down, antipodal, learned (C2F) or random.
+    /// Grasp policy of the GORs: top-down, antipodal, learned (C2F's grasps and antipodal
+    /// pairs ranked by its quality heads), c2f (C2F's grasps alone) or random.
     #[arg(long, default_value = "top-down")]
     pub grasp_policy: String,
-    /// C2F checkpoint for `--grasp-policy learned` (default: the shipped one, compiled in).
+    /// C2F checkpoint for `--grasp-policy learned` or `c2f` (default: the shipped one, compiled in).
     #[arg(long)]
     pub grasp_model: Option<PathBuf>,
     /// Override the preset's seed (a different seed is a different run: use another --out).

@@ -160,7 +160,11 @@ impl AntipodalPolicy {
     }
 
     /// Collision-checked candidates of the pairs.
-    fn poses(&self, index: &CloudIndex, pairs: &[Pair], envelope: &ReachEnvelope) -> Vec<GraspCandidate> {
+    ///
+    /// With `first_clear`, each pair gives its first collision-free pose in the order
+    /// tried (tilts 0, ±25°, ±50°; the three openings), with no clearance measured and
+    /// its antipodality as the score: for a ranker that scores the grasps itself.
+    fn poses(&self, index: &CloudIndex, pairs: &[Pair], envelope: &ReachEnvelope, first_clear: bool) -> Vec<GraspCandidate> {
         let p = self.shape.params();
         let max_w = p.max_opening;
         let (lim, wall_top) = (envelope.xy_half, self.table_z + envelope.wall_height);
@@ -197,6 +201,14 @@ impl AntipodalPolicy {
                     if width > max_w + 1e-6 || !self.shape.clear_of_walls(&pose, width, lim, wall_top) {
                         continue;
                     }
+                    if first_clear {
+                        let (lo, hi) = self.shape.world_aabb(&pose, &[width], 2.0 * self.shape.margin);
+                        if self.shape.collides(&pose, width, index.aabb_points(lo, hi)) {
+                            continue;
+                        }
+                        best = Some(GraspCandidate { action: action_from(tcp, &rot, width), score: pair.anti });
+                        break;
+                    }
                     // the points within 20 cm of the pair's middle that can be within the
                     // 1 cm cap of the hand: those of its box grown by the cap (and 0.1 mm
                     // for rounding); the clearance is a minimum, the same in any order
@@ -210,10 +222,24 @@ impl AntipodalPolicy {
                     }
                     break;
                 }
+                if first_clear && best.is_some() {
+                    break;
+                }
             }
             out.extend(best);
         }
         out
+    }
+}
+
+impl AntipodalPolicy {
+    /// For a ranker that scores grasps itself: one collision-free pose per antipodal
+    /// pair of the cloud behind `index` (built with 12 neighbours), the first found (see
+    /// [`Self::poses`]), before grasp NMS.
+    pub(crate) fn pair_grasps(&self, index: &CloudIndex, envelope: &ReachEnvelope) -> Vec<GraspCandidate> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        let pairs = self.sample_pairs(index, &mut rng);
+        self.poses(index, &pairs, envelope, true)
     }
 }
 
@@ -228,7 +254,7 @@ impl GraspPolicy for AntipodalPolicy {
         let index = CloudIndex::new(&obs.cloud, 12, Point3::from(cam));
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         let pairs = self.sample_pairs(&index, &mut rng);
-        let cands = self.poses(&index, &pairs, envelope);
+        let cands = self.poses(&index, &pairs, envelope, false);
         Ok(grasp_nms(cands, 0.02, 5f32.to_radians(), self.candidates))
     }
 }

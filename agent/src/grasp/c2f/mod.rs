@@ -66,5 +66,5 @@ pub mod quality;
 pub mod train;
 
 pub use net::{C2fConfig, C2fHidden, C2fModel, FINE, INDEX_K};
-pub use policy::C2fPolicy;
+pub use policy::{C2fPolicy, ANALYTIC_PAIRS, ANALYTIC_SEEDS};
 pub use train::{load_samples, save_samples, train_c2f, train_c2f_from, GraspSample, TrainGraspConfig, TrainGraspReport};

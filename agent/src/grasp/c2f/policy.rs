@@ -13,7 +13,7 @@ use crate::grasp::gripper_shape::GripperShape;
 use crate::grasp::policy::{GraspCandidate, GraspPolicy};
 use crate::grasp::pose::{action_from, action_pose, grasp_nms, rotation_from_axes, GraspNms};
 use crate::grasp::top_down::validate_cloud;
-use crate::grasp::CloudIndex;
+use crate::grasp::{AntipodalPolicy, CloudIndex};
 
 /// Decodes the top (point, bin) scores of a [`C2fModel`] into grasps.
 pub struct C2fPolicy {
@@ -31,6 +31,11 @@ pub struct C2fPolicy {
     pub shortlist: usize,
     /// Height of the table top, metres. `0.0` by default.
     pub table_z: f32,
+    /// A sampler of antipodal pairs whose grasps (one collision-free pose per pair) the
+    /// quality heads rank beside the decoded ones, as Dex-Net ranks sampled grasps; `None`
+    /// ranks the network's grasps alone (the built-in policy `c2f`). By default
+    /// [`ANALYTIC_SEEDS`] seeds and the best [`ANALYTIC_PAIRS`] pairs.
+    pub analytic: Option<AntipodalPolicy>,
     shape: GripperShape,
 }
 
@@ -38,9 +43,23 @@ pub struct C2fPolicy {
 /// turn, when no decoded grasp clears the cloud as decoded.
 const CENTRING_SHIFTS: [f32; 4] = [0.005, -0.005, 0.01, -0.01];
 
+/// Seeds and pairs of [`C2fPolicy::analytic`]'s default sampler (the antipodal
+/// policy's own are 300 and 160; fewer keep a proposal within 50 ms).
+pub const ANALYTIC_SEEDS: usize = 150;
+pub const ANALYTIC_PAIRS: usize = 64;
+
+fn analytic_pairs(params: GripperParameters) -> AntipodalPolicy {
+    let mut a = AntipodalPolicy::new(params);
+    a.seeds = ANALYTIC_SEEDS;
+    a.pairs = ANALYTIC_PAIRS;
+    a
+}
+
 impl C2fPolicy {
+    /// The policy of `model` for a gripper of `params`, with the default antipodal pairs
+    /// ([`Self::analytic`]).
     pub fn new(model: C2fModel, params: GripperParameters) -> Self {
-        C2fPolicy { model, decode: 1000, collision_check: true, candidates: 16, shortlist: 64, table_z: 0.0, shape: GripperShape::new(params) }
+        C2fPolicy { model, decode: 1000, collision_check: true, candidates: 16, shortlist: 64, table_z: 0.0, analytic: Some(analytic_pairs(params.clone())), shape: GripperShape::new(params) }
     }
 }
 
@@ -54,7 +73,11 @@ impl C2fPolicy {
 
 impl GraspPolicy for C2fPolicy {
     fn name(&self) -> &str {
-        "learned"
+        if self.analytic.is_some() {
+            "learned"
+        } else {
+            "c2f"
+        }
     }
 
     fn propose(&mut self, obs: &Observation, envelope: &ReachEnvelope) -> Result<Vec<GraspCandidate>> {
@@ -68,17 +91,16 @@ impl GraspPolicy for C2fPolicy {
         let (scores, hidden) = self.model.scores(&index, &rows)?;
         let mut order: Vec<usize> = (0..scores.len()).collect();
         let take = self.decode.min(order.len());
-        if take == 0 {
-            return Ok(Vec::new());
+        if take > 0 {
+            order.select_nth_unstable_by(take - 1, |&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
         }
-        order.select_nth_unstable_by(take - 1, |&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
         order.truncate(take);
         order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
         // fine outputs only for the points decoded
         let mut at: Vec<u32> = order.iter().map(|&q| (q / BINS) as u32).collect();
         at.sort_unstable();
         at.dedup();
-        let fine = self.model.fine_at(&hidden, &at)?;
+        let fine = if at.is_empty() { Vec::new() } else { self.model.fine_at(&hidden, &at)? };
         let p = self.shape.params();
         let (lim, wall_top) = (envelope.xy_half, self.table_z + envelope.wall_height);
         // the points the fine stage's checks need: those in the hand's bounding ball
@@ -158,6 +180,12 @@ impl GraspPolicy for C2fPolicy {
                 }
                 kept.push(GraspCandidate { action: action_from(Point3::from(v.translation.vector), &v.rotation, c.action.width), score: c.score });
             }
+        }
+        if let Some(a) = &self.analytic {
+            kept.extend(a.pair_grasps(&index, envelope));
+        }
+        if kept.is_empty() {
+            return Ok(kept);
         }
         let hf = HeightField::new(&index.points, self.table_z);
         let feats: Vec<_> = kept.iter().map(|c| grasp_features(&hf, &action_pose(&c.action), c.action.width)).collect();
