@@ -56,6 +56,17 @@
 //!   [`RetryRule`](super::RetryRule) after misses, 87.3 % on those piles, and
 //!   −2.0 to +4.4 points against the old rule over four sets of piles, with
 //!   0.01–0.09 fewer attempts per object.
+//! * **Antipodal pairs** ([`C2fPolicy::analytic`]): the built-in `learned` policy
+//!   also has the heads rank grasps of the antipodal sampler (each pair's first
+//!   collision-free pose, from 150 seeds and the best 64 pairs), as Dex-Net ranks
+//!   sampled grasps with a learned quality; `c2f` ranks the network's grasps alone.
+//!   Why: the two fail in different places. The network's grasps miss most on boxes
+//!   (66–81 % first-attempt success), where a pair finds a box's opposite rims; the
+//!   sampler alone proposes nothing for standing cans and bottles (the overhead view
+//!   does not see their sides) or objects against a wall, where the network's grasps
+//!   work. With the same heads, the pairs raised first-attempt success by 0.4–4.7
+//!   points on four sets of piles (boxes: 66 → 82 % at seed 0) and cut attempts per
+//!   object from 1.14–1.19 to 1.10–1.13, for about 15 % more time a proposal.
 //! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
 //!   made it and what it measured), compiled in: [`C2fModel::shipped`].
 pub mod bins;
