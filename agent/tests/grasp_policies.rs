@@ -311,3 +311,22 @@ fn the_learned_policy_ranks_antipodal_pairs_with_its_quality_heads() {
     // with its decoded grasps back, the best candidate is at least as good by the heads
     assert!(full[0].score >= pairs[0].score, "decoding more grasps lowered the best score: {} < {}", full[0].score, pairs[0].score);
 }
+
+/// Every built-in name makes the policy it names (the name a run's report records), and
+/// an unknown one is an error that lists the known names.
+#[test]
+fn builtin_policies_are_made_by_name() {
+    let gripper = CellConfig::default().gripper;
+    for name in odip_agent::grasp::BUILTIN {
+        let p = odip_agent::grasp::builtin(name, None, &gripper, 0).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(p.name(), name);
+    }
+    match odip_agent::grasp::builtin("c2f-fast", None, &gripper, 0) {
+        Err(e @ AgentError::UnknownPolicy(_)) => {
+            let msg = e.to_string();
+            assert!(msg.contains("\"c2f-fast\"") && msg.contains("learned, c2f"), "{msg}");
+        }
+        Err(other) => panic!("expected UnknownPolicy, got {other}"),
+        Ok(p) => panic!("an unknown name made the policy {}", p.name()),
+    }
+}

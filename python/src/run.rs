@@ -42,7 +42,7 @@ enum Failure {
 /// of `results.json`. Resumable: the same call on the same folder continues the run.
 ///
 /// `grasp_policy`: `None` (top-down), a built-in name (`random`, `top-down`, `antipodal`,
-/// `learned` with the C2F checkpoint `grasp_model`), or a callable `policy(obs)` returning
+/// `learned` or `c2f` with the C2F checkpoint `grasp_model`), or a callable `policy(obs)` returning
 /// one action or a sequence / 2-D array of actions, best first.
 #[pyfunction]
 #[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None))]

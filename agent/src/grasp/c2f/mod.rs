@@ -65,8 +65,10 @@
 //!   sampler alone proposes nothing for standing cans and bottles (the overhead view
 //!   does not see their sides) or objects against a wall, where the network's grasps
 //!   work. With the same heads, the pairs raised first-attempt success by 0.4–4.7
-//!   points on four sets of piles (boxes: 66 → 82 % at seed 0) and cut attempts per
-//!   object from 1.14–1.19 to 1.10–1.13, for about 15 % more time a proposal.
+//!   points on five sets of piles (boxes: 66 → 82 % at seed 0) and cut attempts per
+//!   object from 1.14–1.19 to 1.10–1.15, for 1.23× the time a proposal
+//!   (`c2f_timing`); on three validation sets it stays 1.7–3.7 points behind the
+//!   sampler alone, which clears about half as many piles.
 //! * **Checkpoint**: `models/grasp/c2f` (see its README for the commands that
 //!   made it and what it measured), compiled in: [`C2fModel::shipped`].
 pub mod bins;

@@ -44,7 +44,8 @@ pub struct C2fPolicy {
 const CENTRING_SHIFTS: [f32; 4] = [0.005, -0.005, 0.01, -0.01];
 
 /// Seeds and pairs of [`C2fPolicy::analytic`]'s default sampler (the antipodal
-/// policy's own are 300 and 160; fewer keep a proposal within 50 ms).
+/// policy's own are 300 and 160, which cost more time for no better grasps; 32 pairs
+/// grasped worse, see `models/grasp/README.md`).
 pub const ANALYTIC_SEEDS: usize = 150;
 pub const ANALYTIC_PAIRS: usize = 64;
 
