@@ -63,16 +63,19 @@ pub fn data(a: GraspDataArgs) -> anyhow::Result<()> {
     if !(0.0..1.0).contains(&a.learned_share) {
         anyhow::bail!("--learned-share {} is not in [0, 1)", a.learned_share);
     }
+    let pairs = match a.learned_policy.as_str() {
+        "learned" => true,
+        "c2f" => false,
+        other => anyhow::bail!("--learned-policy {other:?} is neither learned nor c2f"),
+    };
     let cfg = grasp_cell_config();
     let mut learned = match &a.learned {
         Some(path) => {
             let mut p = C2fPolicy::new(C2fModel::load(path)?, cfg.gripper.clone());
             p.decode = a.learned_decode.unwrap_or(p.decode);
             p.shortlist = a.learned_shortlist.unwrap_or(p.shortlist);
-            match a.learned_policy.as_str() {
-                "learned" => {}
-                "c2f" => p.analytic = None,
-                other => anyhow::bail!("--learned-policy {other:?} is neither learned nor c2f"),
+            if !pairs {
+                p.analytic = None;
             }
             Some(p)
         }

@@ -230,16 +230,19 @@ impl AntipodalPolicy {
         }
         out
     }
-}
 
-impl AntipodalPolicy {
-    /// For a ranker that scores grasps itself: one collision-free pose per antipodal
-    /// pair of the cloud behind `index` (built with 12 neighbours), the first found (see
-    /// [`Self::poses`]), before grasp NMS.
-    pub(crate) fn pair_grasps(&self, index: &CloudIndex, envelope: &ReachEnvelope) -> Vec<GraspCandidate> {
+    /// The candidates of the cloud behind `index` (built with 12 neighbours), before
+    /// grasp NMS: this sampler's pairs, posed as [`Self::poses`] does.
+    fn posed_pairs(&self, index: &CloudIndex, envelope: &ReachEnvelope, first_clear: bool) -> Vec<GraspCandidate> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         let pairs = self.sample_pairs(index, &mut rng);
-        self.poses(index, &pairs, envelope, true)
+        self.poses(index, &pairs, envelope, first_clear)
+    }
+
+    /// For a ranker that scores grasps itself: one collision-free pose per pair, the
+    /// first found (see [`Self::poses`]), before grasp NMS.
+    pub(crate) fn pair_grasps(&self, index: &CloudIndex, envelope: &ReachEnvelope) -> Vec<GraspCandidate> {
+        self.posed_pairs(index, envelope, true)
     }
 }
 
@@ -252,9 +255,7 @@ impl GraspPolicy for AntipodalPolicy {
         validate_cloud(&obs.cloud)?;
         let cam = obs.n_camera.world_from_camera.translation.vector;
         let index = CloudIndex::new(&obs.cloud, 12, Point3::from(cam));
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
-        let pairs = self.sample_pairs(&index, &mut rng);
-        let cands = self.poses(&index, &pairs, envelope, false);
+        let cands = self.posed_pairs(&index, envelope, false);
         Ok(grasp_nms(cands, 0.02, 5f32.to_radians(), self.candidates))
     }
 }
