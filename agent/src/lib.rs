@@ -10,6 +10,7 @@ pub mod error;
 pub mod eval;
 pub mod grasp;
 mod malloc;
+mod parallel;
 pub mod plot;
 pub mod selftrain;
 

@@ -330,3 +330,29 @@ fn builtin_policies_are_made_by_name() {
         Ok(p) => panic!("an unknown name made the policy {}", p.name()),
     }
 }
+
+/// The policies spread their per-point and per-grasp work over rayon's threads (and the
+/// C2F network's products over blocks of rows): a proposal must not depend on how many
+/// there are. The learned and antipodal policies on a dense pile, on a pool of one thread
+/// and of three, propose the same grasps to the bit.
+#[test]
+fn proposals_are_the_same_on_any_number_of_threads() {
+    let mut cell = small_cell();
+    let gripper = CellConfig::default().gripper;
+    let (obs, _) = cell.reset(4, &ResetOptions { category: Some(Category::Bottle), pile_size: None }).unwrap();
+    let bits = |cands: Vec<GraspCandidate>| -> Vec<u32> {
+        cands.iter().flat_map(|c| c.action.position.iter().chain(&c.action.orientation).chain([&c.action.width, &c.score]).map(|v| v.to_bits()).collect::<Vec<_>>()).collect()
+    };
+    let envelope = *cell.envelope();
+    let on = |threads: usize, policy: &mut (dyn GraspPolicy + Send)| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| bits(policy.propose(&obs, &envelope).unwrap()))
+    };
+    let mut learned = C2fPolicy::new(C2fModel::shipped().unwrap(), gripper.clone());
+    let mut antipodal = AntipodalPolicy::new(gripper);
+    for policy in [&mut learned as &mut (dyn GraspPolicy + Send), &mut antipodal] {
+        let one = on(1, policy);
+        assert!(!one.is_empty(), "{}: no grasp proposed on a dense pile", policy.name());
+        assert_eq!(one, on(3, policy), "{}: the proposals differ between one thread and three", policy.name());
+    }
+}

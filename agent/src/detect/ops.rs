@@ -306,6 +306,14 @@ fn gemm_into<T: ConvScalar>(m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[
     gemm_parts(parts, m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
 }
 
+/// [`gemm_into`] on `f32`, for the crate's other models (the C2F grasp network's
+/// inference): `dst (m×n, row-major) = lhs (m×k) · rhs (k×n)` with the strides given,
+/// the same bits as candle's `Tensor::matmul` of those views on any thread count.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn matmul_f32(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], lhs_rs: usize, lhs_cs: usize, rhs: &[f32], rhs_rs: usize, rhs_cs: usize) {
+    gemm_into(m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
+}
+
 /// Runs `f(i, out_i, split)` on each image's `per` values of `out`: the images in
 /// parallel, each product on one thread (`split` false), where there are several images
 /// and threads; otherwise one after another, each product cut into blocks

@@ -36,6 +36,7 @@ use super::policy::{GraspCandidate, GraspPolicy};
 use super::pose::{action_from, grasp_nms, rotation_from_axes};
 use super::top_down::validate_cloud;
 use crate::error::Result;
+use crate::parallel::map_indexed;
 
 /// Points farther than this from a pair's middle are left out of its collision checks,
 /// metres (a hand's reach from its TCP).
@@ -126,13 +127,13 @@ impl AntipodalPolicy {
         let mut seeds: Vec<usize> = (0..index.points.len()).filter(|&i| index.points[i].z > self.table_z + 0.004).collect();
         seeds.shuffle(rng);
         seeds.truncate(self.seeds);
-        let mut nb = Vec::new();
-        let mut pairs = Vec::new();
-        for &a in &seeds {
+        // each seed's best partners on its own: on both cores where rayon has them
+        let per_seed = map_indexed(seeds.len(), 16, Vec::new, |nb, s| {
+            let a = seeds[s];
             let pa = index.points[a];
-            index.radius(&pa, max_w - 0.01, &mut nb);
+            index.radius(&pa, max_w - 0.01, nb);
             let mut best: Vec<Pair> = Vec::new();
-            for &b in &nb {
+            for &b in nb.iter() {
                 let b = b as usize;
                 let pb = index.points[b];
                 if b == a || pb.z <= self.table_z + 0.004 {
@@ -152,8 +153,10 @@ impl AntipodalPolicy {
                 best.push(Pair { a, b, anti });
             }
             best.sort_by(|x, y| y.anti.total_cmp(&x.anti).then(x.b.cmp(&y.b)));
-            pairs.extend(best.into_iter().take(3));
-        }
+            best.truncate(3);
+            best
+        });
+        let mut pairs: Vec<Pair> = per_seed.into_iter().flatten().collect();
         pairs.sort_by(|x, y| y.anti.total_cmp(&x.anti).then(x.a.cmp(&y.a)).then(x.b.cmp(&y.b)));
         pairs.truncate(self.pairs);
         pairs
@@ -168,8 +171,9 @@ impl AntipodalPolicy {
         let p = self.shape.params();
         let max_w = p.max_opening;
         let (lim, wall_top) = (envelope.xy_half, self.table_z + envelope.wall_height);
-        let mut out = Vec::new();
-        for pair in pairs {
+        // each pair on its own: on both cores where rayon has them, the same candidates
+        let posed = map_indexed(pairs.len(), 4, || (), |_, i| {
+            let pair = &pairs[i];
             let (pa, pb) = (index.points[pair.a], index.points[pair.b]);
             let closing = pb - pa;
             let len = closing.norm();
@@ -177,7 +181,7 @@ impl AntipodalPolicy {
             let down = -Vector3::z();
             let a0 = down - x * down.dot(&x);
             if a0.norm() < 0.2 {
-                continue; // a nearly vertical closing line: no approach within reach
+                return None; // a nearly vertical closing line: no approach within reach
             }
             let mid = Point3::from((pa.coords + pb.coords) / 2.0);
             let mut best: Option<GraspCandidate> = None;
@@ -226,9 +230,9 @@ impl AntipodalPolicy {
                     break;
                 }
             }
-            out.extend(best);
-        }
-        out
+            best
+        });
+        posed.into_iter().flatten().collect()
     }
 
     /// The candidates of the cloud behind `index` (built with 12 neighbours), before

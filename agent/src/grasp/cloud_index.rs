@@ -10,9 +10,12 @@
 //! queries ([`CloudIndex::aabb_points`]) read a slice per column. (The cell runs cost
 //! a search per column, and the grid's rule for a query over more cells than are
 //! occupied, a scan of every point, sent each hand-sized query to the scan: 22 µs a
-//! collision check, most of the learned policy's decoding.)
+//! collision check, most of the learned policy's decoding.) The points' neighbours and
+//! normals are computed in parallel where rayon has more than one thread, the same
+//! values on any count.
 
 use nalgebra::{Matrix3, Point3, Vector3};
+use crate::parallel::map_indexed;
 
 /// Grid cell side, metres: about the spacing of a 2,048-point sample of the tray.
 const CELL: f32 = 0.01;
@@ -64,16 +67,20 @@ impl Stacks {
         if points.is_empty() || points.iter().any(|p| !p.z.is_finite()) || nx.checked_mul(ny).is_none_or(|n| n > 4 * points.len().max(64) as i64) {
             return empty;
         }
-        let key = |i: u32| {
-            let (x, y) = col(&points[i as usize]);
-            ((x - x0) * ny + (y - y0)) as usize
-        };
+        // each point's column computed once, not at every comparison
+        let keys: Vec<usize> = points
+            .iter()
+            .map(|p| {
+                let (x, y) = col(p);
+                ((x - x0) * ny + (y - y0)) as usize
+            })
+            .collect();
         let mut items: Vec<u32> = (0..points.len() as u32).collect();
-        items.sort_by(|&a, &b| key(a).cmp(&key(b)).then(points[a as usize].z.total_cmp(&points[b as usize].z)).then(a.cmp(&b)));
+        items.sort_unstable_by(|&a, &b| keys[a as usize].cmp(&keys[b as usize]).then(points[a as usize].z.total_cmp(&points[b as usize].z)).then(a.cmp(&b)));
         let n = (nx * ny) as usize;
         let mut start = vec![0u32; n + 1];
         for &i in &items {
-            start[key(i) + 1] += 1;
+            start[keys[i as usize] + 1] += 1;
         }
         for c in 0..n {
             start[c + 1] += start[c];
@@ -102,11 +109,12 @@ struct Grid {
 
 impl Grid {
     fn new(points: &[Point3<f32>]) -> Grid {
-        let mut items: Vec<u32> = (0..points.len() as u32).collect();
-        items.sort_by_key(|&i| (cell_of(&points[i as usize]), i));
+        // each point's cell computed once, not at every comparison
+        let mut keyed: Vec<((i32, i32, i32), u32)> = points.iter().enumerate().map(|(i, p)| (cell_of(p), i as u32)).collect();
+        keyed.sort_unstable();
+        let items: Vec<u32> = keyed.iter().map(|&(_, i)| i).collect();
         let (mut keys, mut runs) = (Vec::new(), Vec::new());
-        for (j, &i) in items.iter().enumerate() {
-            let key = cell_of(&points[i as usize]);
+        for (j, &(key, _)) in keyed.iter().enumerate() {
             if keys.last() != Some(&key) {
                 keys.push(key);
                 runs.push((j as u32, j as u32));
@@ -155,7 +163,19 @@ impl Grid {
 }
 
 fn cell_of(p: &Point3<f32>) -> (i32, i32, i32) {
-    ((p.x / CELL).floor() as i32, (p.y / CELL).floor() as i32, (p.z / CELL).floor() as i32)
+    (floor_i32(p.x / CELL), floor_i32(p.y / CELL), floor_i32(p.z / CELL))
+}
+
+/// `x.floor() as i32` (saturating; NaN gives 0) without the call to libm's `floorf`
+/// that `f32::floor` compiles to on x86-64 without SSE4.1: the cast truncates towards
+/// zero, one less where that rounded up. (The call was a tenth of indexing a cloud.)
+fn floor_i32(x: f32) -> i32 {
+    let t = x as i32;
+    if (t as f32) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
 }
 
 impl CloudIndex {
@@ -166,14 +186,18 @@ impl CloudIndex {
         let grid = Grid::new(&points);
         let stacks = Stacks::new(&points);
         let mut index = CloudIndex { points, normals: Vec::new(), curvature: Vec::new(), neighbours: Vec::new(), grid, stacks };
-        let mut nb = Vec::new();
-        let (mut normals, mut curv, mut neighbours) = (Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()), Vec::with_capacity(index.points.len()));
-        for i in 0..index.points.len() {
-            index.knn(i, k, 0.03, &mut nb);
-            let (n, c) = pca_normal(&index.points, &nb, index.points[i], viewpoint);
+        // each point's neighbours and normal on its own: on both cores where rayon has
+        // them (in blocks, so a hand-off is not per point), the same values either way
+        let per_point = map_indexed(index.points.len(), 128, Vec::new, |nb, i| {
+            index.knn(i, k, 0.03, nb);
+            let (n, c) = pca_normal(&index.points, nb, index.points[i], viewpoint);
+            (n, c, nb.clone())
+        });
+        let (mut normals, mut curv, mut neighbours) = (Vec::with_capacity(per_point.len()), Vec::with_capacity(per_point.len()), Vec::with_capacity(per_point.len()));
+        for (n, c, nb) in per_point {
             normals.push(n);
             curv.push(c);
-            neighbours.push(nb.clone());
+            neighbours.push(nb);
         }
         index.normals = normals;
         index.curvature = curv;

@@ -85,13 +85,19 @@ impl GripperShape {
     /// smallest distance from a point of `points` to the hand, capped at
     /// `cap`; `None` when some point is within [`GripperShape::margin`] of it.
     pub fn clearance<'a>(&self, tcp: &Isometry3<f32>, opening: f32, points: impl Iterator<Item = &'a Point3<f32>>, cap: f32) -> Option<f32> {
-        let boxes = self.boxes(opening);
+        // the boxes are axis-aligned in the TCP frame (`boxes` places them with the
+        // identity rotation), so a point's coordinates in a box's frame are a subtraction:
+        // the values `inverse_transform_point` gives, without its quaternion rotation
+        let boxes = self.boxes(opening).map(|(pose, cuboid)| {
+            debug_assert!(pose.rotation == UnitQuaternion::identity(), "the hand's boxes are axis-aligned");
+            (pose.translation.vector, cuboid)
+        });
         let inv = tcp.inverse();
         let mut best = cap;
         for p in points {
             let local = inv * p;
-            for (pose, cuboid) in &boxes {
-                let q = pose.inverse_transform_point(&local);
+            for (centre, cuboid) in &boxes {
+                let q = Point3::from(local.coords - centre);
                 // cheap reject before the exact query
                 let h = cuboid.half_extents;
                 if q.x.abs() > h.x + cap || q.y.abs() > h.y + cap || q.z.abs() > h.z + cap {

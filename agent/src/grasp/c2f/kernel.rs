@@ -12,7 +12,8 @@
 //! input channels, in order from zero, that candle's `gemm` performs, so the
 //! result is the same bits (checked by `EdgeConv`'s tests against the training
 //! path). It needs AVX2 and FMA, detected at run time; elsewhere
-//! [`edge_max`] returns `None` and the caller uses candle.
+//! [`edge_max`] returns `None` and the caller uses candle. Blocks of 256 points run in
+//! parallel where rayon has more than one thread (each point's output is its own).
 
 /// Whether this CPU runs the kernel (AVX2 and FMA).
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
@@ -44,8 +45,8 @@ pub(super) fn edge_max(own: &[f32], other: &[f32], idx: &[u32], k: usize, w: &[f
             }
             // SAFETY: AVX2 and FMA are present (checked just above).
             return match c {
-                24 => Some(unsafe { edge_max_fma::<24>(own, other, idx, k, &wt, bias) }),
-                48 => Some(unsafe { edge_max_fma::<48>(own, other, idx, k, &wt, bias) }),
+                24 => Some(edge_max_blocks::<24>(own, other, idx, k, &wt, bias)),
+                48 => Some(edge_max_blocks::<48>(own, other, idx, k, &wt, bias)),
                 _ => None,
             };
         }
@@ -53,17 +54,42 @@ pub(super) fn edge_max(own: &[f32], other: &[f32], idx: &[u32], k: usize, w: &[f
     None
 }
 
-/// [`edge_max`] for a width of `C`, compiled for AVX2 and FMA. Plain Rust over
-/// fixed-size arrays: the compiler keeps `acc` and `m` in registers and turns
-/// the `mul_add`s into vector FMAs.
+/// Points per block of [`edge_max_blocks`]: a block of the first layer (24 wide, 12
+/// edges) is about 0.2 ms of work, so a rayon hand-off is a small share of it.
+#[cfg(target_arch = "x86_64")]
+const BLOCK: usize = 256;
+
+/// [`edge_max_fma`] over blocks of [`BLOCK`] points, in parallel on rayon's pool where it
+/// has more than one thread: each
+/// point's output depends on its own inputs only, so the values are the same on any
+/// number of threads. The caller has checked for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+fn edge_max_blocks<const C: usize>(own: &[f32], other: &[f32], idx: &[u32], k: usize, wt: &[f32], bias: &[f32]) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut out = vec![0f32; own.len()];
+    let block = |(b, dst): (usize, &mut [f32])| {
+        let (p0, n) = (b * BLOCK, dst.len() / C);
+        // SAFETY: `edge_max` calls this only where AVX2 and FMA are present.
+        unsafe { edge_max_fma::<C>(&own[p0 * C..(p0 + n) * C], other, &idx[p0 * k..(p0 + n) * k], k, wt, bias, dst) }
+    };
+    if rayon::current_num_threads() > 1 {
+        out.par_chunks_mut(BLOCK * C).enumerate().for_each(block);
+    } else {
+        // one thread: no hand-off to rayon's worker
+        out.chunks_mut(BLOCK * C).enumerate().for_each(block);
+    }
+    out
+}
+
+/// [`edge_max`] for a width of `C`, compiled for AVX2 and FMA, into `out` (the rows of
+/// `own`'s points). Plain Rust over fixed-size arrays: the compiler keeps `acc` and `m`
+/// in registers and turns the `mul_add`s into vector FMAs.
 ///
 /// # Safety
 /// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn edge_max_fma<const C: usize>(own: &[f32], other: &[f32], idx: &[u32], k: usize, wt: &[f32], bias: &[f32]) -> Vec<f32> {
-    let p = own.len() / C;
-    let mut out = vec![0f32; p * C];
+unsafe fn edge_max_fma<const C: usize>(own: &[f32], other: &[f32], idx: &[u32], k: usize, wt: &[f32], bias: &[f32], out: &mut [f32]) {
     let mut e = [0f32; C];
     for (i, (mine, dst)) in own.chunks_exact(C).zip(out.chunks_exact_mut(C)).enumerate() {
         let mut m = [0f32; C];
@@ -91,7 +117,6 @@ unsafe fn edge_max_fma<const C: usize>(own: &[f32], other: &[f32], idx: &[u32], 
             *d = (m + b).max(0.0);
         }
     }
-    out
 }
 
 #[cfg(test)]

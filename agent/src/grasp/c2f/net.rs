@@ -39,6 +39,45 @@ fn sigmoid(x: f32) -> f32 {
     ((-x).exp() + 1.0).recip()
 }
 
+/// candle's ReLU, the same bits.
+fn relu(v: &mut [f32]) {
+    for v in v {
+        *v = v.max(0f32);
+    }
+}
+
+/// A tensor's values, row-major.
+fn values(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.flatten_all()?.to_vec1()?)
+}
+
+/// `x (m×k, row-major) · Wᵀ (+ bias)`, where `W` is the columns `off..off + k` of an
+/// `[n, w_cols]` row-major weight: what candle's `Linear::forward`, or `matmul` by a
+/// narrowed weight's transpose, computes for a 2-D input, the same bits (the same `gemm`
+/// call, [`matmul_f32`](crate::detect::ops::matmul_f32), with the bias added after). The
+/// rows are cut into one block per thread where the product is large enough, where
+/// candle's own two-thread `gemm` ran the network slower than one thread.
+fn dense(x: &[f32], k: usize, w: &[f32], w_cols: usize, off: usize, n: usize, bias: Option<&[f32]>) -> Vec<f32> {
+    let m = x.len() / k.max(1);
+    let mut out = vec![0f32; m * n];
+    if m > 0 && n > 0 && k > 0 {
+        crate::detect::ops::matmul_f32(m, n, k, &mut out, x, k, 1, &w[off..], 1, w_cols);
+    }
+    if let Some(b) = bias {
+        for row in out.chunks_exact_mut(n) {
+            for (v, &b) in row.iter_mut().zip(b) {
+                *v += b;
+            }
+        }
+    }
+    out
+}
+
+/// A linear layer's weight `[out, in]` and bias, as values.
+fn linear_values(l: &Linear) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
+    Ok((values(l.weight())?, l.bias().map(values).transpose()?))
+}
+
 impl Default for C2fConfig {
     fn default() -> Self {
         C2fConfig { k: 12, edge: [24, 48], point: 96, head: 96, quality_heads: 1 }
@@ -99,32 +138,39 @@ impl EdgeConv {
         Ok(h.reshape((p, k, co))?.max(1)?.relu()?)
     }
 
-    /// [`Self::forward`] for inference (no gradients), the same bits: after the first
-    /// linear's projections, the gather, the sum, the ReLU, the second linear and the max
-    /// over the neighbours are one fused pass ([`kernel::edge_max`], AVX2 and FMA), or,
-    /// on other CPUs, [`Self::edge_max_candle`]. `idx`: `[P·k]` neighbour rows of `f`.
+    /// [`Self::infer`] on tensors, for the tests.
+    #[cfg(test)]
     fn forward_infer(&self, f: &Tensor, idx: &[u32], k: usize) -> Result<Tensor> {
-        let p = f.dim(0)?;
+        let out = self.infer(&values(f)?, f.dim(1)?, idx, k)?;
+        let (co, p) = (self.l2.weight().dim(0)?, f.dim(0)?);
+        Ok(Tensor::from_vec(out, (p, co), f.device())?)
+    }
+
+    /// [`Self::forward`] for inference (no gradients), on values, the same bits: `f` is
+    /// `[P, c]` row-major, the result `[P, C_out]`, `idx` the `[P·k]` neighbour rows of
+    /// `f`. After the first linear's projections ([`dense`]), the gather, the sum, the
+    /// ReLU, the second linear and the max over the neighbours are one fused pass
+    /// ([`kernel::edge_max`], AVX2 and FMA), or, on other CPUs, [`Self::edge_max_candle`].
+    fn infer(&self, f: &[f32], c: usize, idx: &[u32], k: usize) -> Result<Vec<f32>> {
+        let p = f.len() / c.max(1);
         if idx.len() != p * k {
             return Err(AgentError::Data(format!("{} neighbour rows for {p} points of {k} neighbours", idx.len())));
         }
         if let Some(&bad) = idx.iter().find(|&&j| j as usize >= p) {
             return Err(AgentError::Data(format!("neighbour row {bad} of {p} points")));
         }
-        let (own, other) = self.projections(f)?;
-        let co = own.dim(1)?;
-        let own: Vec<f32> = own.flatten_all()?.to_vec1()?;
-        let other: Vec<f32> = other.flatten_all()?.to_vec1()?;
-        let bias: Vec<f32> = match self.l2.bias() {
-            Some(b) => b.to_vec1()?,
-            None => vec![0.0; co],
-        };
-        let w: Vec<f32> = self.l2.weight().flatten_all()?.to_vec1()?;
-        let out = match kernel::edge_max(&own, &other, idx, k, &w, &bias) {
-            Some(out) => out,
-            None => self.edge_max_candle(&own, &other, idx, k, &bias, f.device())?,
-        };
-        Ok(Tensor::from_vec(out, (p, co), f.device())?)
+        // the projections of `Self::projections`: f·(W_a − W_b)ᵀ + bias and f·W_bᵀ
+        let (w, b1) = linear_values(&self.l1)?;
+        let co = w.len() / (2 * c).max(1);
+        let diff: Vec<f32> = (0..co * c).map(|q| w[q / c * 2 * c + q % c] - w[q / c * 2 * c + c + q % c]).collect();
+        let own = dense(f, c, &diff, c, 0, co, b1.as_deref());
+        let other = dense(f, c, &w, 2 * c, c, co, None);
+        let (w2, b2) = linear_values(&self.l2)?;
+        let bias = b2.unwrap_or_else(|| vec![0.0; co]);
+        match kernel::edge_max(&own, &other, idx, k, &w2, &bias) {
+            Some(out) => Ok(out),
+            None => self.edge_max_candle(&own, &other, idx, k, &bias, &Device::Cpu),
+        }
     }
 
     /// [`kernel::edge_max`] with candle's matrix product: the gather, the sum and the
@@ -211,16 +257,6 @@ impl C2fNet {
         Ok((local, pw))
     }
 
-    /// [`Self::backbone`] for inference, the same bits ([`EdgeConv::forward_infer`]).
-    fn backbone_infer(&self, feats: &Tensor, idx: &[u32]) -> Result<(Tensor, Tensor)> {
-        let k = self.cfg.k;
-        let f1 = self.e1.forward_infer(feats, idx, k)?;
-        let f2 = self.e2.forward_infer(&f1, idx, k)?;
-        let local = Tensor::cat(&[&f1, &f2], 1)?;
-        let pw = self.pw.forward(&local)?.relu()?;
-        Ok((local, pw))
-    }
-
     /// The head's features `[B·N, head]`, from which score and fine outputs are read.
     fn hidden(&self, feats: &Tensor, idx: &Tensor, b: usize) -> Result<Tensor> {
         let (local, pw) = self.backbone(feats, idx)?;
@@ -231,21 +267,62 @@ impl C2fNet {
         Ok(self.h2.forward(&self.h1.forward(&x)?.relu()?)?.relu()?)
     }
 
-    /// [`Self::hidden`] of one cloud at its points `rows` only, for inference: the
-    /// backbone and the global feature see every point, the head runs on `rows`,
-    /// and the global feature's share of the first head layer (the same for every
-    /// point) is computed once. The same function as `hidden`, not the same bits.
-    fn hidden_at(&self, feats: &Tensor, idx: &[u32], rows: &Tensor) -> Result<Tensor> {
-        let (local, pw) = self.backbone_infer(feats, idx)?;
-        let (nl, c) = (local.dim(1)?, pw.dim(1)?);
-        let w = self.h1.weight();
-        let (wl, wp, wg) = (w.narrow(1, 0, nl)?, w.narrow(1, nl, c)?, w.narrow(1, nl + c, c)?);
-        let mut g = pw.max_keepdim(0)?.matmul(&wg.t()?)?;
-        if let Some(bias) = self.h1.bias() {
-            g = g.broadcast_add(&bias.unsqueeze(0)?)?;
+    /// [`Self::hidden_rows`] on tensors, for the tests.
+    #[cfg(test)]
+    fn hidden_at(&self, feats: &Tensor, idx: &[u32], rows: &[u32]) -> Result<Tensor> {
+        let h = self.hidden_rows(&values(feats)?, idx, rows)?;
+        Ok(Tensor::from_vec(h, (rows.len(), self.cfg.head), feats.device())?)
+    }
+
+    /// [`Self::hidden`] of one cloud at its points `rows` only, for inference, on values
+    /// (`feats` `[N, 6]` row-major; the result `[R, head]`): the backbone and the global
+    /// feature see every point, the head runs on `rows`, and the global feature's share of
+    /// the first head layer (the same for every point) is computed once. The same function
+    /// as `hidden`, not the same bits. Candle's arithmetic in candle's order, op by op, on
+    /// plain slices: the EdgeConv layers ([`EdgeConv::infer`]), the point-wise layer, the
+    /// global max, then the head.
+    fn hidden_rows(&self, feats: &[f32], idx: &[u32], rows: &[u32]) -> Result<Vec<f32>> {
+        let k = self.cfg.k;
+        let ([a, b], c, head) = (self.cfg.edge, self.cfg.point, self.cfg.head);
+        let f1 = self.e1.infer(feats, IN_FEATURES, idx, k)?;
+        let f2 = self.e2.infer(&f1, a, idx, k)?;
+        let nl = a + b;
+        let mut local = Vec::with_capacity(f1.len() / a * nl);
+        for (x, y) in f1.chunks_exact(a).zip(f2.chunks_exact(b)) {
+            local.extend_from_slice(x);
+            local.extend_from_slice(y);
         }
-        let y = (local.index_select(rows, 0)?.matmul(&wl.t()?)? + pw.index_select(rows, 0)?.matmul(&wp.t()?)?)?;
-        Ok(self.h2.forward(&y.broadcast_add(&g)?.relu()?)?.relu()?)
+        let (wp, bp) = linear_values(&self.pw)?;
+        let mut pw = dense(&local, nl, &wp, nl, 0, c, bp.as_deref());
+        relu(&mut pw);
+        if pw.is_empty() {
+            return Err(AgentError::Data("a cloud of no points has no global feature".into()));
+        }
+        // the global feature: the max over the points (the first of equal values, as candle)
+        let mut gmax = pw[..c].to_vec();
+        for row in pw.chunks_exact(c).skip(1) {
+            for (m, &v) in gmax.iter_mut().zip(row) {
+                *m = if v > *m { v } else { *m };
+            }
+        }
+        // the first head layer's weight is [W_local, W_point, W_global]
+        let (w1, b1) = linear_values(&self.h1)?;
+        let w1c = nl + 2 * c;
+        let mut g = dense(&gmax, c, &w1, w1c, nl + c, head, None);
+        if let Some(b1) = b1 {
+            for (g, b) in g.iter_mut().zip(b1) {
+                *g += b;
+            }
+        }
+        let select = |src: &[f32], width: usize| -> Vec<f32> { rows.iter().flat_map(|&r| src[r as usize * width..(r as usize + 1) * width].iter().copied()).collect() };
+        let ya = dense(&select(&local, nl), nl, &w1, w1c, 0, head, None);
+        let yb = dense(&select(&pw, c), c, &w1, w1c, nl, head, None);
+        let mut y: Vec<f32> = ya.iter().zip(&yb).enumerate().map(|(q, (&ya, &yb))| (ya + yb) + g[q % head]).collect();
+        relu(&mut y);
+        let (w2, b2) = linear_values(&self.h2)?;
+        let mut h = dense(&y, head, &w2, head, 0, head, b2.as_deref());
+        relu(&mut h);
+        Ok(h)
     }
 
     /// Fine outputs `[R, BINS, FINE]` of head features `h` (`[R, head]`).
@@ -259,7 +336,11 @@ impl C2fNet {
 /// fine outputs of the points a caller decodes come from [`C2fModel::fine_at`],
 /// so that a proposal computes them for a few hundred (point, bin) pairs, not
 /// for all 2,048 points × 48 bins.
-pub struct C2fHidden(Tensor);
+pub struct C2fHidden {
+    /// `[R, head]`, row-major.
+    h: Vec<f32>,
+    head: usize,
+}
 
 /// Checkpoint metadata, next to the safetensors file.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -362,6 +443,12 @@ impl C2fModel {
     /// Network inputs of one cloud: features `[N, 6]` and neighbour rows `[N·k]`
     /// offset by `row0` (for batching).
     pub fn inputs(&self, index: &crate::grasp::CloudIndex, row0: usize) -> Result<(Tensor, Vec<u32>)> {
+        let (f, idx) = self.input_values(index, row0);
+        Ok((Tensor::from_vec(f, (index.points.len(), IN_FEATURES), &Device::Cpu)?.to_dtype(DType::F32)?, idx))
+    }
+
+    /// [`Self::inputs`] as values: features `[N·6]` row-major and the neighbour rows.
+    fn input_values(&self, index: &crate::grasp::CloudIndex, row0: usize) -> (Vec<f32>, Vec<u32>) {
         let n = index.points.len();
         let mut f = Vec::with_capacity(n * IN_FEATURES);
         for (p, nrm) in index.points.iter().zip(&index.normals) {
@@ -375,7 +462,7 @@ impl C2fModel {
                 idx.push((row0 + nb.get(t).map_or(i, |&j| j as usize)) as u32);
             }
         }
-        Ok((Tensor::from_vec(f, (n, IN_FEATURES), &Device::Cpu)?.to_dtype(DType::F32)?, idx))
+        (f, idx)
     }
 
     /// Scores (sigmoid) `[N, BINS]` and fine outputs `[N, BINS, FINE]` of one cloud, as vectors
@@ -394,10 +481,15 @@ impl C2fModel {
         if let Some(&bad) = rows.iter().find(|&&r| r as usize >= n) {
             return Err(AgentError::Data(format!("row {bad} of a {n}-point cloud")));
         }
-        let (f, idx) = self.inputs(index, 0)?;
-        let h = self.net.hidden_at(&f, &idx, &Tensor::from_vec(rows.to_vec(), rows.len(), &Device::Cpu)?)?;
-        let s = candle_nn::ops::sigmoid(&self.net.score.forward(&h)?)?;
-        Ok((s.flatten_all()?.to_vec1()?, C2fHidden(h)))
+        let (f, idx) = self.input_values(index, 0);
+        let h = self.net.hidden_rows(&f, &idx, rows)?;
+        let head = self.net.cfg.head;
+        let (ws, bs) = linear_values(&self.net.score)?;
+        let mut s = dense(&h, head, &ws, head, 0, BINS, bs.as_deref());
+        for v in &mut s {
+            *v = sigmoid(*v);
+        }
+        Ok((s, C2fHidden { h, head }))
     }
 
     /// The quality head's probability that each grasp holds, from its
@@ -422,12 +514,13 @@ impl C2fModel {
     /// Fine outputs `[at.len(), BINS, FINE]` of the points at positions `at`
     /// of the `rows` given to [`Self::scores`].
     pub fn fine_at(&self, hidden: &C2fHidden, at: &[u32]) -> Result<Vec<f32>> {
-        let r = hidden.0.dim(0)?;
+        let (head, r) = (hidden.head, hidden.h.len() / hidden.head.max(1));
         if let Some(&bad) = at.iter().find(|&&a| a as usize >= r) {
             return Err(AgentError::Data(format!("position {bad} of {r} scored points")));
         }
-        let rows = hidden.0.index_select(&Tensor::from_vec(at.to_vec(), at.len(), &Device::Cpu)?, 0)?;
-        Ok(self.net.fine(&rows)?.flatten_all()?.to_vec1()?)
+        let rows: Vec<f32> = at.iter().flat_map(|&a| hidden.h[a as usize * head..(a as usize + 1) * head].iter().copied()).collect();
+        let (wf, bf) = linear_values(&self.net.fine)?;
+        Ok(dense(&rows, head, &wf, head, 0, BINS * FINE, bf.as_deref()))
     }
 }
 
@@ -512,6 +605,30 @@ mod tests {
         }
     }
 
+    /// [`dense`] is candle's `Linear::forward`, and `matmul` by a narrowed weight's
+    /// transpose, to the bit, on one thread and on several (where its rows are cut into
+    /// blocks: 2,048 × 48 outputs of 24 inputs is past the split's threshold).
+    #[test]
+    fn dense_is_candle_bit_for_bit() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = seeded_var_builder(&vm, 3);
+        let lin = linear(24, 48, vb.pp("a")).unwrap();
+        let wide = linear(72, 40, vb.pp("b")).unwrap();
+        let x = Tensor::randn(0f32, 1.0, (2048, 24), &dev).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let want = bits(&values(&lin.forward(&x).unwrap()).unwrap());
+        // columns 24..48 of a [40, 72] weight, as the first head layer's shares are
+        let want_narrow = bits(&values(&x.matmul(&wide.weight().narrow(1, 24, 24).unwrap().t().unwrap()).unwrap()).unwrap());
+        let (xv, (w, b), (ww, _)) = (values(&x).unwrap(), linear_values(&lin).unwrap(), linear_values(&wide).unwrap());
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let (got, got_narrow) = pool.install(|| (dense(&xv, 24, &w, 24, 0, 48, b.as_deref()), dense(&xv, 24, &ww, 72, 24, 40, None)));
+            assert_eq!(bits(&got), want, "Linear::forward on {threads} threads");
+            assert_eq!(bits(&got_narrow), want_narrow, "a narrowed weight on {threads} threads");
+        }
+    }
+
     /// The inference path (head on some rows, the global feature's share as one row)
     /// equals the training path at those rows.
     #[test]
@@ -520,7 +637,7 @@ mod tests {
         let full = model.net.hidden(&f, &idx, 1).unwrap();
         let rows: Vec<u32> = vec![0, 17, 899, 900, 950, 999];
         let rows_t = Tensor::from_vec(rows.clone(), rows.len(), &Device::Cpu).unwrap();
-        let part = model.net.hidden_at(&f, &idx.to_vec1::<u32>().unwrap(), &rows_t).unwrap();
+        let part = model.net.hidden_at(&f, &idx.to_vec1::<u32>().unwrap(), &rows).unwrap();
         let want = full.index_select(&rows_t, 0).unwrap();
         let d = max_abs_diff(&part, &want);
         let scale = want.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();

@@ -14,6 +14,7 @@ use crate::grasp::policy::{GraspCandidate, GraspPolicy};
 use crate::grasp::pose::{action_from, action_pose, grasp_nms, rotation_from_axes, GraspNms};
 use crate::grasp::top_down::validate_cloud;
 use crate::grasp::{AntipodalPolicy, CloudIndex};
+use crate::parallel::map_indexed;
 
 /// Decodes the top (point, bin) scores of a [`C2fModel`] into grasps.
 pub struct C2fPolicy {
@@ -157,31 +158,34 @@ impl GraspPolicy for C2fPolicy {
         // the fine stage: at each kept grasp's TCP, every closing-axis direction (15° apart,
         // about its approach) that clears the cloud, all scored by the quality head
         let shortlist = nms.into_kept();
-        let mut kept = Vec::with_capacity(shortlist.len() * AXIS_BINS);
-        let mut near = Vec::new();
         // the hand's bounding ball is centred on its approach axis (the hand is symmetric),
         // so every turn about that axis needs the points of one ball
         let on_axis = ball_centre.x.abs() < 1e-6 && ball_centre.y.abs() < 1e-6;
-        for c in shortlist {
+        // each shortlisted grasp's turns on their own: on both cores where rayon has them
+        let turned = map_indexed(shortlist.len(), 2, Vec::new, |near, s| {
+            let c = &shortlist[s];
             let pose = action_pose(&c.action);
-            kept.push(c.clone());
+            let mut out = Vec::with_capacity(AXIS_BINS);
+            out.push(c.clone());
             if self.collision_check && on_axis {
-                index.ball_by_stacks(&(pose * ball_centre), ball_r, &mut near);
+                index.ball_by_stacks(&(pose * ball_centre), ball_r, near);
             }
             for t in 1..AXIS_BINS {
                 let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), t as f32 * std::f32::consts::PI / AXIS_BINS as f32);
                 let v = pose * turn;
                 if self.collision_check {
                     if !on_axis {
-                        index.ball_by_stacks(&(v * ball_centre), ball_r, &mut near);
+                        index.ball_by_stacks(&(v * ball_centre), ball_r, near);
                     }
                     if !self.shape.clear_of_walls(&v, c.action.width, lim, wall_top) || self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
                         continue;
                     }
                 }
-                kept.push(GraspCandidate { action: action_from(Point3::from(v.translation.vector), &v.rotation, c.action.width), score: c.score });
+                out.push(GraspCandidate { action: action_from(Point3::from(v.translation.vector), &v.rotation, c.action.width), score: c.score });
             }
-        }
+            out
+        });
+        let mut kept: Vec<GraspCandidate> = turned.into_iter().flatten().collect();
         if let Some(a) = &self.analytic {
             kept.extend(a.pair_grasps(&index, envelope));
         }
@@ -189,7 +193,7 @@ impl GraspPolicy for C2fPolicy {
             return Ok(kept);
         }
         let hf = HeightField::new(&index.points, self.table_z);
-        let feats: Vec<_> = kept.iter().map(|c| grasp_features(&hf, &action_pose(&c.action), c.action.width)).collect();
+        let feats = map_indexed(kept.len(), 32, || (), |_, i| grasp_features(&hf, &action_pose(&kept[i].action), kept[i].action.width));
         for (c, q) in kept.iter_mut().zip(self.model.quality(&feats)?) {
             c.score = q;
         }
