@@ -1,7 +1,8 @@
 //! Where the learned grasp policy's proposal time goes (a benchmark, not a test): the
 //! cloud's neighbour index, the network's forward pass, and decoding (collision checks
-//! and grasp NMS), on dense N-table piles of the four novel categories, one thread.
-//! Also prints a digest of the proposed grasps: a faster build must propose the same.
+//! and grasp NMS), on dense N-table piles of the four novel categories, on rayon's
+//! threads (`RAYON_NUM_THREADS=1` for one). Also prints a digest of the proposed
+//! grasps: a faster build must propose the same, and so must any thread count.
 //!
 //! `RAYON_NUM_THREADS=1 cargo run --release --example c2f_timing [PILES] [default-malloc] [c2f] [--pairs SEEDS PAIRS] [--model PATH]`
 //! (`default-malloc`: skip [`odip_agent::keep_freed_memory`], as the CLI does not;
