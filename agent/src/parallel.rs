@@ -2,7 +2,7 @@
 //! thread and returns the same values in the same order on any thread count.
 //!
 //! The grasp policies' per-point and per-grasp work (normals, collision checks, grasp
-//! features) is independent from item to item, so it can run on both cores of the
+//! features) is independent from item to item, so it can run on every core of the
 //! machine without changing a bit of the proposals. On a one-thread pool (`odip run`
 //! keeps candle on one thread) the map runs on the calling thread: a hand-off to rayon's
 //! lone worker would only add a wake-up.

@@ -45,8 +45,8 @@ pub(super) fn edge_max(own: &[f32], other: &[f32], idx: &[u32], k: usize, w: &[f
             }
             // SAFETY: AVX2 and FMA are present (checked just above).
             return match c {
-                24 => Some(edge_max_blocks::<24>(own, other, idx, k, &wt, bias)),
-                48 => Some(edge_max_blocks::<48>(own, other, idx, k, &wt, bias)),
+                24 => Some(unsafe { edge_max_blocks::<24>(own, other, idx, k, &wt, bias) }),
+                48 => Some(unsafe { edge_max_blocks::<48>(own, other, idx, k, &wt, bias) }),
                 _ => None,
             };
         }
@@ -62,14 +62,17 @@ const BLOCK: usize = 256;
 /// [`edge_max_fma`] over blocks of [`BLOCK`] points, in parallel on rayon's pool where it
 /// has more than one thread: each
 /// point's output depends on its own inputs only, so the values are the same on any
-/// number of threads. The caller has checked for AVX2 and FMA.
+/// number of threads.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
-fn edge_max_blocks<const C: usize>(own: &[f32], other: &[f32], idx: &[u32], k: usize, wt: &[f32], bias: &[f32]) -> Vec<f32> {
+unsafe fn edge_max_blocks<const C: usize>(own: &[f32], other: &[f32], idx: &[u32], k: usize, wt: &[f32], bias: &[f32]) -> Vec<f32> {
     use rayon::prelude::*;
     let mut out = vec![0f32; own.len()];
     let block = |(b, dst): (usize, &mut [f32])| {
         let (p0, n) = (b * BLOCK, dst.len() / C);
-        // SAFETY: `edge_max` calls this only where AVX2 and FMA are present.
+        // SAFETY: AVX2 and FMA are present (this function's contract).
         unsafe { edge_max_fma::<C>(&own[p0 * C..(p0 + n) * C], other, &idx[p0 * k..(p0 + n) * k], k, wt, bias, dst) }
     };
     if rayon::current_num_threads() > 1 {

@@ -69,11 +69,11 @@
 //!   object from 1.14–1.19 to 1.10–1.15, for 1.23× the time a proposal
 //!   (`c2f_timing`); on three validation sets it stays 1.7–3.7 points behind the
 //!   sampler alone, which clears about half as many piles.
-//! * **Inference on both cores**: a proposal's independent work is spread over
+//! * **Inference on every core**: a proposal's independent work is spread over
 //!   rayon's threads (`parallel::map_indexed`): each point's neighbours and
-//!   normal, the EdgeConv kernel's blocks of points, the network's products (blocks of
-//!   rows, the `gemm` calls candle makes, on slices: candle's own two-thread products
-//!   ran the network slower than one thread), each antipodal seed and pair, each
+//!   normal, the EdgeConv kernel's blocks of points, the network's products (the `gemm`
+//!   calls candle makes, on slices, each cut into one block per thread along its longer
+//!   side: candle's own two-thread products ran the network slower than one thread), each antipodal seed and pair, each
 //!   shortlisted grasp's turns and each grasp's quality features. The decoding with its
 //!   grasp NMS stays sequential. A proposal is the same to the bit on any number of
 //!   threads (tested); `odip run` keeps one thread, `grasp-eval` uses the machine's.

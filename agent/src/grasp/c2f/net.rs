@@ -54,16 +54,18 @@ fn values(t: &Tensor) -> Result<Vec<f32>> {
 /// `x (m×k, row-major) · Wᵀ (+ bias)`, where `W` is the columns `off..off + k` of an
 /// `[n, w_cols]` row-major weight: what candle's `Linear::forward`, or `matmul` by a
 /// narrowed weight's transpose, computes for a 2-D input, the same bits (the same `gemm`
-/// call, [`matmul_f32`](crate::detect::ops::matmul_f32), with the bias added after). The
-/// rows are cut into one block per thread where the product is large enough, where
-/// candle's own two-thread `gemm` ran the network slower than one thread.
-fn dense(x: &[f32], k: usize, w: &[f32], w_cols: usize, off: usize, n: usize, bias: Option<&[f32]>) -> Vec<f32> {
-    let m = x.len() / k.max(1);
+/// call, [`matmul_f32`](crate::detect::ops::matmul_f32), with the bias added after).
+/// Where the product is large enough it is cut into one block per thread along the
+/// output's longer side: candle's own two-thread `gemm` ran the network slower than one
+/// thread.
+#[allow(clippy::too_many_arguments)]
+fn dense(x: &[f32], m: usize, k: usize, w: &[f32], w_cols: usize, off: usize, n: usize, bias: Option<&[f32]>) -> Vec<f32> {
+    debug_assert!(x.len() == m * k && off + k <= w_cols && w.len() >= n * w_cols, "dense: {m}×{k} by columns {off}.. of [{n}, {w_cols}]");
     let mut out = vec![0f32; m * n];
     if m > 0 && n > 0 && k > 0 {
         crate::detect::ops::matmul_f32(m, n, k, &mut out, x, k, 1, &w[off..], 1, w_cols);
     }
-    if let Some(b) = bias {
+    if let (Some(b), true) = (bias, n > 0) {
         for row in out.chunks_exact_mut(n) {
             for (v, &b) in row.iter_mut().zip(b) {
                 *v += b;
@@ -152,7 +154,11 @@ impl EdgeConv {
     /// ReLU, the second linear and the max over the neighbours are one fused pass
     /// ([`kernel::edge_max`], AVX2 and FMA), or, on other CPUs, [`Self::edge_max_candle`].
     fn infer(&self, f: &[f32], c: usize, idx: &[u32], k: usize) -> Result<Vec<f32>> {
-        let p = f.len() / c.max(1);
+        let inputs = self.l1.weight().dim(1)?;
+        if c == 0 || !f.len().is_multiple_of(c) || inputs != 2 * c {
+            return Err(AgentError::Data(format!("{} values are not rows of {c} features for a layer of {inputs} (2 × {c}) inputs", f.len())));
+        }
+        let p = f.len() / c;
         if idx.len() != p * k {
             return Err(AgentError::Data(format!("{} neighbour rows for {p} points of {k} neighbours", idx.len())));
         }
@@ -163,8 +169,8 @@ impl EdgeConv {
         let (w, b1) = linear_values(&self.l1)?;
         let co = w.len() / (2 * c).max(1);
         let diff: Vec<f32> = (0..co * c).map(|q| w[q / c * 2 * c + q % c] - w[q / c * 2 * c + c + q % c]).collect();
-        let own = dense(f, c, &diff, c, 0, co, b1.as_deref());
-        let other = dense(f, c, &w, 2 * c, c, co, None);
+        let own = dense(f, p, c, &diff, c, 0, co, b1.as_deref());
+        let other = dense(f, p, c, &w, 2 * c, c, co, None);
         let (w2, b2) = linear_values(&self.l2)?;
         let bias = b2.unwrap_or_else(|| vec![0.0; co]);
         match kernel::edge_max(&own, &other, idx, k, &w2, &bias) {
@@ -293,7 +299,8 @@ impl C2fNet {
             local.extend_from_slice(y);
         }
         let (wp, bp) = linear_values(&self.pw)?;
-        let mut pw = dense(&local, nl, &wp, nl, 0, c, bp.as_deref());
+        let p = f1.len() / a;
+        let mut pw = dense(&local, p, nl, &wp, nl, 0, c, bp.as_deref());
         relu(&mut pw);
         if pw.is_empty() {
             return Err(AgentError::Data("a cloud of no points has no global feature".into()));
@@ -308,19 +315,20 @@ impl C2fNet {
         // the first head layer's weight is [W_local, W_point, W_global]
         let (w1, b1) = linear_values(&self.h1)?;
         let w1c = nl + 2 * c;
-        let mut g = dense(&gmax, c, &w1, w1c, nl + c, head, None);
+        let mut g = dense(&gmax, 1, c, &w1, w1c, nl + c, head, None);
         if let Some(b1) = b1 {
             for (g, b) in g.iter_mut().zip(b1) {
                 *g += b;
             }
         }
         let select = |src: &[f32], width: usize| -> Vec<f32> { rows.iter().flat_map(|&r| src[r as usize * width..(r as usize + 1) * width].iter().copied()).collect() };
-        let ya = dense(&select(&local, nl), nl, &w1, w1c, 0, head, None);
-        let yb = dense(&select(&pw, c), c, &w1, w1c, nl, head, None);
+        let r = rows.len();
+        let ya = dense(&select(&local, nl), r, nl, &w1, w1c, 0, head, None);
+        let yb = dense(&select(&pw, c), r, c, &w1, w1c, nl, head, None);
         let mut y: Vec<f32> = ya.iter().zip(&yb).enumerate().map(|(q, (&ya, &yb))| (ya + yb) + g[q % head]).collect();
         relu(&mut y);
         let (w2, b2) = linear_values(&self.h2)?;
-        let mut h = dense(&y, head, &w2, head, 0, head, b2.as_deref());
+        let mut h = dense(&y, r, head, &w2, head, 0, head, b2.as_deref());
         relu(&mut h);
         Ok(h)
     }
@@ -481,11 +489,14 @@ impl C2fModel {
         if let Some(&bad) = rows.iter().find(|&&r| r as usize >= n) {
             return Err(AgentError::Data(format!("row {bad} of a {n}-point cloud")));
         }
+        if index.normals.len() != n || index.neighbours.len() != n {
+            return Err(AgentError::Data(format!("a neighbour index of {n} points with {} normals and {} neighbour lists", index.normals.len(), index.neighbours.len())));
+        }
         let (f, idx) = self.input_values(index, 0);
         let h = self.net.hidden_rows(&f, &idx, rows)?;
         let head = self.net.cfg.head;
         let (ws, bs) = linear_values(&self.net.score)?;
-        let mut s = dense(&h, head, &ws, head, 0, BINS, bs.as_deref());
+        let mut s = dense(&h, rows.len(), head, &ws, head, 0, BINS, bs.as_deref());
         for v in &mut s {
             *v = sigmoid(*v);
         }
@@ -520,7 +531,7 @@ impl C2fModel {
         }
         let rows: Vec<f32> = at.iter().flat_map(|&a| hidden.h[a as usize * head..(a as usize + 1) * head].iter().copied()).collect();
         let (wf, bf) = linear_values(&self.net.fine)?;
-        Ok(dense(&rows, head, &wf, head, 0, BINS * FINE, bf.as_deref()))
+        Ok(dense(&rows, at.len(), head, &wf, head, 0, BINS * FINE, bf.as_deref()))
     }
 }
 
@@ -623,9 +634,51 @@ mod tests {
         let (xv, (w, b), (ww, _)) = (values(&x).unwrap(), linear_values(&lin).unwrap(), linear_values(&wide).unwrap());
         for threads in [1, 2] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-            let (got, got_narrow) = pool.install(|| (dense(&xv, 24, &w, 24, 0, 48, b.as_deref()), dense(&xv, 24, &ww, 72, 24, 40, None)));
+            let (got, got_narrow) = pool.install(|| (dense(&xv, 2048, 24, &w, 24, 0, 48, b.as_deref()), dense(&xv, 2048, 24, &ww, 72, 24, 40, None)));
             assert_eq!(bits(&got), want, "Linear::forward on {threads} threads");
             assert_eq!(bits(&got_narrow), want_narrow, "a narrowed weight on {threads} threads");
+        }
+    }
+
+    /// The slice path of the head ([`C2fNet::hidden_rows`], then the score and fine
+    /// layers as [`C2fModel::scores`] and [`C2fModel::fine_at`] apply them) gives the
+    /// bits of the candle path it replaced, on one thread and on two: the global
+    /// feature's 1-row product, the head's row-split products and the fine layer's
+    /// column-split one (300 rows × 336 outputs) included.
+    #[test]
+    fn slice_head_is_the_candle_head_bit_for_bit() {
+        let (model, f, idx) = model_and_inputs(5);
+        let net = &model.net;
+        let rows: Vec<u32> = (0..1000).step_by(3).take(300).collect();
+        let rows_t = Tensor::from_vec(rows.clone(), rows.len(), &Device::Cpu).unwrap();
+        // the candle path as it was (its backbone is the training one, the same bits as
+        // the inference kernels: `inference_edgeconv_is_the_training_one_bit_for_bit`)
+        let (local, pw) = net.backbone(&f, &idx).unwrap();
+        let (nl, c) = (local.dim(1).unwrap(), pw.dim(1).unwrap());
+        let w = net.h1.weight();
+        let (wl, wp, wg) = (w.narrow(1, 0, nl).unwrap(), w.narrow(1, nl, c).unwrap(), w.narrow(1, nl + c, c).unwrap());
+        let g = pw.max_keepdim(0).unwrap().matmul(&wg.t().unwrap()).unwrap().broadcast_add(&net.h1.bias().unwrap().unsqueeze(0).unwrap()).unwrap();
+        let y = (local.index_select(&rows_t, 0).unwrap().matmul(&wl.t().unwrap()).unwrap() + pw.index_select(&rows_t, 0).unwrap().matmul(&wp.t().unwrap()).unwrap()).unwrap();
+        let h = net.h2.forward(&y.broadcast_add(&g).unwrap().relu().unwrap()).unwrap().relu().unwrap();
+        let score = candle_nn::ops::sigmoid(&net.score.forward(&h).unwrap()).unwrap();
+        let fine = net.fine(&h).unwrap();
+        let bits = |t: &Tensor| values(t).unwrap().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let (fv, iv) = (values(&f).unwrap(), idx.to_vec1::<u32>().unwrap());
+        let (ws, bs) = linear_values(&net.score).unwrap();
+        let (wf, bf) = linear_values(&net.fine).unwrap();
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let (hv, sv, finev) = pool.install(|| {
+                let hv = net.hidden_rows(&fv, &iv, &rows).unwrap();
+                let head = net.cfg.head;
+                let sv: Vec<f32> = dense(&hv, rows.len(), head, &ws, head, 0, BINS, bs.as_deref()).into_iter().map(sigmoid).collect();
+                let finev = dense(&hv, rows.len(), head, &wf, head, 0, BINS * FINE, bf.as_deref());
+                (hv, sv, finev)
+            });
+            let b = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(b(&hv), bits(&h), "head features on {threads} threads");
+            assert_eq!(b(&sv), bits(&score), "scores on {threads} threads");
+            assert_eq!(b(&finev), bits(&fine), "fine outputs on {threads} threads");
         }
     }
 
