@@ -281,7 +281,8 @@ fn a_finger_over_a_wall_is_only_allowed_above_its_top() {
 /// The learned policy's antipodal pairs go through the same checks as its decoded grasps
 /// and are ranked by the same quality heads: with nothing decoded (`decode` 0), `c2f`
 /// proposes nothing and `learned` proposes the sampler's pairs, each clear of the cloud
-/// and the walls, scored by the heads (probabilities, best first).
+/// and the walls, scored by the heads (probabilities plus the pairs' bonus, best first);
+/// with the default bonus the pairs rank above the decoded grasps.
 #[test]
 fn the_learned_policy_ranks_antipodal_pairs_with_its_quality_heads() {
     let mut cell = small_cell();
@@ -305,11 +306,18 @@ fn the_learned_policy_ranks_antipodal_pairs_with_its_quality_heads() {
         let pose = action_pose(&c.action);
         assert!(!shape.collides(&pose, c.action.width, cloud.iter()), "pair grasp at {:?} hits the cloud", c.action.position);
         assert!(shape.clear_of_walls(&pose, c.action.width, lim, wall_top), "pair grasp at {:?} crosses a wall", c.action.position);
-        assert!(c.score > 0.0 && c.score < 1.0, "score {} is not a quality head's probability", c.score);
+        let p = c.score - learned.pair_bonus;
+        assert!(p > 0.0 && p < 1.0, "score {} is not a quality head's probability plus the pairs' bonus", c.score);
     }
     assert!(pairs.windows(2).all(|w| w[0].score >= w[1].score), "pair grasps are not ranked best first");
-    // with its decoded grasps back, the best candidate is at least as good by the heads
-    assert!(full[0].score >= pairs[0].score, "decoding more grasps lowered the best score: {} < {}", full[0].score, pairs[0].score);
+    // with its decoded grasps back, the pairs still rank first (their bonus), the best the same
+    assert_eq!(full[0].score, pairs[0].score, "decoding more grasps changed the best pair's score");
+    // and with no bonus, the decoded grasps and the pairs compete on the heads alone
+    learned.decode = 1000;
+    learned.pair_bonus = 0.0;
+    let plain = learned.propose(&obs, cell.envelope()).unwrap();
+    assert!(plain.iter().all(|c| c.score > 0.0 && c.score < 1.0), "with no bonus every score is a probability");
+    assert!(plain[0].score >= pairs[0].score - odip_agent::grasp::PAIR_BONUS, "decoding more grasps lowered the best probability");
 }
 
 /// Every built-in name makes the policy it names (the name a run's report records), and

@@ -67,8 +67,13 @@
 //!   work. With the same heads, the pairs raised first-attempt success by 0.4–4.7
 //!   points on five sets of piles (boxes: 66 → 82 % at seed 0) and cut attempts per
 //!   object from 1.14–1.19 to 1.10–1.15, for 1.23× the time a proposal
-//!   (`c2f_timing`); on three validation sets it stays 1.7–3.7 points behind the
+//!   (`c2f_timing`); on three validation sets it stayed 1.7–3.7 points behind the
 //!   sampler alone, which clears about half as many piles.
+//! * **Pairs first** ([`C2fPolicy::pair_bonus`]): the heads over-rate the network's
+//!   grasps against the pairs (at the same head probability a pair held more often on
+//!   first attempts: 93.3 against 87.9 % where both were on offer), so the pairs rank
+//!   first, then the decoded grasps, each by the heads: +1.2 points on average over six
+//!   sets of piles; ahead of the sampler on three of them, behind on three.
 //! * **Inference on every core**: a proposal's independent work is spread over
 //!   rayon's threads (`parallel::map_indexed`): each point's neighbours and
 //!   normal, the EdgeConv kernel's blocks of points, the network's products (the `gemm`
@@ -87,5 +92,5 @@ pub mod quality;
 pub mod train;
 
 pub use net::{C2fConfig, C2fHidden, C2fModel, FINE, INDEX_K};
-pub use policy::{C2fPolicy, ANALYTIC_PAIRS, ANALYTIC_SEEDS};
+pub use policy::{C2fPolicy, ANALYTIC_PAIRS, ANALYTIC_SEEDS, PAIR_BONUS};
 pub use train::{load_samples, save_samples, train_c2f, train_c2f_from, GraspSample, TrainGraspConfig, TrainGraspReport};

@@ -37,6 +37,12 @@ pub struct C2fPolicy {
     /// ranks the network's grasps alone (the built-in policy `c2f`). By default
     /// [`ANALYTIC_SEEDS`] seeds and the best [`ANALYTIC_PAIRS`] pairs.
     pub analytic: Option<AntipodalPolicy>,
+    /// Added to the heads' probability of each of [`Self::analytic`]'s grasps when
+    /// ranking: at [`PAIR_BONUS`] (1, the default) every collision-free pair ranks above
+    /// every decoded grasp, the pairs by the heads, then the decoded grasps by the heads.
+    /// At the same head probability a pair held more often than a decoded grasp (first
+    /// attempts, `models/grasp/README.md`). `0` ranks both by the heads alone.
+    pub pair_bonus: f32,
     shape: GripperShape,
 }
 
@@ -49,6 +55,8 @@ const CENTRING_SHIFTS: [f32; 4] = [0.005, -0.005, 0.01, -0.01];
 /// grasped worse, see `models/grasp/README.md`).
 pub const ANALYTIC_SEEDS: usize = 150;
 pub const ANALYTIC_PAIRS: usize = 64;
+/// [`C2fPolicy::pair_bonus`]'s default: the pairs first.
+pub const PAIR_BONUS: f32 = 1.0;
 
 fn analytic_pairs(params: GripperParameters) -> AntipodalPolicy {
     let mut a = AntipodalPolicy::new(params);
@@ -61,7 +69,7 @@ impl C2fPolicy {
     /// The policy of `model` for a gripper of `params`, with the default antipodal pairs
     /// ([`Self::analytic`]).
     pub fn new(model: C2fModel, params: GripperParameters) -> Self {
-        C2fPolicy { model, decode: 1000, collision_check: true, candidates: 16, shortlist: 64, table_z: 0.0, analytic: Some(analytic_pairs(params.clone())), shape: GripperShape::new(params) }
+        C2fPolicy { model, decode: 1000, collision_check: true, candidates: 16, shortlist: 64, table_z: 0.0, analytic: Some(analytic_pairs(params.clone())), pair_bonus: PAIR_BONUS, shape: GripperShape::new(params) }
     }
 }
 
@@ -186,6 +194,7 @@ impl GraspPolicy for C2fPolicy {
             out
         });
         let mut kept: Vec<GraspCandidate> = turned.into_iter().flatten().collect();
+        let decoded = kept.len();
         if let Some(a) = &self.analytic {
             kept.extend(a.pair_grasps(&index, envelope));
         }
@@ -194,8 +203,8 @@ impl GraspPolicy for C2fPolicy {
         }
         let hf = HeightField::new(&index.points, self.table_z);
         let feats = map_indexed(kept.len(), 32, || (), |_, i| grasp_features(&hf, &action_pose(&kept[i].action), kept[i].action.width));
-        for (c, q) in kept.iter_mut().zip(self.model.quality(&feats)?) {
-            c.score = q;
+        for (i, (c, q)) in kept.iter_mut().zip(self.model.quality(&feats)?).enumerate() {
+            c.score = if i < decoded { q } else { q + self.pair_bonus };
         }
         let kept = grasp_nms(kept, 0.02, 5f32.to_radians(), self.candidates);
         Ok(kept)
