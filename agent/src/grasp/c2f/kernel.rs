@@ -14,6 +14,11 @@
 //! path). It needs AVX2 and FMA, detected at run time; elsewhere
 //! [`edge_max`] returns `None` and the caller uses candle. Blocks of 256 points run in
 //! parallel where rayon has more than one thread (each point's output is its own).
+//! Edges go two at a time: one edge's accumulators are a chain of dependent FMAs (48
+//! deep), and a second, independent chain beside it hides their latency; each output's
+//! sequence is unchanged. The network's time in a proposal fell from 17.6–22.1 to
+//! 9.4–13.9 ms (`c2f_timing 4`, one thread, three runs of each build in turn, the same
+//! digest).
 
 /// Whether this CPU runs the kernel (AVX2 and FMA).
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
@@ -93,28 +98,54 @@ unsafe fn edge_max_blocks<const C: usize>(own: &[f32], other: &[f32], idx: &[u32
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn edge_max_fma<const C: usize>(own: &[f32], other: &[f32], idx: &[u32], k: usize, wt: &[f32], bias: &[f32], out: &mut [f32]) {
-    let mut e = [0f32; C];
+    // an edge's features relu(own_i + other_j)
+    let edge = |mine: &[f32], j: u32, e: &mut [f32; C]| {
+        let theirs = &other[j as usize * C..(j as usize + 1) * C];
+        for ((e, &a), &b) in e.iter_mut().zip(theirs).zip(mine) {
+            *e = (a + b).max(0.0);
+        }
+    };
+    // the running max over the edges, in edge order
+    let merge = |m: &mut [f32; C], acc: &[f32; C], first: bool| {
+        if first {
+            *m = *acc;
+        } else {
+            for (m, &v) in m.iter_mut().zip(acc) {
+                // candle's max keeps the first of equal values: a select, not f32::max
+                *m = if v > *m { v } else { *m };
+            }
+        }
+    };
+    let (mut ea, mut eb) = ([0f32; C], [0f32; C]);
     for (i, (mine, dst)) in own.chunks_exact(C).zip(out.chunks_exact_mut(C)).enumerate() {
         let mut m = [0f32; C];
-        for (t, &j) in idx[i * k..(i + 1) * k].iter().enumerate() {
-            let theirs = &other[j as usize * C..(j as usize + 1) * C];
-            for ((e, &a), &b) in e.iter_mut().zip(theirs).zip(mine) {
-                *e = (a + b).max(0.0);
+        let nb = &idx[i * k..(i + 1) * k];
+        // two edges at a time: each output's multiply-adds keep their order, and the two
+        // edges' independent chains hide the FMA's latency
+        let mut t = 0;
+        while t + 1 < k {
+            edge(mine, nb[t], &mut ea);
+            edge(mine, nb[t + 1], &mut eb);
+            let (mut acc_a, mut acc_b) = ([0f32; C], [0f32; C]);
+            for ((&xa, &xb), row) in ea.iter().zip(&eb).zip(wt.chunks_exact(C)) {
+                for ((aa, ab), &w) in acc_a.iter_mut().zip(acc_b.iter_mut()).zip(row) {
+                    *aa = xa.mul_add(w, *aa);
+                    *ab = xb.mul_add(w, *ab);
+                }
             }
+            merge(&mut m, &acc_a, t == 0);
+            merge(&mut m, &acc_b, false);
+            t += 2;
+        }
+        if t < k {
+            edge(mine, nb[t], &mut ea);
             let mut acc = [0f32; C];
-            for (&x, row) in e.iter().zip(wt.chunks_exact(C)) {
+            for (&x, row) in ea.iter().zip(wt.chunks_exact(C)) {
                 for (acc, &w) in acc.iter_mut().zip(row) {
                     *acc = x.mul_add(w, *acc);
                 }
             }
-            if t == 0 {
-                m = acc;
-            } else {
-                for (m, &v) in m.iter_mut().zip(&acc) {
-                    // candle's max keeps the first of equal values: a select, not f32::max
-                    *m = if v > *m { v } else { *m };
-                }
-            }
+            merge(&mut m, &acc, t == 0);
         }
         for ((d, &m), &b) in dst.iter_mut().zip(&m).zip(bias) {
             *d = (m + b).max(0.0);
