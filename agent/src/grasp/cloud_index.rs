@@ -52,14 +52,12 @@ struct Stacks {
 }
 
 impl Stacks {
-    fn new(points: &[Point3<f32>]) -> Stacks {
-        let col = |p: &Point3<f32>| {
-            let c = cell_of(p);
-            (c.0 as i64, c.1 as i64)
-        };
+    /// The stacks of `points`, whose grid cells are `cells` (`cell_of` of each point).
+    fn new(points: &[Point3<f32>], cells: &[(i32, i32, i32)]) -> Stacks {
+        let col = |c: &(i32, i32, i32)| (c.0 as i64, c.1 as i64);
         let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
-        for p in points {
-            let (x, y) = col(p);
+        for c in cells {
+            let (x, y) = col(c);
             (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
         }
         let (nx, ny) = if points.is_empty() { (0, 0) } else { (x1 - x0 + 1, y1 - y0 + 1) };
@@ -68,10 +66,10 @@ impl Stacks {
             return empty;
         }
         // each point's column computed once, not at every comparison
-        let keys: Vec<usize> = points
+        let keys: Vec<usize> = cells
             .iter()
-            .map(|p| {
-                let (x, y) = col(p);
+            .map(|c| {
+                let (x, y) = col(c);
                 ((x - x0) * ny + (y - y0)) as usize
             })
             .collect();
@@ -108,9 +106,10 @@ struct Grid {
 }
 
 impl Grid {
-    fn new(points: &[Point3<f32>]) -> Grid {
+    /// The grid of points whose cells are `cells` (`cell_of` of each point).
+    fn new(cells: &[(i32, i32, i32)]) -> Grid {
         // each point's cell computed once, not at every comparison
-        let mut keyed: Vec<((i32, i32, i32), u32)> = points.iter().enumerate().map(|(i, p)| (cell_of(p), i as u32)).collect();
+        let mut keyed: Vec<((i32, i32, i32), u32)> = cells.iter().enumerate().map(|(i, &c)| (c, i as u32)).collect();
         keyed.sort_unstable();
         let items: Vec<u32> = keyed.iter().map(|&(_, i)| i).collect();
         let (mut keys, mut runs) = (Vec::new(), Vec::new());
@@ -129,7 +128,7 @@ impl Grid {
         }
         let (nx, ny) = if keys.is_empty() { (0, 0) } else { (x1 - x0 + 1, y1 - y0 + 1) };
         let mut columns = Vec::new();
-        if nx.checked_mul(ny).is_some_and(|n| n <= 4 * points.len().max(64) as i64) {
+        if nx.checked_mul(ny).is_some_and(|n| n <= 4 * cells.len().max(64) as i64) {
             // start of column c: the first key at or after it (keys are sorted by column)
             let n = (nx * ny) as usize;
             columns = vec![keys.len() as u32; n + 1];
@@ -183,8 +182,10 @@ impl CloudIndex {
     /// neighbours (searched within 3 cm), oriented towards `viewpoint` (the camera).
     pub fn new(cloud: &[[f32; 3]], k: usize, viewpoint: Point3<f32>) -> CloudIndex {
         let points: Vec<Point3<f32>> = cloud.iter().map(|p| Point3::from(*p)).collect();
-        let grid = Grid::new(&points);
-        let stacks = Stacks::new(&points);
+        // each point's cell, once, for both the grid and the column stacks
+        let cells: Vec<(i32, i32, i32)> = points.iter().map(cell_of).collect();
+        let grid = Grid::new(&cells);
+        let stacks = Stacks::new(&points, &cells);
         let mut index = CloudIndex { points, normals: Vec::new(), curvature: Vec::new(), neighbours: Vec::new(), grid, stacks };
         // each point's neighbours and normal on its own: on both cores where rayon has
         // them (in blocks, so a hand-off is not per point), the same values either way
