@@ -8,6 +8,7 @@ use std::time::Instant;
 use anyhow::Context;
 use nalgebra::Vector3;
 use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, train_c2f_from, C2fModel, C2fPolicy, GraspCandidate, GraspSample, TrainGraspConfig};
+use odip_agent::eval::{bootstrap_difference, bootstrap_mean_rate, PileCounts};
 use odip_agent::{AntipodalPolicy, GraspPolicy, RandomPolicy, RetryRule, TopDownPolicy};
 use odip_env::image::RgbImage;
 use odip_env::{Category, Cell, CellConfig, Observation, ResetOptions};
@@ -218,8 +219,10 @@ pub struct GraspEvalArgs {
     /// candidate of the fresh proposal instead (see `RetryRule`).
     #[arg(long, default_value_t = 0.04)]
     pub retry_radius: f32,
-    /// Folder for the results JSON and the proposal pictures (the first pile of each
-    /// category, and what was left of each pile not cleared within the cap).
+    /// Folder for the results JSON (with 95 % bootstrap intervals over the piles),
+    /// `comparisons.json` (each pair of policies, paired by pile), `attempts.jsonl`
+    /// (one line an attempt, see `AttemptRow`) and the proposal pictures (the first
+    /// pile of each category, and what was left of each pile not cleared within the cap).
     #[arg(long, default_value = "out/grasp_eval")]
     pub out: PathBuf,
 }
@@ -245,7 +248,7 @@ struct Tally {
 }
 
 /// How one pile went: its reset seed, its size, the attempts made, the objects
-/// removed and whether it was cleared within the attempt cap.
+/// removed, whether it was cleared within the attempt cap, and its first attempts.
 #[derive(Serialize, Default, Clone)]
 struct PileTally {
     seed: u64,
@@ -253,6 +256,9 @@ struct PileTally {
     attempts: usize,
     removed: usize,
     cleared: bool,
+    /// First tries at an object in this pile, and how many held.
+    first_attempts: usize,
+    first_successes: usize,
 }
 
 #[derive(Serialize)]
@@ -270,7 +276,36 @@ struct Row {
     cleared_piles: usize,
     piles: usize,
     ms_per_proposal: f64,
+    /// 95 % bootstrap interval of `first_attempt_success` over the piles (a category's
+    /// row; the `all` row gives the mean of the categories' instead, below).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    first_attempt_ci95: Option<[f64; 2]>,
+    /// The `all` row: the mean over the categories of their first-attempt success (the
+    /// headline figure) and its 95 % bootstrap interval over the piles.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mean_of_categories: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mean_of_categories_ci95: Option<[f64; 2]>,
     per_pile: Vec<PileTally>,
+}
+
+/// Two policies run on the same piles in one `grasp-eval`: the difference of their mean
+/// first-attempt success over the categories, with a paired 95 % bootstrap interval.
+#[derive(Serialize)]
+struct Comparison {
+    policy: String,
+    against: String,
+    difference: f64,
+    ci95: [f64; 2],
+    resamples: usize,
+}
+
+/// Bootstrap draws of the piles for the intervals (seeded: a run's figures repeat).
+const RESAMPLES: usize = 2000;
+
+/// Per category, per pile: (first-attempt successes, first attempts).
+fn first_attempt_counts(rows: &[Row]) -> PileCounts {
+    rows.iter().map(|r| r.per_pile.iter().map(|p| (p.first_successes, p.first_attempts)).collect()).collect()
 }
 
 fn row(policy: &str, category: &str, t: &Tally) -> Row {
@@ -287,6 +322,9 @@ fn row(policy: &str, category: &str, t: &Tally) -> Row {
         cleared_piles: t.cleared_piles,
         piles: t.piles,
         ms_per_proposal: t.propose_ms.iter().sum::<f64>() / t.propose_ms.len().max(1) as f64,
+        first_attempt_ci95: None,
+        mean_of_categories: None,
+        mean_of_categories_ci95: None,
         per_pile: t.per_pile.clone(),
     }
 }
@@ -297,10 +335,14 @@ pub fn make_policy(name: &str, model: Option<&Path>, cfg: &CellConfig, seed: u64
 }
 
 pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.piles > 0, "--piles 0: at least one pile a category is needed");
     let cfg = grasp_cell_config();
     let mut cell = Cell::new(cfg.clone()).context("opening the cell")?;
     std::fs::create_dir_all(&a.out)?;
     let mut rows = Vec::new();
+    let mut attempts_log = Vec::new();
+    // per policy, its first attempts per category and pile, for the paired comparisons
+    let mut per_policy: Vec<(String, PileCounts)> = Vec::new();
     for name in a.policy.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let mut policy = make_policy(name, a.model.as_deref(), &cfg, a.seed)?;
         let mut all = Tally::default();
@@ -313,7 +355,7 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                 t.objects += info.pile_size;
                 let cap = (a.attempt_cap * info.pile_size as f32).ceil() as usize;
                 let mut retry = RetryRule::new(a.retry_radius);
-                let (attempts0, successes0) = (t.attempts, t.successes);
+                let (attempts0, successes0, first0, first_ok0) = (t.attempts, t.successes, t.first_attempts, t.first_successes);
                 let mut cleared = false;
                 // the last proposal and the observation it was made for
                 let mut last: Option<(Observation, Vec<GraspCandidate>)> = None;
@@ -328,7 +370,23 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                         last = Some((obs.clone(), cands));
                         break;
                     };
+                    let truth = attempt_truth(&cell, &c.action);
                     let out = cell.step(&c.action)?;
+                    attempts_log.push(AttemptRow {
+                        policy: name.to_string(),
+                        category: cat.name().to_string(),
+                        seed,
+                        attempt,
+                        first: retry.misses() == 0,
+                        success: out.info.grasp_success,
+                        finger_gap: out.info.finger_gap,
+                        score: c.score,
+                        width: c.action.width,
+                        at_max_opening: c.action.width >= cfg.gripper.max_opening - 1e-4,
+                        tilt_deg: tilt_deg(&c.action),
+                        position: c.action.position,
+                        nearest: truth,
+                    });
                     t.attempts += 1;
                     if retry.misses() == 0 {
                         t.first_attempts += 1;
@@ -343,7 +401,15 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                         break;
                     }
                 }
-                let pile = PileTally { seed, objects: info.pile_size, attempts: t.attempts - attempts0, removed: t.successes - successes0, cleared };
+                let pile = PileTally {
+                    seed,
+                    objects: info.pile_size,
+                    attempts: t.attempts - attempts0,
+                    removed: t.successes - successes0,
+                    cleared,
+                    first_attempts: t.first_attempts - first0,
+                    first_successes: t.first_successes - first_ok0,
+                };
                 if !cleared {
                     // what was left, and the last proposal on the cloud it was made for (empty
                     // when the policy gave up; proposing again would move a seeded policy's generator)
@@ -360,7 +426,9 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                 }
                 t.per_pile.push(pile);
             }
-            let r = row(name, cat.name(), &t);
+            let mut r = row(name, cat.name(), &t);
+            let ci = bootstrap_mean_rate(&first_attempt_counts(std::slice::from_ref(&r)), RESAMPLES, 0.95, a.seed)?;
+            r.first_attempt_ci95 = Some([ci.lo, ci.hi]);
             println!(
                 "{name:>10} {:>7}: first-attempt {:5.1} %  per attempt {:5.1} %  attempts/object {:.2} ({:.2} in cleared piles)  removed {}/{}  cleared {}/{}  {:.1} ms/proposal",
                 cat.name(), 100.0 * r.first_attempt_success, 100.0 * r.success_per_attempt, r.attempts_per_object, r.attempts_per_object_cleared, r.objects_removed, r.objects, r.cleared_piles, r.piles, r.ms_per_proposal
@@ -379,18 +447,123 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
             all.per_pile.extend(t.per_pile);
         }
         let k = rows.len();
-        let mean_first = rows[k - 4..].iter().map(|r| r.first_attempt_success).sum::<f64>() / 4.0;
-        let r = row(name, "all", &all);
+        let cats = &rows[k - Category::NOVEL.len()..];
+        let mean = bootstrap_mean_rate(&first_attempt_counts(cats), RESAMPLES, 0.95, a.seed)?;
+        per_policy.push((name.to_string(), first_attempt_counts(cats)));
+        let mut r = row(name, "all", &all);
+        (r.mean_of_categories, r.mean_of_categories_ci95) = (Some(mean.estimate), Some([mean.lo, mean.hi]));
         println!(
-            "{name:>10}     all: first-attempt {:5.1} % (mean of categories {:5.1} %)  attempts/object {:.2} ({:.2} in the {} cleared piles of {})  {:.1} ms/proposal",
-            100.0 * r.first_attempt_success, 100.0 * mean_first, r.attempts_per_object, r.attempts_per_object_cleared, r.cleared_piles, r.piles, r.ms_per_proposal
+            "{name:>10}     all: first-attempt {:5.1} % (mean of categories {:5.1} %, 95 % interval over piles {:.1}-{:.1})  attempts/object {:.2} ({:.2} in the {} cleared piles of {})  {:.1} ms/proposal",
+            100.0 * r.first_attempt_success, 100.0 * mean.estimate, 100.0 * mean.lo, 100.0 * mean.hi, r.attempts_per_object, r.attempts_per_object_cleared, r.cleared_piles, r.piles, r.ms_per_proposal
         );
         rows.push(r);
     }
+    // every pair of policies, paired by pile: who is ahead, and by how much for sure
+    let mut comparisons = Vec::new();
+    for (i, (pa, ca)) in per_policy.iter().enumerate() {
+        for (pb, cb) in &per_policy[i + 1..] {
+            let d = bootstrap_difference(ca, cb, RESAMPLES, 0.95, a.seed)?;
+            println!(
+                "{pa} - {pb}: mean of categories {:+.1} points, paired 95 % interval over piles {:+.1} to {:+.1}",
+                100.0 * d.estimate, 100.0 * d.lo, 100.0 * d.hi
+            );
+            comparisons.push(Comparison { policy: pa.clone(), against: pb.clone(), difference: d.estimate, ci95: [d.lo, d.hi], resamples: RESAMPLES });
+        }
+    }
+    if !comparisons.is_empty() {
+        std::fs::write(a.out.join("comparisons.json"), serde_json::to_string_pretty(&comparisons)?)?;
+    }
     let path = a.out.join("results.json");
     std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
+    let mut lines = String::new();
+    for r in &attempts_log {
+        lines.push_str(&serde_json::to_string(r)?);
+        lines.push('\n');
+    }
+    std::fs::write(a.out.join("attempts.jsonl"), lines)?;
     println!("results {}", path.display());
     Ok(())
+}
+
+/// One attempt of `grasp-eval`, a line of `attempts.jsonl`: what the policy chose and
+/// what happened, and (evaluation only, read from the simulator after the policy had
+/// proposed) the object nearest the TCP and where the grasp sat on it.
+#[derive(Serialize)]
+struct AttemptRow {
+    policy: String,
+    category: String,
+    /// The pile's reset seed and the attempt's index in it.
+    seed: u64,
+    attempt: usize,
+    /// The first try at an object: no miss since the pile's start or the last success.
+    first: bool,
+    success: bool,
+    /// Finger gap after the lift, metres (0 when the fingers closed on nothing).
+    finger_gap: f32,
+    score: f32,
+    /// Pre-grasp opening, metres, and whether it is the gripper's full opening.
+    width: f32,
+    at_max_opening: bool,
+    /// Angle of the approach from straight down, degrees.
+    tilt_deg: f32,
+    /// The TCP in the world frame, metres.
+    position: [f32; 3],
+    nearest: Option<NearestObject>,
+}
+
+/// Evaluation only: the object on the N-table whose centre was nearest the TCP before
+/// the attempt, and the grasp in that object's frame.
+#[derive(Serialize)]
+struct NearestObject {
+    category: String,
+    /// Distance from the TCP to the object's centre, metres.
+    distance: f32,
+    /// The object's half extents along its own x, y, z, metres.
+    half_extents: [f32; 3],
+    /// Which of the object's axes (0 x, 1 y, 2 z) points most nearly up, and which
+    /// most nearly along the closing axis, with the |cos| of that alignment.
+    up_axis: usize,
+    closing_axis: usize,
+    closing_alignment: f32,
+    /// The TCP in the object's frame, metres.
+    tcp_in_object: [f32; 3],
+}
+
+fn tilt_deg(a: &odip_env::GorAction) -> f32 {
+    let approach = action_pose(a).rotation * Vector3::z();
+    (-approach.z).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// The [`NearestObject`] of an attempt at `action`, from the simulator's state.
+fn attempt_truth(cell: &Cell, action: &odip_env::GorAction) -> Option<NearestObject> {
+    let scene = cell.scene();
+    let pose = action_pose(action);
+    let tcp = pose.translation.vector;
+    let (o, op) = scene
+        .objects
+        .iter()
+        .filter(|o| o.table == odip_env::Table::N)
+        .filter_map(|o| Some((o, scene.world.pose(o.body)?)))
+        .min_by(|a, b| (a.1.translation.vector - tcp).norm().total_cmp(&(b.1.translation.vector - tcp).norm()))?;
+    let local = op.inverse() * pose;
+    let largest = |v: Vector3<f32>| {
+        let a = v.abs();
+        let i = (0..3).max_by(|&i, &j| a[i].total_cmp(&a[j])).unwrap_or(0);
+        (i, a[i])
+    };
+    let (closing_axis, closing_alignment) = largest(local.rotation * Vector3::x());
+    let (up_axis, _) = largest(op.inverse_transform_vector(&Vector3::z()));
+    let h = scene.model(o.category).half_extents;
+    let t = local.translation.vector;
+    Some(NearestObject {
+        category: o.category.name().to_string(),
+        distance: (op.translation.vector - tcp).norm(),
+        half_extents: [h.x, h.y, h.z],
+        up_axis,
+        closing_axis,
+        closing_alignment,
+        tcp_in_object: [t.x, t.y, t.z],
+    })
 }
 
 /// Top view of the cloud (1 px a millimetre over the tray), coloured by

@@ -5,8 +5,11 @@
 //! [`CocoEval`] for the raw precision/recall arrays, and the [`format`] types to read
 //! and write `annotations.json` and results files. The `coco_eval` example is the CLI:
 //! `cargo run --release -p odip-agent --example coco_eval -- GT.json DT.json`.
+//! [`bootstrap`] gives intervals over piles for `odip grasp-eval`'s success rates.
+pub mod bootstrap;
 pub mod coco;
 pub mod format;
 
+pub use bootstrap::{bootstrap_difference, bootstrap_mean_rate, mean_of_rates, Interval, PileCounts};
 pub use coco::{coco_iou, evaluate_detections, CategoryAp, CocoEval, CocoParams, CocoSummary};
 pub use format::{load_detections, CocoAnnotation, CocoCategory, CocoDataset, CocoDetection, CocoImage};

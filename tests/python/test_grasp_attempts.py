@@ -1,0 +1,58 @@
+"""`odip grasp-eval` writes one `attempts.jsonl` line an attempt, and its lines add up
+to the figures of `results.json`; `scripts/attempts.py` reads them; two policies get a
+paired comparison whose difference is that of their rows. Needs the binary: `cargo
+build --release` (or set ODIP_BIN); skipped without it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from test_rust_parity import ROOT, odip_binary
+
+
+def test_attempt_log_adds_up_to_the_results(tmp_path: Path) -> None:
+    binary = odip_binary()
+    if binary is None:
+        pytest.skip("the odip binary is not built: run `cargo build --release` or set ODIP_BIN")
+    # one pile a category, at most a quarter of its size in attempts: seconds
+    subprocess.run(
+        [str(binary), "grasp-eval", "--policy", "top-down,random", "--piles", "2", "--seed", "3", "--attempt-cap", "0.25", "--out", str(tmp_path)],
+        check=True, capture_output=True, timeout=600,
+    )
+    rows = [json.loads(line) for line in (tmp_path / "attempts.jsonl").read_text().splitlines()]
+    everything = json.loads((tmp_path / "results.json").read_text())
+    results = {r["category"]: r for r in everything if r["policy"] == "top-down"}
+    assert rows and {r["policy"] for r in rows} == {"top-down", "random"}
+    means = {r["policy"]: r["mean_of_categories"] for r in everything if r["category"] == "all"}
+    (cmp,) = json.loads((tmp_path / "comparisons.json").read_text())
+    assert (cmp["policy"], cmp["against"]) == ("top-down", "random")
+    assert cmp["difference"] == pytest.approx(means["top-down"] - means["random"])
+    assert cmp["ci95"][0] <= cmp["ci95"][1]
+    for r in everything:
+        lo, hi = r["mean_of_categories_ci95"] if r["category"] == "all" else r["first_attempt_ci95"]
+        assert 0.0 <= lo <= hi <= 1.0
+    rows = [r for r in rows if r["policy"] == "top-down"]
+    for cat in ("cube", "can", "box", "bottle"):
+        mine = [r for r in rows if r["category"] == cat]
+        first = [r for r in mine if r["first"]]
+        res = results[cat]
+        assert len(mine) * res["success_per_attempt"] == pytest.approx(res["objects_removed"])
+        assert sum(r["success"] for r in mine) == res["objects_removed"]
+        assert sum(r["success"] for r in first) / len(first) == pytest.approx(res["first_attempt_success"])
+        for seed in {r["seed"] for r in mine}:
+            assert [r["attempt"] for r in mine if r["seed"] == seed] == list(range(sum(r["seed"] == seed for r in mine)))
+        for r in mine:
+            assert r["nearest"]["category"] == cat  # a pile of one category
+            assert r["nearest"]["distance"] < 0.2
+            assert r["at_max_opening"] == (r["width"] >= 0.085 - 1e-4)
+            assert 0.0 <= r["tilt_deg"] <= 90.0
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "attempts.py"), str(tmp_path)], check=True, capture_output=True, text=True).stdout
+    assert out.startswith("top-down: first attempts")
+    for cat in ("cube", "can", "box", "bottle"):
+        n = sum(r["first"] for r in rows if r["category"] == cat)
+        assert any(line.split()[:3] == ["category", cat, str(n)] for line in out.splitlines()), out
