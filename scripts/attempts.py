@@ -1,18 +1,24 @@
 #!/usr/bin/env python3
 """First-attempt success of `odip grasp-eval` runs, broken down by what the grasp was.
 
-    python3 scripts/attempts.py OUT_DIR [OUT_DIR ...]
+    python3 scripts/attempts.py OUT_DIR [OUT_DIR ...] [--compare POLICY OTHER]
 
 Reads each folder's `attempts.jsonl` (one line an attempt, written by `grasp-eval`)
 and prints, per policy, the first-attempt success by category, by pre-grasp opening
 (the gripper's full opening or narrower), by the approach's tilt from straight down,
 and, for the novel box, by how it lay and which of its sides the fingers closed on.
 The `nearest` fields are evaluation-only: the simulator's object nearest the TCP.
+
+`--compare` pools the piles of every folder given (each run's piles keep their own
+seeds) and prints POLICY's mean of the categories' first-attempt success minus OTHER's,
+with a paired 95 % bootstrap interval over the pooled piles: the interval `grasp-eval`
+gives for one run (`comparisons.json`), over several.
 """
+import argparse
 import collections
 import json
 import pathlib
-import sys
+import random
 
 BOX_SIDES = "3 6 8".split()  # the box's extents along its x, y, z, cm
 
@@ -38,11 +44,58 @@ def breakdown(rows):
     return table
 
 
-def main(dirs):
+def pile_counts(rows, policy):
+    """Per category, per pile seed: [first-attempt successes, first attempts]."""
+    counts = collections.defaultdict(lambda: collections.defaultdict(lambda: [0, 0]))
+    for r in rows:
+        if r["policy"] == policy and r["first"]:
+            c = counts[r["category"]][r["seed"]]
+            c[0] += int(r["success"])
+            c[1] += 1
+    return counts
+
+
+def mean_of_rates(counts, pick):
+    """The mean over categories of each category's pooled rate over the piles `pick`."""
+    rates = []
+    for cat, seeds in pick.items():
+        s = sum(counts[cat][k][0] for k in seeds)
+        n = sum(counts[cat][k][1] for k in seeds)
+        rates.append(s / n if n else 0.0)
+    return sum(rates) / len(rates)
+
+
+def compare(rows, policy, other, resamples=2000, seed=0):
+    a, b = pile_counts(rows, policy), pile_counts(rows, other)
+    # the piles both policies ran (a pile where one made no first attempt counts as 0 of 0)
+    piles = {cat: sorted(set(a[cat]) | set(b[cat])) for cat in sorted(set(a) | set(b))}
+    if not piles:
+        raise SystemExit(f"no first attempts of {policy!r} or {other!r} in these folders")
+    rng = random.Random(seed)
+    diffs = []
+    for _ in range(resamples):
+        pick = {cat: [rng.choice(seeds) for _ in seeds] for cat, seeds in piles.items()}
+        diffs.append(mean_of_rates(a, pick) - mean_of_rates(b, pick))
+    diffs.sort()
+    at = lambda q: diffs[min(round(q * (len(diffs) - 1)), len(diffs) - 1)]
+    d = mean_of_rates(a, piles) - mean_of_rates(b, piles)
+    n = sum(len(v) for v in piles.values())
+    print(f"{policy} {100 * mean_of_rates(a, piles):.1f} %, {other} {100 * mean_of_rates(b, piles):.1f} % over {n} piles:")
+    print(f"  {policy} - {other}: {100 * d:+.1f} points, paired 95 % interval over piles {100 * at(0.025):+.1f} to {100 * at(0.975):+.1f}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dirs", nargs="+", help="grasp-eval --out folders")
+    ap.add_argument("--compare", nargs=2, metavar=("POLICY", "OTHER"))
+    args = ap.parse_args(argv)
     rows = []
-    for d in dirs:
+    for d in args.dirs:
         path = pathlib.Path(d) / "attempts.jsonl"
         rows += [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if args.compare:
+        compare(rows, *args.compare)
+        return
     for policy in dict.fromkeys(r["policy"] for r in rows):
         print(f"{policy}: first attempts")
         table = breakdown([r for r in rows if r["policy"] == policy])
@@ -51,6 +104,4 @@ def main(dirs):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 2:
-        sys.exit(__doc__)
-    main(sys.argv[1:])
+    main()

@@ -56,3 +56,6 @@ def test_attempt_log_adds_up_to_the_results(tmp_path: Path) -> None:
     for cat in ("cube", "can", "box", "bottle"):
         n = sum(r["first"] for r in rows if r["category"] == cat)
         assert any(line.split()[:3] == ["category", cat, str(n)] for line in out.splitlines()), out
+    # pooled over one folder, the script's difference is the run's own
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "attempts.py"), str(tmp_path), "--compare", "top-down", "random"], check=True, capture_output=True, text=True).stdout
+    assert f"top-down - random: {100 * cmp['difference']:+.1f} points" in out, out
