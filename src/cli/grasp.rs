@@ -448,8 +448,9 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
         }
         let k = rows.len();
         let cats = &rows[k - Category::NOVEL.len()..];
-        let mean = bootstrap_mean_rate(&first_attempt_counts(cats), RESAMPLES, 0.95, a.seed)?;
-        per_policy.push((name.to_string(), first_attempt_counts(cats)));
+        let counts = first_attempt_counts(cats);
+        let mean = bootstrap_mean_rate(&counts, RESAMPLES, 0.95, a.seed)?;
+        per_policy.push((name.to_string(), counts));
         let mut r = row(name, "all", &all);
         (r.mean_of_categories, r.mean_of_categories_ci95) = (Some(mean.estimate), Some([mean.lo, mean.hi]));
         println!(
@@ -458,6 +459,14 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
         );
         rows.push(r);
     }
+    let path = a.out.join("results.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
+    let mut lines = String::new();
+    for r in &attempts_log {
+        lines.push_str(&serde_json::to_string(r)?);
+        lines.push('\n');
+    }
+    std::fs::write(a.out.join("attempts.jsonl"), lines)?;
     // every pair of policies, paired by pile: who is ahead, and by how much for sure
     let mut comparisons = Vec::new();
     for (i, (pa, ca)) in per_policy.iter().enumerate() {
@@ -473,14 +482,6 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
     if !comparisons.is_empty() {
         std::fs::write(a.out.join("comparisons.json"), serde_json::to_string_pretty(&comparisons)?)?;
     }
-    let path = a.out.join("results.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
-    let mut lines = String::new();
-    for r in &attempts_log {
-        lines.push_str(&serde_json::to_string(r)?);
-        lines.push('\n');
-    }
-    std::fs::write(a.out.join("attempts.jsonl"), lines)?;
     println!("results {}", path.display());
     Ok(())
 }
