@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# odip's detectors beside the same architecture in PyTorch, on this CPU, in one run:
+# `detect_bench` and bench/torch_detector.py in turn (ROUNDS times, on 1 and 2 threads),
+# after a check that the PyTorch mirror, given the shipped f_0's weights, finds the
+# boxes odip finds. Prints the ratios; the raw figures go to OUT_DIR.
+#   bash bench/detector_peer.sh [OUT_DIR]
+# Needs PyTorch in a venv (TORCH_PY, default ~/.cache/odip-torch/bin/python; made here
+# with `python3 -m venv DIR && DIR/bin/pip install torch numpy` when missing) and the
+# odip Python package (`pip install .`) for the parity check.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-out/detector_peer}
+ROUNDS=${ROUNDS:-2}
+STEPS=${STEPS:-10}
+mkdir -p "$OUT"
+OUT=$(cd "$OUT" && pwd)
+TORCH_PY=${TORCH_PY:-$HOME/.cache/odip-torch/bin/python}
+if [ ! -x "$TORCH_PY" ]; then
+  python3 -m venv "$(dirname "$(dirname "$TORCH_PY")")"
+  "$TORCH_PY" -m pip install --quiet torch numpy
+fi
+cargo build --release --quiet --example detect_bench
+ODIP=./target/release/odip
+[ -d "$OUT/train" ] || $ODIP dataset finetune --n 40 --seed 1 --out "$OUT/train" > /dev/null
+[ -d "$OUT/test" ] || $ODIP dataset finetune --n 30 --seed 2 --out "$OUT/test" > /dev/null
+
+# parity: one test image, three 64x64 crops of one category from the training images
+python3 - "$OUT" <<'EOF'
+import json, sys
+import numpy as np
+from PIL import Image
+import odip.detect
+out = sys.argv[1]
+test, train = json.load(open(f"{out}/test/annotations.json")), json.load(open(f"{out}/train/annotations.json"))
+q = np.asarray(Image.open(f"{out}/test/{test['images'][0]['file_name']}").convert("RGB"))
+cat = test["annotations"][0]["category_id"]
+crops = []
+for a in train["annotations"]:
+    if a["category_id"] != cat or a["ignore"] or len(crops) == 3:
+        continue
+    im = np.asarray(Image.open(f"{out}/train/{train['images'][a['image_id']]['file_name']}").convert("RGB"))
+    x, y, w, h = a["bbox"]
+    x0 = int(min(max(x + w / 2 - 32, 0), im.shape[1] - 64))
+    y0 = int(min(max(y + h / 2 - 32, 0), im.shape[0] - 64))
+    crops.append(im[y0:y0 + 64, x0:x0 + 64])
+np.save(f"{out}/query.npy", q)
+np.save(f"{out}/supports.npy", np.stack(crops))
+dets = odip.detect.load("models/detect/fsod_base").predict(q, crops, cat)
+json.dump(dets, open(f"{out}/odip.json", "w"))
+EOF
+"$TORCH_PY" bench/torch_detector.py --parity models/detect/fsod_base "$OUT" | tee "$OUT/parity.json"
+
+for r in $(seq 1 "$ROUNDS"); do
+  for t in 1 2; do
+    RAYON_NUM_THREADS=$t ./target/release/examples/detect_bench "$OUT/train" "$OUT/test" 256 "$STEPS" > "$OUT/odip.t$t.r$r.json"
+    "$TORCH_PY" bench/torch_detector.py --threads "$t" --steps "$STEPS" --json "$OUT/torch.t$t.r$r.json" > /dev/null
+  done
+done
+
+python3 - "$OUT" "$ROUNDS" <<'EOF'
+import json, sys
+out, rounds = sys.argv[1], int(sys.argv[2])
+keys = ["fsod_train_images_per_s", "conv_train_images_per_s", "fsod_infer_images_per_s", "conv_infer_images_per_s"]
+print(f"{'figure':28s} {'thr':>3s} {'odip':>8s} {'torch':>8s} {'odip/torch':>10s}   (per round)")
+for t in (1, 2):
+    for k in keys + ["fsod_train_gflops", "conv_train_gflops"]:
+        o = [json.load(open(f"{out}/odip.t{t}.r{r}.json"))["fused"][k] for r in range(1, rounds + 1)]
+        p = [json.load(open(f"{out}/torch.t{t}.r{r}.json"))[k] for r in range(1, rounds + 1)]
+        ratios = ", ".join(f"{a / b:.2f}" for a, b in zip(o, p))
+        print(f"{k:28s} {t:3d} {sum(o) / rounds:8.2f} {sum(p) / rounds:8.2f} {sum(o) / sum(p):10.2f}   ({ratios})")
+    peak = [json.load(open(f"{out}/odip.t{t}.r{r}.json"))["fma_peak_gflops"] for r in range(1, rounds + 1)]
+    pk = sum(peak) / rounds
+    for k in ["fsod_train_gflops", "conv_train_gflops"]:
+        o = sum(json.load(open(f"{out}/odip.t{t}.r{r}.json"))["fused"][k] for r in range(1, rounds + 1)) / rounds
+        p = sum(json.load(open(f"{out}/torch.t{t}.r{r}.json"))[k] for r in range(1, rounds + 1)) / rounds
+        print(f"{k + ' of FMA peak':28s} {t:3d} {100 * o / pk:7.1f}% {100 * p / pk:7.1f}%   (measured peak {pk:.0f} GFLOP/s)")
+EOF
