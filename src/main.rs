@@ -35,6 +35,12 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     odip_agent::keep_freed_memory();
+    // Commands whose heavy work this thread drives, one parallel region after another,
+    // work from inside rayon's pool (`drive_global_pool`). Not `run`: its training lanes
+    // are threads of their own, and it keeps candle on one thread.
+    if matches!(args.command, Command::TrainDetector(_) | Command::Eval(_) | Command::GraspEval(_)) {
+        odip_agent::drive_global_pool();
+    }
     match args.command {
         Command::Run(a) => cli::run::run(a),
         Command::Demo(a) => cli::demo::run(a),

@@ -5,9 +5,36 @@
 //! features) is independent from item to item, so it can run on every core of the
 //! machine without changing a bit of the proposals. On a one-thread pool (`odip run`
 //! keeps candle on one thread) the map runs on the calling thread: a hand-off to rayon's
-//! lone worker would only add a wake-up.
+//! lone worker would only add a wake-up. [`drive_global_pool`] makes a thread that
+//! drives such work a worker of the pool itself, so that a region does not pay for waking
+//! it up again.
 
 use rayon::prelude::*;
+
+/// Makes the calling thread worker 0 of rayon's global pool, when that pool is not built
+/// yet and will have more than one thread (`RAYON_NUM_THREADS`, else the machine's
+/// cores; the calling thread counts as one). Returns whether it did.
+///
+/// Why: a parallel region entered from outside the pool hands its job to a worker and
+/// sleeps until the job is done, so every region pays for waking a worker and then for
+/// waking the caller. On the 2-core VM a wake-up cost 250–400 µs (`rayon::join` of two
+/// 200 µs halves: 220 µs with the workers awake, 460–580 µs after a 1–5 ms serial gap), and
+/// a detector training step or a grasp proposal runs dozens of regions between serial
+/// stretches. Entered from a worker, a region wakes at most one other thread and the caller
+/// works on it meanwhile: rayon's `join` runs the half nobody stole itself. The values are
+/// the same, since every parallel map here is ordered and every parallel write disjoint.
+///
+/// For a thread that drives the work itself, such as the `odip` command's main thread:
+/// while it is outside rayon it does not pick up jobs other threads inject into the pool.
+/// Call it before anything uses rayon.
+pub fn drive_global_pool() -> bool {
+    let n = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|s| s.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    n > 1 && rayon::ThreadPoolBuilder::new().num_threads(n).use_current_thread().build_global().is_ok()
+}
 
 /// `f(state, i)` for `i` in `0..n`, in order. With more than one rayon thread, blocks of
 /// at least `min_len` items run in parallel, each block's `state` made by `init`;
