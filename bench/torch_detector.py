@@ -331,7 +331,7 @@ def parity(model: str, folder: str) -> dict:
 
     w = load_safetensors(model + ".safetensors")
     net = FewShotDetector(256)
-    state = {k: v for k, v in w.items()}
+    state = dict(w)
     state["q.weight"], state["k.weight"] = state.pop("cisa.q.weight").T, state.pop("cisa.k.weight").T
     for a, b in [("cisa.q_norm", "q_norm"), ("cisa.k_norm", "k_norm"), ("ba.score", "ba_score")]:
         for p in ("weight", "bias"):
