@@ -8,6 +8,11 @@
 //! machine's fp32 peak on as many threads (independent fused multiply-adds in registers,
 //! AVX-512 where the CPU has it, else AVX2: `fma_peak_gflops`, before and after the
 //! detectors) and gives each training figure as a share of it (`*_of_peak`).
+//!
+//! It runs as `odip train-detector` and `odip eval` do: freed memory kept for reuse
+//! (`keep_freed_memory`) and the main thread working inside rayon's pool
+//! (`drive_global_pool`; `in_pool` in the JSON). `avx512_gemm` says whether the build has
+//! the `avx512` feature (gemm's AVX-512 kernels where the CPU has them).
 use odip_agent::detect::ops::set_fused_kernels;
 use odip_agent::detect::{evaluate_on, train_conventional_on, train_fsod_on, DetectorConfig, ImageSet, SupportSet, TrainConfig};
 
@@ -75,6 +80,8 @@ fn fma_peak_gflops(threads: usize) -> f64 {
 }
 
 fn main() -> odip_agent::Result<()> {
+    odip_agent::keep_freed_memory();
+    let in_pool = odip_agent::drive_global_pool();
     let a: Vec<String> = std::env::args().collect();
     let train = ImageSet::load(&a[1])?;
     let test = ImageSet::load(&a[2])?;
@@ -105,6 +112,7 @@ fn main() -> odip_agent::Result<()> {
     let max_rel_loss_diff = losses(&reference).iter().zip(losses(&fused)).map(|(a, b)| (a - b).abs() / a.abs().max(1e-9)).fold(0.0, f64::max);
     let out = serde_json::json!({
         "query_size": size, "steps": steps, "threads": threads, "fma_peak_gflops": peak,
+        "in_pool": in_pool, "avx512_gemm": cfg!(feature = "avx512"),
         "reference": reference, "fused": fused, "speedup": speedup,
         "peak_rss_mib": peak_rss_mib(), "fsod_max_rel_loss_diff": max_rel_loss_diff,
     });

@@ -71,7 +71,10 @@
 //! With gemm's AVX-512 kernels as well (its `x86-v4` feature) few-shot training ran at
 //! 1.29–1.30× the old build on 2 threads (2.24–3.30 steps/s, 15–16 % of the measured
 //! peak), but they also reach candle's matmul and change the learned grasp policy's
-//! proposals, and with them the piles: not enabled (`agent/Cargo.toml`).
+//! proposals, and with them the piles: off by default, on with the crate's `avx512`
+//! feature (`agent/Cargo.toml`). On 2026-12-21, both builds inside the pool, in turn:
+//! few-shot training 1.28–1.33× on 2 threads and 1.54× on 1, conventional 1.40–1.51× and
+//! 1.54×, the same losses to the sixth digit (README, "AVX-512, opt in").
 //!
 //! `RAYON_NUM_THREADS=1 detect_bench TRAIN TEST 256 10` (`odip dataset finetune`: 40
 //! training images, seed 1, and 30 test images, seed 2), reference kernels vs fused, side
