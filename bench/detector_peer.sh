@@ -64,12 +64,13 @@ load = lambda name: [json.load(open(f"{out}/{name}.r{r}.json")) for r in range(1
 keys = ["fsod_train_images_per_s", "conv_train_images_per_s", "fsod_infer_images_per_s", "conv_infer_images_per_s", "fsod_train_gflops", "conv_train_gflops"]
 print(f"{'figure':28s} {'thr':>3s} {'odip':>8s} {'torch':>8s} {'odip/torch':>10s}   (per round)")
 for t in (1, 2):
-    odip, torch = [run["fused"] for run in load(f"odip.t{t}")], load(f"torch.t{t}")
+    runs, torch = load(f"odip.t{t}"), load(f"torch.t{t}")
+    odip = [run["fused"] for run in runs]
     mean = lambda runs, k: sum(run[k] for run in runs) / rounds
     for k in keys:
         ratios = ", ".join(f"{o[k] / p[k]:.2f}" for o, p in zip(odip, torch))
         print(f"{k:28s} {t:3d} {mean(odip, k):8.2f} {mean(torch, k):8.2f} {mean(odip, k) / mean(torch, k):10.2f}   ({ratios})")
-    pk = mean(load(f"odip.t{t}"), "fma_peak_gflops")
+    pk = mean(runs, "fma_peak_gflops")
     for k in ["fsod_train_gflops", "conv_train_gflops"]:
         print(f"{k + ' of FMA peak':28s} {t:3d} {100 * mean(odip, k) / pk:7.1f}% {100 * mean(torch, k) / pk:7.1f}%   (measured peak {pk:.0f} GFLOP/s)")
 EOF
