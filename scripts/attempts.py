@@ -12,7 +12,10 @@ The `nearest` fields are evaluation-only: the simulator's object nearest the TCP
 `--compare` pools the piles of every folder given (each run's piles keep their own
 seeds) and prints POLICY's mean of the categories' first-attempt success minus OTHER's,
 with a paired 95 % bootstrap interval over the pooled piles: the interval `grasp-eval`
-gives for one run (`comparisons.json`), over several.
+gives for one run (`comparisons.json`), over several. It then does the same for the
+objects picked at the first try over all the objects in the piles (the piles' sizes
+come from each folder's `results.json`): an object a policy never tried, because it
+proposed nothing or ran out of attempts, counts as not picked.
 """
 import argparse
 import collections
@@ -55,6 +58,20 @@ def pile_counts(rows, policy):
     return counts
 
 
+def pile_objects(results, policy, counts):
+    """`pile_counts` with each pile's size, from `results.json`, as the trials:
+    per category, per pile seed: [objects picked at the first try, objects]."""
+    out = collections.defaultdict(lambda: collections.defaultdict(lambda: [0, 0]))
+    for row in results:
+        if row["policy"] != policy or row["category"] == "all":
+            continue
+        for pile in row["per_pile"]:
+            ok = counts[row["category"]][pile["seed"]][0] if pile["seed"] in counts[row["category"]] else 0
+            assert ok == pile["first_successes"], (policy, row["category"], pile["seed"])
+            out[row["category"]][pile["seed"]] = [ok, pile["objects"]]
+    return out
+
+
 def mean_of_rates(counts, pick):
     """The mean over categories of each category's pooled rate over the piles `pick`."""
     rates = []
@@ -65,8 +82,15 @@ def mean_of_rates(counts, pick):
     return sum(rates) / len(rates)
 
 
-def compare(rows, policy, other, resamples=2000, seed=0):
+def compare(rows, policy, other, results=None, resamples=2000, seed=0):
     a, b = pile_counts(rows, policy), pile_counts(rows, other)
+    paired(a, b, policy, other, "first attempts", resamples, seed)
+    if results is not None:
+        a, b = pile_objects(results, policy, a), pile_objects(results, other, b)
+        paired(a, b, policy, other, "picked first per object", resamples, seed)
+
+
+def paired(a, b, policy, other, what, resamples, seed):
     # the piles both policies ran (a pile where one made no first attempt counts as 0 of 0)
     piles = {cat: sorted(set(a[cat]) | set(b[cat])) for cat in sorted(set(a) | set(b))}
     if not piles:
@@ -80,7 +104,7 @@ def compare(rows, policy, other, resamples=2000, seed=0):
     at = lambda q: diffs[min(round(q * (len(diffs) - 1)), len(diffs) - 1)]
     d = mean_of_rates(a, piles) - mean_of_rates(b, piles)
     n = sum(len(v) for v in piles.values())
-    print(f"{policy} {100 * mean_of_rates(a, piles):.1f} %, {other} {100 * mean_of_rates(b, piles):.1f} % over {n} piles:")
+    print(f"{what}: {policy} {100 * mean_of_rates(a, piles):.1f} %, {other} {100 * mean_of_rates(b, piles):.1f} % over {n} piles:")
     print(f"  {policy} - {other}: {100 * d:+.1f} points, paired 95 % interval over piles {100 * at(0.025):+.1f} to {100 * at(0.975):+.1f}")
 
 
@@ -89,12 +113,14 @@ def main(argv=None):
     ap.add_argument("dirs", nargs="+", help="grasp-eval --out folders")
     ap.add_argument("--compare", nargs=2, metavar=("POLICY", "OTHER"))
     args = ap.parse_args(argv)
-    rows = []
+    rows, results = [], []
     for d in args.dirs:
         path = pathlib.Path(d) / "attempts.jsonl"
         rows += [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        summary = pathlib.Path(d) / "results.json"
+        results = results + json.loads(summary.read_text()) if results is not None and summary.exists() else None
     if args.compare:
-        compare(rows, *args.compare)
+        compare(rows, *args.compare, results=results)
         return
     for policy in dict.fromkeys(r["policy"] for r in rows):
         print(f"{policy}: first attempts")

@@ -276,6 +276,19 @@ struct Row {
     cleared_piles: usize,
     piles: usize,
     ms_per_proposal: f64,
+    /// The objects picked at the first try over all the objects in the piles: unlike
+    /// `first_attempt_success`, an object the policy never tried (it proposed nothing,
+    /// or the attempt cap ran out) or that left the tray without being held counts as
+    /// not picked, so a policy that gives up on the hard objects is not spared them.
+    picked_first_per_object: f64,
+    /// 95 % bootstrap interval of `picked_first_per_object` over the piles (a category's
+    /// row; the `all` row gives the mean of the categories' instead).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    picked_first_per_object_ci95: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    picked_first_mean_of_categories: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    picked_first_mean_of_categories_ci95: Option<[f64; 2]>,
     /// 95 % bootstrap interval of `first_attempt_success` over the piles (a category's
     /// row; the `all` row gives the mean of the categories' instead, below).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -290,13 +303,16 @@ struct Row {
 }
 
 /// Two policies run on the same piles in one `grasp-eval`: the difference of their mean
-/// first-attempt success over the categories, with a paired 95 % bootstrap interval.
+/// first-attempt success over the categories, with a paired 95 % bootstrap interval,
+/// and the same for the objects picked at the first try over all objects in the piles.
 #[derive(Serialize)]
 struct Comparison {
     policy: String,
     against: String,
     difference: f64,
     ci95: [f64; 2],
+    per_object_difference: f64,
+    per_object_ci95: [f64; 2],
     resamples: usize,
 }
 
@@ -306,6 +322,11 @@ const RESAMPLES: usize = 2000;
 /// Per category, per pile: (first-attempt successes, first attempts).
 fn first_attempt_counts(rows: &[Row]) -> PileCounts {
     rows.iter().map(|r| r.per_pile.iter().map(|p| (p.first_successes, p.first_attempts)).collect()).collect()
+}
+
+/// Per category, per pile: (objects picked at the first try, objects in the pile).
+fn per_object_counts(rows: &[Row]) -> PileCounts {
+    rows.iter().map(|r| r.per_pile.iter().map(|p| (p.first_successes, p.objects)).collect()).collect()
 }
 
 fn row(policy: &str, category: &str, t: &Tally) -> Row {
@@ -322,6 +343,10 @@ fn row(policy: &str, category: &str, t: &Tally) -> Row {
         cleared_piles: t.cleared_piles,
         piles: t.piles,
         ms_per_proposal: t.propose_ms.iter().sum::<f64>() / t.propose_ms.len().max(1) as f64,
+        picked_first_per_object: d(t.first_successes, t.objects),
+        picked_first_per_object_ci95: None,
+        picked_first_mean_of_categories: None,
+        picked_first_mean_of_categories_ci95: None,
         first_attempt_ci95: None,
         mean_of_categories: None,
         mean_of_categories_ci95: None,
@@ -342,7 +367,7 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
     let mut rows = Vec::new();
     let mut attempts_log = Vec::new();
     // per policy, its first attempts per category and pile, for the paired comparisons
-    let mut per_policy: Vec<(String, PileCounts)> = Vec::new();
+    let mut per_policy: Vec<(String, PileCounts, PileCounts)> = Vec::new();
     for name in a.policy.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let mut policy = make_policy(name, a.model.as_deref(), &cfg, a.seed)?;
         let mut all = Tally::default();
@@ -429,9 +454,11 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
             let mut r = row(name, cat.name(), &t);
             let ci = bootstrap_mean_rate(&first_attempt_counts(std::slice::from_ref(&r)), RESAMPLES, 0.95, a.seed)?;
             r.first_attempt_ci95 = Some([ci.lo, ci.hi]);
+            let ci = bootstrap_mean_rate(&per_object_counts(std::slice::from_ref(&r)), RESAMPLES, 0.95, a.seed)?;
+            r.picked_first_per_object_ci95 = Some([ci.lo, ci.hi]);
             println!(
-                "{name:>10} {:>7}: first-attempt {:5.1} %  per attempt {:5.1} %  attempts/object {:.2} ({:.2} in cleared piles)  removed {}/{}  cleared {}/{}  {:.1} ms/proposal",
-                cat.name(), 100.0 * r.first_attempt_success, 100.0 * r.success_per_attempt, r.attempts_per_object, r.attempts_per_object_cleared, r.objects_removed, r.objects, r.cleared_piles, r.piles, r.ms_per_proposal
+                "{name:>10} {:>7}: first-attempt {:5.1} %  picked first per object {:5.1} %  per attempt {:5.1} %  attempts/object {:.2} ({:.2} in cleared piles)  removed {}/{}  cleared {}/{}  {:.1} ms/proposal",
+                cat.name(), 100.0 * r.first_attempt_success, 100.0 * r.picked_first_per_object, 100.0 * r.success_per_attempt, r.attempts_per_object, r.attempts_per_object_cleared, r.objects_removed, r.objects, r.cleared_piles, r.piles, r.ms_per_proposal
             );
             rows.push(r);
             all.piles += t.piles;
@@ -448,14 +475,16 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
         }
         let k = rows.len();
         let cats = &rows[k - Category::NOVEL.len()..];
-        let counts = first_attempt_counts(cats);
+        let (counts, objects) = (first_attempt_counts(cats), per_object_counts(cats));
         let mean = bootstrap_mean_rate(&counts, RESAMPLES, 0.95, a.seed)?;
-        per_policy.push((name.to_string(), counts));
+        let picked = bootstrap_mean_rate(&objects, RESAMPLES, 0.95, a.seed)?;
+        per_policy.push((name.to_string(), counts, objects));
         let mut r = row(name, "all", &all);
         (r.mean_of_categories, r.mean_of_categories_ci95) = (Some(mean.estimate), Some([mean.lo, mean.hi]));
+        (r.picked_first_mean_of_categories, r.picked_first_mean_of_categories_ci95) = (Some(picked.estimate), Some([picked.lo, picked.hi]));
         println!(
-            "{name:>10}     all: first-attempt {:5.1} % (mean of categories {:5.1} %, 95 % interval over piles {:.1}-{:.1})  attempts/object {:.2} ({:.2} in the {} cleared piles of {})  {:.1} ms/proposal",
-            100.0 * r.first_attempt_success, 100.0 * mean.estimate, 100.0 * mean.lo, 100.0 * mean.hi, r.attempts_per_object, r.attempts_per_object_cleared, r.cleared_piles, r.piles, r.ms_per_proposal
+            "{name:>10}     all: first-attempt {:5.1} % (mean of categories {:5.1} %, 95 % interval over piles {:.1}-{:.1})  picked first per object {:5.1} % (mean of categories, {:.1}-{:.1})  attempts/object {:.2} ({:.2} in the {} cleared piles of {})  {:.1} ms/proposal",
+            100.0 * r.first_attempt_success, 100.0 * mean.estimate, 100.0 * mean.lo, 100.0 * mean.hi, 100.0 * picked.estimate, 100.0 * picked.lo, 100.0 * picked.hi, r.attempts_per_object, r.attempts_per_object_cleared, r.cleared_piles, r.piles, r.ms_per_proposal
         );
         rows.push(r);
     }
@@ -469,14 +498,23 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
     std::fs::write(a.out.join("attempts.jsonl"), lines)?;
     // every pair of policies, paired by pile: who is ahead, and by how much for sure
     let mut comparisons = Vec::new();
-    for (i, (pa, ca)) in per_policy.iter().enumerate() {
-        for (pb, cb) in &per_policy[i + 1..] {
+    for (i, (pa, ca, oa)) in per_policy.iter().enumerate() {
+        for (pb, cb, ob) in &per_policy[i + 1..] {
             let d = bootstrap_difference(ca, cb, RESAMPLES, 0.95, a.seed)?;
+            let o = bootstrap_difference(oa, ob, RESAMPLES, 0.95, a.seed)?;
             println!(
-                "{pa} - {pb}: mean of categories {:+.1} points, paired 95 % interval over piles {:+.1} to {:+.1}",
-                100.0 * d.estimate, 100.0 * d.lo, 100.0 * d.hi
+                "{pa} - {pb}: mean of categories {:+.1} points, paired 95 % interval over piles {:+.1} to {:+.1}; picked first per object {:+.1} ({:+.1} to {:+.1})",
+                100.0 * d.estimate, 100.0 * d.lo, 100.0 * d.hi, 100.0 * o.estimate, 100.0 * o.lo, 100.0 * o.hi
             );
-            comparisons.push(Comparison { policy: pa.clone(), against: pb.clone(), difference: d.estimate, ci95: [d.lo, d.hi], resamples: RESAMPLES });
+            comparisons.push(Comparison {
+                policy: pa.clone(),
+                against: pb.clone(),
+                difference: d.estimate,
+                ci95: [d.lo, d.hi],
+                per_object_difference: o.estimate,
+                per_object_ci95: [o.lo, o.hi],
+                resamples: RESAMPLES,
+            });
         }
     }
     if !comparisons.is_empty() {

@@ -33,6 +33,9 @@ def test_attempt_log_adds_up_to_the_results(tmp_path: Path) -> None:
     assert (cmp["policy"], cmp["against"]) == ("top-down", "random")
     assert cmp["difference"] == pytest.approx(means["top-down"] - means["random"])
     assert cmp["ci95"][0] <= cmp["ci95"][1]
+    picked = {r["policy"]: r["picked_first_mean_of_categories"] for r in everything if r["category"] == "all"}
+    assert cmp["per_object_difference"] == pytest.approx(picked["top-down"] - picked["random"])
+    assert cmp["per_object_ci95"][0] <= cmp["per_object_ci95"][1]
     for r in everything:
         lo, hi = r["mean_of_categories_ci95"] if r["category"] == "all" else r["first_attempt_ci95"]
         assert 0.0 <= lo <= hi <= 1.0
@@ -44,6 +47,11 @@ def test_attempt_log_adds_up_to_the_results(tmp_path: Path) -> None:
         assert len(mine) * res["success_per_attempt"] == pytest.approx(res["objects_removed"])
         assert sum(r["success"] for r in mine) == res["objects_removed"]
         assert sum(r["success"] for r in first) / len(first) == pytest.approx(res["first_attempt_success"])
+        # every object of the piles counts, tried or not (at most a quarter were tried here)
+        assert sum(r["success"] for r in first) / res["objects"] == pytest.approx(res["picked_first_per_object"])
+        assert res["picked_first_per_object"] <= res["first_attempt_success"] + 1e-12
+        lo, hi = res["picked_first_per_object_ci95"]
+        assert 0.0 <= lo <= hi <= 1.0
         for seed in {r["seed"] for r in mine}:
             assert [r["attempt"] for r in mine if r["seed"] == seed] == list(range(sum(r["seed"] == seed for r in mine)))
         for r in mine:
@@ -59,3 +67,5 @@ def test_attempt_log_adds_up_to_the_results(tmp_path: Path) -> None:
     # pooled over one folder, the script's difference is the run's own
     out = subprocess.run([sys.executable, str(ROOT / "scripts" / "attempts.py"), str(tmp_path), "--compare", "top-down", "random"], check=True, capture_output=True, text=True).stdout
     assert f"top-down - random: {100 * cmp['difference']:+.1f} points" in out, out
+    assert out.count("top-down - random:") == 2 and "picked first per object" in out, out
+    assert f"top-down - random: {100 * cmp['per_object_difference']:+.1f} points" in out, out
