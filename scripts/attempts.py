@@ -9,13 +9,16 @@ and prints, per policy, the first-attempt success by category, by pre-grasp open
 and, for the novel box, by how it lay and which of its sides the fingers closed on.
 The `nearest` fields are evaluation-only: the simulator's object nearest the TCP.
 
-`--compare` pools the piles of every folder given (each run's piles keep their own
-seeds) and prints POLICY's mean of the categories' first-attempt success minus OTHER's,
+`--compare` pools the piles of every folder given (a pile is its folder and its seed,
+so two runs of the same seeds count as two sets of piles) and prints POLICY's mean of
+the categories' first-attempt success minus OTHER's,
 with a paired 95 % bootstrap interval over the pooled piles: the interval `grasp-eval`
 gives for one run (`comparisons.json`), over several. It then does the same for the
 objects picked at the first try over all the objects in the piles (the piles' sizes
 come from each folder's `results.json`): an object a policy never tried, because it
-proposed nothing or ran out of attempts, counts as not picked.
+proposed nothing or ran out of attempts, counts as not picked. A first try is one made
+with no miss since the pile's start or the last success, as `grasp-eval` counts it.
+It also prints each policy's attempts per object removed and its cleared piles, pooled.
 """
 import argparse
 import collections
@@ -48,11 +51,11 @@ def breakdown(rows):
 
 
 def pile_counts(rows, policy):
-    """Per category, per pile seed: [first-attempt successes, first attempts]."""
+    """Per category, per pile (folder, seed): [first-attempt successes, first attempts]."""
     counts = collections.defaultdict(lambda: collections.defaultdict(lambda: [0, 0]))
     for r in rows:
         if r["policy"] == policy and r["first"]:
-            c = counts[r["category"]][r["seed"]]
+            c = counts[r["category"]][(r["run"], r["seed"])]
             c[0] += int(r["success"])
             c[1] += 1
     return counts
@@ -60,16 +63,24 @@ def pile_counts(rows, policy):
 
 def pile_objects(results, policy, counts):
     """`pile_counts` with each pile's size, from `results.json`, as the trials:
-    per category, per pile seed: [objects picked at the first try, objects]."""
+    per category, per pile (folder, seed): [first-try successes, objects in the pile]."""
     out = collections.defaultdict(lambda: collections.defaultdict(lambda: [0, 0]))
     for row in results:
         if row["policy"] != policy or row["category"] == "all":
             continue
         for pile in row["per_pile"]:
-            ok = counts[row["category"]][pile["seed"]][0] if pile["seed"] in counts[row["category"]] else 0
-            assert ok == pile["first_successes"], (policy, row["category"], pile["seed"])
-            out[row["category"]][pile["seed"]] = [ok, pile["objects"]]
+            key = (row["run"], pile["seed"])
+            ok = counts[row["category"]][key][0] if key in counts[row["category"]] else 0
+            if ok != pile["first_successes"]:
+                raise SystemExit(f"{row['run']}: {policy} {row['category']} pile {pile['seed']}: attempts.jsonl has {ok} first successes, results.json {pile['first_successes']}")
+            out[row["category"]][key] = [ok, pile["objects"]]
     return out
+
+
+def totals(results, policy):
+    """Pooled over every folder: (attempts, objects removed, cleared piles, piles)."""
+    piles = [p for r in results if r["policy"] == policy and r["category"] != "all" for p in r["per_pile"]]
+    return sum(p["attempts"] for p in piles), sum(p["removed"] for p in piles), sum(p["cleared"] for p in piles), len(piles)
 
 
 def mean_of_rates(counts, pick):
@@ -85,9 +96,14 @@ def mean_of_rates(counts, pick):
 def compare(rows, policy, other, results=None, resamples=2000, seed=0):
     a, b = pile_counts(rows, policy), pile_counts(rows, other)
     paired(a, b, policy, other, "first attempts", resamples, seed)
-    if results is not None:
-        a, b = pile_objects(results, policy, a), pile_objects(results, other, b)
-        paired(a, b, policy, other, "picked first per object", resamples, seed)
+    if results is None:
+        print("picked first per object: not computed, a folder has no results.json")
+        return
+    a, b = pile_objects(results, policy, a), pile_objects(results, other, b)
+    paired(a, b, policy, other, "picked first per object", resamples, seed)
+    for name in (policy, other):
+        attempts, removed, cleared, piles = totals(results, name)
+        print(f"  {name}: {attempts / max(removed, 1):.2f} attempts per object removed, {cleared} of {piles} piles cleared")
 
 
 def paired(a, b, policy, other, what, resamples, seed):
@@ -114,11 +130,14 @@ def main(argv=None):
     ap.add_argument("--compare", nargs=2, metavar=("POLICY", "OTHER"))
     args = ap.parse_args(argv)
     rows, results = [], []
-    for d in args.dirs:
+    for run, d in enumerate(args.dirs):
         path = pathlib.Path(d) / "attempts.jsonl"
-        rows += [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        rows += [dict(json.loads(line), run=run) for line in path.read_text().splitlines() if line.strip()]
         summary = pathlib.Path(d) / "results.json"
-        results = results + json.loads(summary.read_text()) if results is not None and summary.exists() else None
+        if results is not None and summary.exists():
+            results += [dict(r, run=run) for r in json.loads(summary.read_text())]
+        else:
+            results = None
     if args.compare:
         compare(rows, *args.compare, results=results)
         return

@@ -276,10 +276,12 @@ struct Row {
     cleared_piles: usize,
     piles: usize,
     ms_per_proposal: f64,
-    /// The objects picked at the first try over all the objects in the piles: unlike
-    /// `first_attempt_success`, an object the policy never tried (it proposed nothing,
-    /// or the attempt cap ran out) or that left the tray without being held counts as
-    /// not picked, so a policy that gives up on the hard objects is not spared them.
+    /// First tries that held over all the objects in the piles, where
+    /// `first_attempt_success` divides by the first tries made (a first try: no miss
+    /// since the pile's start or the last success). An object the policy never tried
+    /// (it proposed nothing, or the attempt cap ran out) or that left the tray without
+    /// being held counts as not picked, so a policy that gives up on the hard objects
+    /// is not spared them. It is `first_attempt_success` × first tries / objects.
     picked_first_per_object: f64,
     /// 95 % bootstrap interval of `picked_first_per_object` over the piles (a category's
     /// row; the `all` row gives the mean of the categories' instead).

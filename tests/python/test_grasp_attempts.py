@@ -68,4 +68,16 @@ def test_attempt_log_adds_up_to_the_results(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, str(ROOT / "scripts" / "attempts.py"), str(tmp_path), "--compare", "top-down", "random"], check=True, capture_output=True, text=True).stdout
     assert f"top-down - random: {100 * cmp['difference']:+.1f} points" in out, out
     assert out.count("top-down - random:") == 2 and "picked first per object" in out, out
-    assert f"top-down - random: {100 * cmp['per_object_difference']:+.1f} points" in out, out
+    first, per_object = [line for line in out.splitlines() if line.startswith("  top-down - random:")]
+    assert first.startswith(f"  top-down - random: {100 * cmp['difference']:+.1f} points"), out
+    assert per_object.startswith(f"  top-down - random: {100 * cmp['per_object_difference']:+.1f} points"), out
+    # the same folder twice: twice the piles (a pile is its folder and seed), the same rates
+    twice = subprocess.run([sys.executable, str(ROOT / "scripts" / "attempts.py"), str(tmp_path), str(tmp_path), "--compare", "top-down", "random"], check=True, capture_output=True, text=True).stdout
+    assert [line.split(" over ")[0] for line in twice.splitlines() if " over " in line] == [line.split(" over ")[0] for line in out.splitlines() if " over " in line], twice
+    assert "over 16 piles" in twice and "over 8 piles" in out, (out, twice)
+    # without a results.json the per-object comparison says why it is missing
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    (bare / "attempts.jsonl").write_text((tmp_path / "attempts.jsonl").read_text())
+    alone = subprocess.run([sys.executable, str(ROOT / "scripts" / "attempts.py"), str(bare), "--compare", "top-down", "random"], check=True, capture_output=True, text=True).stdout
+    assert "not computed, a folder has no results.json" in alone, alone

@@ -74,7 +74,7 @@
 //! proposals, and with them the piles: off by default, on with the crate's `avx512`
 //! feature (`agent/Cargo.toml`). On 2026-12-21, both builds inside the pool, in turn:
 //! few-shot training 1.28–1.33× on 2 threads and 1.54× on 1, conventional 1.40–1.51× and
-//! 1.54×, losses within 1e-7 relative of the default build's (README, "AVX-512, opt in").
+//! 1.54×, losses within 1e-7 relative of the default build's (docs/detectors.md, "AVX-512, opt in").
 //!
 //! `RAYON_NUM_THREADS=1 detect_bench TRAIN TEST 256 10` (`odip dataset finetune`: 40
 //! training images, seed 1, and 30 test images, seed 2), reference kernels vs fused, side

@@ -57,7 +57,7 @@ pub const POSITIVE_EPISODES: usize = 4;
 /// was chosen on validation data, the rounds' was not.
 ///
 /// One check on validation data since (`examples/round_labels.rs`, the stage-4 round of a
-/// `quick` run, three training seeds, README "What limits a round"): 600 steps at 2e-3
+/// `quick` run, three training seeds, docs/selftraining.md, "What limits a round"): 600 steps at 2e-3
 /// gave 5.1 / 4.1 validation AP against 5.9 / 4.2 for the preset's 200 steps at 5e-4
 /// with the round's pseudo-labels, and 11.1 / 8.9 against 7.4 / 5.5 with every true
 /// box. There, 600 steps at 2e-3 paid off only with true boxes.
