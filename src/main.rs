@@ -35,6 +35,9 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     odip_agent::keep_freed_memory();
+    // Before any thread or candle op: candle's element-wise workers park sooner
+    // (`short_candle_spin`; timings only).
+    odip_agent::short_candle_spin();
     // Commands whose heavy work this thread drives, one parallel region after another,
     // work from inside rayon's pool (`drive_global_pool`). Not `run`: its training lanes
     // are threads of their own, and it keeps candle on one thread.

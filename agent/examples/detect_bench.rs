@@ -7,11 +7,16 @@
 //! figures share the machine's load; `speedup` divides them. It also measures the
 //! machine's fp32 peak on as many threads (independent fused multiply-adds in registers,
 //! AVX-512 where the CPU has it, else AVX2: `fma_peak_gflops`, before and after the
-//! detectors) and gives each training figure as a share of it (`*_of_peak`).
+//! detectors) and gives each training figure as a share of it (`*_of_peak`). The issue's
+//! yardstick, a large matmul, is measured too: candle's fp32 matmul of two 2048×2048
+//! matrices on the same threads, best of three (`matmul_peak_gflops`, also before and
+//! after), and each training figure as a share of it (`*_of_matmul_peak`).
 //!
 //! It runs as `odip train-detector` and `odip eval` do: freed memory kept for reuse
 //! (`keep_freed_memory`) and the main thread working inside rayon's pool
-//! (`drive_global_pool`; `in_pool` in the JSON). `avx512_gemm` says whether the build has
+//! (`drive_global_pool`; `in_pool` in the JSON), with candle's element-wise workers parking
+//! after a short spin (`short_candle_spin`; `candle_spin_limit` in the JSON, the
+//! `CANDLE_BARRIER_POOL_SPIN_LIMIT` in force). `avx512_gemm` says whether the build has
 //! the `avx512` feature (gemm's AVX-512 kernels where the CPU has them).
 use odip_agent::detect::ops::set_fused_kernels;
 use odip_agent::detect::{evaluate_on, train_conventional_on, train_fsod_on, DetectorConfig, ImageSet, SupportSet, TrainConfig};
@@ -79,8 +84,26 @@ fn fma_peak_gflops(threads: usize) -> f64 {
     }
 }
 
+/// fp32 GFLOP/s of candle's matmul of two 2048×2048 matrices (best of three, after a
+/// warm-up product), on the threads candle uses.
+fn matmul_peak_gflops() -> odip_agent::Result<f64> {
+    use candle_core::{Device, Tensor};
+    let n = 2048;
+    let a = Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?;
+    let b = Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?;
+    std::hint::black_box(a.matmul(&b)?);
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        let t = std::time::Instant::now();
+        std::hint::black_box(a.matmul(&b)?);
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(2.0 * (n * n * n) as f64 / best / 1e9)
+}
+
 fn main() -> odip_agent::Result<()> {
     odip_agent::keep_freed_memory();
+    let candle_spin_limit = odip_agent::short_candle_spin();
     let in_pool = odip_agent::drive_global_pool();
     let a: Vec<String> = std::env::args().collect();
     let train = ImageSet::load(&a[1])?;
@@ -89,15 +112,18 @@ fn main() -> odip_agent::Result<()> {
     let steps: usize = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(20);
     let threads = candle_core::utils::get_num_threads();
     let peak_before = fma_peak_gflops(threads);
+    let matmul_before = matmul_peak_gflops()?;
     set_fused_kernels(false);
     let mut reference = bench(&train, &test, size, steps)?;
     set_fused_kernels(true);
     let mut fused = bench(&train, &test, size, steps)?;
     let peak = 0.5 * (peak_before + fma_peak_gflops(threads));
+    let matmul_peak = 0.5 * (matmul_before + matmul_peak_gflops()?);
     for run in [&mut reference, &mut fused] {
         for k in ["fsod_train", "conv_train"] {
-            let share = run[format!("{k}_gflops")].as_f64().unwrap() / peak;
-            run[format!("{k}_of_peak")] = serde_json::json!(share);
+            let gflops = run[format!("{k}_gflops")].as_f64().unwrap();
+            run[format!("{k}_of_peak")] = serde_json::json!(gflops / peak);
+            run[format!("{k}_of_matmul_peak")] = serde_json::json!(gflops / matmul_peak);
         }
     }
     let mut speedup = serde_json::Map::new();
@@ -112,7 +138,8 @@ fn main() -> odip_agent::Result<()> {
     let max_rel_loss_diff = losses(&reference).iter().zip(losses(&fused)).map(|(a, b)| (a - b).abs() / a.abs().max(1e-9)).fold(0.0, f64::max);
     let out = serde_json::json!({
         "query_size": size, "steps": steps, "threads": threads, "fma_peak_gflops": peak,
-        "in_pool": in_pool, "avx512_gemm": cfg!(feature = "avx512"),
+        "matmul_peak_gflops": matmul_peak,
+        "in_pool": in_pool, "candle_spin_limit": candle_spin_limit, "avx512_gemm": cfg!(feature = "avx512"),
         "reference": reference, "fused": fused, "speedup": speedup,
         "peak_rss_mib": peak_rss_mib(), "fsod_max_rel_loss_diff": max_rel_loss_diff,
     });

@@ -7,7 +7,8 @@
 //! keeps candle on one thread) the map runs on the calling thread: a hand-off to rayon's
 //! lone worker would only add a wake-up. [`drive_global_pool`] makes a thread that
 //! drives such work a worker of the pool itself, so that a region does not pay for waking
-//! it up again.
+//! it up again. [`short_candle_spin`] keeps candle's own element-wise workers from
+//! spinning on a core that rayon's workers need.
 
 use rayon::prelude::*;
 
@@ -34,6 +35,37 @@ pub fn drive_global_pool() -> bool {
         .filter(|&n| n > 0)
         .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     n > 1 && rayon::ThreadPoolBuilder::new().num_threads(n).use_current_thread().build_global().is_ok()
+}
+
+/// The spin limit [`short_candle_spin`] gives candle's element-wise pool.
+pub const CANDLE_SPIN_LIMIT: &str = "100";
+
+/// Shortens the spin of candle's element-wise workers: sets
+/// `CANDLE_BARRIER_POOL_SPIN_LIMIT` to [`CANDLE_SPIN_LIMIT`] unless it is set, and returns
+/// the limit in force.
+///
+/// Why: candle 0.11 runs its element-wise ops on a pool of its own (`candle-bp-*`
+/// threads, one fewer than rayon's), whose idle workers spin 25,000 times before they
+/// sleep. After every element-wise op such a worker holds a core while rayon's workers
+/// (the convolution's products, im2col, the norms) want it. On the 2-core AMD EPYC VM,
+/// `detect_bench TRAIN TEST 256 10` in five rounds of the two settings in turn: few-shot
+/// training 3.25 → 3.75 steps/s (medians; ahead in 4 of 5 rounds), conventional 6.22 →
+/// 7.04 images/s (4 of 5), identical losses (docs/detectors.md, "candle's spinning pool").
+/// Only timings change: the ops split their elements the same way whatever the limit.
+///
+/// Call it at the start of the program, before other threads run and before candle's
+/// first element-wise op (the pool reads the variable once, when it is built). The
+/// `odip` CLI and `detect_bench` call it; the Python package does not (setting a
+/// variable while other threads may read the environment is unsafe).
+pub fn short_candle_spin() -> String {
+    const VAR: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";
+    match std::env::var(VAR) {
+        Ok(v) => v,
+        Err(_) => {
+            std::env::set_var(VAR, CANDLE_SPIN_LIMIT);
+            CANDLE_SPIN_LIMIT.to_string()
+        }
+    }
 }
 
 /// `f(state, i)` for `i` in `0..n`, in order. With more than one rayon thread, blocks of
