@@ -16,5 +16,5 @@ pub mod selftrain;
 
 pub use error::{AgentError, Result};
 pub use malloc::keep_freed_memory;
-pub use parallel::{drive_global_pool, short_candle_spin};
+pub use parallel::{drive_global_pool, short_candle_spin, CANDLE_SPIN_LIMIT};
 pub use grasp::{AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, RetryRule, TopDownPolicy};
