@@ -287,6 +287,8 @@ struct Row {
     /// row; the `all` row gives the mean of the categories' instead).
     #[serde(skip_serializing_if = "Option::is_none")]
     picked_first_per_object_ci95: Option<[f64; 2]>,
+    /// The `all` row: the mean over the categories of `picked_first_per_object` and its
+    /// 95 % bootstrap interval over the piles.
     #[serde(skip_serializing_if = "Option::is_none")]
     picked_first_mean_of_categories: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -321,15 +323,13 @@ struct Comparison {
 /// Bootstrap draws of the piles for the intervals (seeded: a run's figures repeat).
 const RESAMPLES: usize = 2000;
 
-/// Per category, per pile: (first-attempt successes, first attempts).
-fn first_attempt_counts(rows: &[Row]) -> PileCounts {
-    rows.iter().map(|r| r.per_pile.iter().map(|p| (p.first_successes, p.first_attempts)).collect()).collect()
+/// Per category, per pile: (first-attempt successes, `of` the pile), where `of` is
+/// [`FIRST_ATTEMPTS`] (first-attempt success) or [`OBJECTS`] (picked first per object).
+fn pile_counts(rows: &[Row], of: fn(&PileTally) -> usize) -> PileCounts {
+    rows.iter().map(|r| r.per_pile.iter().map(|p| (p.first_successes, of(p))).collect()).collect()
 }
-
-/// Per category, per pile: (objects picked at the first try, objects in the pile).
-fn per_object_counts(rows: &[Row]) -> PileCounts {
-    rows.iter().map(|r| r.per_pile.iter().map(|p| (p.first_successes, p.objects)).collect()).collect()
-}
+const FIRST_ATTEMPTS: fn(&PileTally) -> usize = |p| p.first_attempts;
+const OBJECTS: fn(&PileTally) -> usize = |p| p.objects;
 
 fn row(policy: &str, category: &str, t: &Tally) -> Row {
     let d = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
@@ -454,9 +454,9 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
                 t.per_pile.push(pile);
             }
             let mut r = row(name, cat.name(), &t);
-            let ci = bootstrap_mean_rate(&first_attempt_counts(std::slice::from_ref(&r)), RESAMPLES, 0.95, a.seed)?;
+            let ci = bootstrap_mean_rate(&pile_counts(std::slice::from_ref(&r), FIRST_ATTEMPTS), RESAMPLES, 0.95, a.seed)?;
             r.first_attempt_ci95 = Some([ci.lo, ci.hi]);
-            let ci = bootstrap_mean_rate(&per_object_counts(std::slice::from_ref(&r)), RESAMPLES, 0.95, a.seed)?;
+            let ci = bootstrap_mean_rate(&pile_counts(std::slice::from_ref(&r), OBJECTS), RESAMPLES, 0.95, a.seed)?;
             r.picked_first_per_object_ci95 = Some([ci.lo, ci.hi]);
             println!(
                 "{name:>10} {:>7}: first-attempt {:5.1} %  picked first per object {:5.1} %  per attempt {:5.1} %  attempts/object {:.2} ({:.2} in cleared piles)  removed {}/{}  cleared {}/{}  {:.1} ms/proposal",
@@ -477,7 +477,7 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
         }
         let k = rows.len();
         let cats = &rows[k - Category::NOVEL.len()..];
-        let (counts, objects) = (first_attempt_counts(cats), per_object_counts(cats));
+        let (counts, objects) = (pile_counts(cats, FIRST_ATTEMPTS), pile_counts(cats, OBJECTS));
         let mean = bootstrap_mean_rate(&counts, RESAMPLES, 0.95, a.seed)?;
         let picked = bootstrap_mean_rate(&objects, RESAMPLES, 0.95, a.seed)?;
         per_policy.push((name.to_string(), counts, objects));
