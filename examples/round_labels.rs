@@ -106,8 +106,11 @@ fn open(run: &std::path::Path) -> Res<(Database, Preset)> {
     }
     for name in Preset::NAMES {
         let p = Preset::named(name)?;
-        if let Ok(db) = Database::open(&path, &serde_json::to_string(&p)?) {
-            return Ok((db, p));
+        match Database::open(&path, &serde_json::to_string(&p)?) {
+            Ok(db) => return Ok((db, p)),
+            // a run still going: say so, not "made by none of the presets"
+            Err(e @ odip_agent::AgentError::Busy(_)) => return Err(e.into()),
+            Err(_) => {}
         }
     }
     Err(format!("{}: made by none of the named presets", path.display()).into())

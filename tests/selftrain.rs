@@ -105,6 +105,7 @@ fn smoke_run_resumes_after_a_kill_and_never_reads_ground_truth() {
     let b = tmp("b");
     let mut child = odip().args(["run", "--preset", "smoke", "--quiet", "--out"]).arg(&b).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let t0 = Instant::now();
+    let mut second_refused = false;
     let killed_at = loop {
         if let Ok(Some(_)) = child.try_wait() {
             panic!("the smoke run finished before it could be killed");
@@ -117,7 +118,14 @@ fn smoke_run_resumes_after_a_kill_and_never_reads_ground_truth() {
         } else {
             0
         };
-        if n >= 2 {
+        if n >= 1 && !second_refused {
+            // a second run on the same folder while this one is going: refused, naming it
+            let o = odip().args(["run", "--preset", "smoke", "--quiet", "--out"]).arg(&b).output().unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success() && err.contains(&format!("in use by process {}", child.id())), "{err}");
+            second_refused = true;
+        }
+        if n >= 2 && second_refused {
             child.kill().unwrap();
             child.wait().unwrap();
             break n;

@@ -12,6 +12,10 @@ pub enum AgentError {
     /// A file that cannot be read or written (the message names the path).
     #[error("i/o: {0}")]
     Io(String),
+    /// A run folder whose database another open run holds (the message names the
+    /// folder and the holder); see [`crate::selftrain::RunLock`].
+    #[error("busy: {0}")]
+    Busy(String),
     /// A dataset, results file or checkpoint whose content is malformed or inconsistent.
     #[error("bad data: {0}")]
     Data(String),

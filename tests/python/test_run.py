@@ -7,6 +7,7 @@ Each run uses the ``smoke`` preset (seconds). The malformed-policy runs share on
 from __future__ import annotations
 
 import _thread
+import fcntl
 import signal
 import sqlite3
 import threading
@@ -174,6 +175,18 @@ def test_unknown_policy_name(tmp_path: Path) -> None:
         odip.run("tiny", tmp_path, progress=False)
     assert info.value.field == "preset"
     assert not (tmp_path / "odip.db").exists()
+
+
+def test_a_folder_in_use_is_refused_untouched(tmp_path: Path) -> None:
+    # another process holding the run's lock (its pid in the file, as odip writes it)
+    with open(tmp_path / "odip.db.lock", "w") as held:
+        held.write("4242\n")
+        held.flush()
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(odip.OdipError, match="in use by process 4242"):
+            odip.run("smoke", tmp_path, progress=False)
+        assert not (tmp_path / "odip.db").exists()
+    # (a lock left by a killed run does not block: tests/selftrain.rs resumes after a kill)
 
 
 def test_builtin_top_down_by_name(tmp_path: Path) -> None:

@@ -13,12 +13,15 @@
 //!
 //! Every write is one transaction: a process killed at any moment leaves the database
 //! at the last finished GOR, round or baseline, and the same command resumes from there.
+//! An open [`Database`] holds the folder's [`RunLock`]: a second run on the same
+//! folder, in this process or another, is refused before it touches the file.
 use odip_env::image::{PixelBox, RgbImage};
 use odip_env::Category;
 use rusqlite::{params, Connection, OptionalExtension};
 use serde::{de::DeserializeOwned, Serialize};
 use std::path::{Path, PathBuf};
 
+use super::RunLock;
 use crate::detect::data::decode_png;
 use crate::error::{AgentError, Result};
 
@@ -91,6 +94,7 @@ pub struct NewGor<'a> {
 pub struct Database {
     conn: Connection,
     path: PathBuf,
+    _lock: RunLock,
 }
 
 fn sql(path: &Path) -> impl Fn(rusqlite::Error) -> AgentError + '_ {
@@ -102,9 +106,11 @@ impl Database {
     ///
     /// Errors, leaving the file as it was: a file that is not SQLite (corrupt), an
     /// SQLite file of another application or schema version, or a run of another
-    /// protocol (`preset_json` differs from the stored one).
+    /// protocol (`preset_json` differs from the stored one); and
+    /// [`AgentError::Busy`] when another open `Database` holds the file.
     pub fn open(path: impl AsRef<Path>, preset_json: &str) -> Result<Database> {
         let path = path.as_ref().to_path_buf();
+        let lock = RunLock::acquire(&path)?;
         let existed = path.exists() && std::fs::metadata(&path).map(|m| m.len() > 0).unwrap_or(false);
         let conn = Connection::open(&path).map_err(sql(&path))?;
         let p2 = path.clone();
@@ -156,7 +162,7 @@ impl Database {
         conn.pragma_update(None, "synchronous", "NORMAL").map_err(&e)?;
         conn.pragma_update(None, "foreign_keys", "ON").map_err(&e)?;
         conn.busy_timeout(std::time::Duration::from_secs(10)).map_err(&e)?;
-        let mut db = Database { conn, path };
+        let mut db = Database { conn, path, _lock: lock };
         if !existed {
             let tx = db.conn.transaction().map_err(sql(&db.path))?;
             tx.execute_batch(SCHEMA).map_err(sql(&db.path))?;
@@ -504,6 +510,9 @@ mod tests {
             assert_eq!(db.row_counts().unwrap()[..3], [1, 2, 1]);
         }
         let db = Database::open(&p, "{\"name\":\"a\"}").unwrap();
+        // one open run per file: a second is refused while the first lives
+        let e = Database::open(&p, "{\"name\":\"a\"}").err().unwrap();
+        assert!(matches!(e, AgentError::Busy(_)) && e.to_string().contains("in use by this process"), "{e}");
         assert_eq!(db.gor_count(1, Category::Cube).unwrap(), 1);
         let g = &db.gors(1, &[Category::Cube]).unwrap()[0];
         assert_eq!((g.udo.data.clone(), g.supports.len(), g.one_shot.x1), (img.data.clone(), 2, 5.0));

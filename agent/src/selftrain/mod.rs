@@ -19,11 +19,13 @@
 //! the pseudo-labels' precision and recall ([`PseudoQuality`]).
 //!
 //! * [`preset`]: the named protocols (`smoke`, `quick`, `paper`).
-//! * [`db`]: SQLite in WAL mode, one transaction per GOR, resumable.
+//! * [`db`]: SQLite in WAL mode, one transaction per GOR, resumable; one writer at a
+//!   time ([`RunLock`]).
 //! * [`SelfTrainer`]: runs rounds, the UDO-only / MOA-only ablation and the baselines.
 //! * [`report`]: `results.md`, `results.json`, the AP-by-stage plot, contact sheets.
 pub mod db;
 mod gor;
+mod lock;
 pub mod preset;
 pub mod pseudo;
 pub mod report;
@@ -32,6 +34,7 @@ mod trainer;
 
 pub use db::{Database, GorEntry};
 pub use gor::{collect_gor, mix, CollectedGor};
+pub use lock::RunLock;
 pub use preset::{Baselines, Convergence, Cutoff, PickBoxes, Preset, Pretrained, PseudoLabelConfig, Round, TestSets, PICK_BOX_OVERLAP};
 pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
 pub use trainer::{det_rows, training_set, BaselineResult, Observer, Quiet, RoundResult, SelfTrainer, TrainSummary, Variant, DB_FILE};
