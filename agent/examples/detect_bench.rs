@@ -18,6 +18,14 @@
 //! after a short spin (`short_candle_spin`; `candle_spin_limit` in the JSON, the
 //! `CANDLE_BARRIER_POOL_SPIN_LIMIT` in force). `avx512_gemm` says whether the build has
 //! the `avx512` feature (gemm's AVX-512 kernels where the CPU has them).
+//!
+//! `detect_bench TRAIN_DIR TEST_DIR query_size steps LANES` with `LANES` > 1 measures
+//! training as `odip run` does it instead: candle on one thread
+//! (`selftrain::single_threaded_kernels`) and `LANES` training jobs side by side, one
+//! thread each, in one process. The few-shot jobs run together, then (after a barrier)
+//! the conventional ones, on the fused path only. It prints each lane's rate and their
+//! sum (`*_total`), the FMA peak on `LANES` threads, and the large-matmul yardstick as
+//! `LANES` one-thread products at once (`lanes_matmul_gflops`, their summed rate).
 use odip_agent::detect::ops::set_fused_kernels;
 use odip_agent::detect::{evaluate_on, train_conventional_on, train_fsod_on, DetectorConfig, ImageSet, SupportSet, TrainConfig};
 
@@ -102,14 +110,25 @@ fn matmul_peak_gflops() -> odip_agent::Result<f64> {
 }
 
 fn main() -> odip_agent::Result<()> {
+    let a: Vec<String> = std::env::args().collect();
+    let lanes: usize = a.get(5).map(|s| s.parse().map_err(|_| odip_agent::AgentError::Data(format!("LANES = {s:?}: a whole number of jobs, 1 or more")))).transpose()?.unwrap_or(1);
+    if lanes == 0 {
+        return Err(odip_agent::AgentError::Data("LANES = 0: at least one job".into()));
+    }
+    if lanes > 1 {
+        // before candle or rayon first run, as `odip run` does
+        odip_agent::selftrain::single_threaded_kernels();
+    }
     odip_agent::keep_freed_memory();
     let candle_spin_limit = odip_agent::short_candle_spin();
-    let in_pool = odip_agent::drive_global_pool();
-    let a: Vec<String> = std::env::args().collect();
+    let in_pool = if lanes > 1 { false } else { odip_agent::drive_global_pool() };
     let train = ImageSet::load(&a[1])?;
     let test = ImageSet::load(&a[2])?;
     let size: usize = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(256);
     let steps: usize = a.get(4).and_then(|s| s.parse().ok()).unwrap_or(20);
+    if lanes > 1 {
+        return side_by_side(&train, size, steps, lanes, candle_spin_limit);
+    }
     let threads = candle_core::utils::get_num_threads();
     let peak_before = fma_peak_gflops(threads);
     let matmul_before = matmul_peak_gflops()?;
@@ -174,4 +193,76 @@ fn bench(train: &ImageSet, test: &ImageSet, size: usize, steps: usize) -> odip_a
         "fsod_last_loss": r1.losses.last(), "conv_last_loss": r2.losses.last(),
         "fsod_losses": r1.losses,
     }))
+}
+
+/// `lanes` one-thread fp32 matmuls of two 2048×2048 matrices at once (best of three
+/// rounds, after a warm-up round): their summed GFLOP/s.
+fn lanes_matmul_gflops(lanes: usize) -> odip_agent::Result<f64> {
+    use candle_core::{Device, Tensor};
+    let n = 2048;
+    let pairs: Vec<(Tensor, Tensor)> = (0..lanes).map(|_| Ok((Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?, Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?))).collect::<odip_agent::Result<_>>()?;
+    let round = || -> odip_agent::Result<f64> {
+        let t = std::time::Instant::now();
+        std::thread::scope(|s| {
+            let hs: Vec<_> = pairs.iter().map(|(a, b)| s.spawn(move || a.matmul(b).map(std::hint::black_box))).collect();
+            hs.into_iter().try_for_each(|h| h.join().expect("a matmul thread panicked").map(|_| ()))
+        })?;
+        Ok(t.elapsed().as_secs_f64())
+    };
+    round()?;
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        best = best.min(round()?);
+    }
+    Ok(lanes as f64 * 2.0 * (n * n * n) as f64 / best / 1e9)
+}
+
+/// `lanes` training jobs side by side, one thread each (see the module docs).
+fn side_by_side(train: &ImageSet, size: usize, steps: usize, lanes: usize, candle_spin_limit: String) -> odip_agent::Result<()> {
+    set_fused_kernels(true);
+    let peak_before = fma_peak_gflops(lanes);
+    let matmul_before = lanes_matmul_gflops(lanes)?;
+    let model = DetectorConfig { query_size: size, ..Default::default() };
+    let classes = train.category_ids().len();
+    let barrier = std::sync::Barrier::new(lanes);
+    let per_lane: Vec<(f64, f64, f32, f32)> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..lanes)
+            .map(|lane| {
+                let (train, model, barrier) = (train.clone(), model.clone(), &barrier);
+                s.spawn(move || -> odip_agent::Result<(f64, f64, f32, f32)> {
+                    let cfg = TrainConfig { model, steps, seed: lane as u64, ..Default::default() };
+                    barrier.wait();
+                    let (_, r1) = train_fsod_on(&cfg, &train)?;
+                    barrier.wait();
+                    let (_, r2) = train_conventional_on(&cfg, &train)?;
+                    Ok((r1.images_per_second, r2.images_per_second, *r1.losses.last().unwrap_or(&f32::NAN), *r2.losses.last().unwrap_or(&f32::NAN)))
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().expect("a training lane panicked")).collect::<odip_agent::Result<_>>()
+    })?;
+    let peak = 0.5 * (peak_before + fma_peak_gflops(lanes));
+    let matmul_peak = 0.5 * (matmul_before + lanes_matmul_gflops(lanes)?);
+    let ep = if TrainConfig::default().negative_episodes { 2 } else { 1 };
+    let fsod_flops = 3.0 * model.fsod_forward_flops(TrainConfig::default().shots, ep);
+    let conv_flops = 3.0 * model.conventional_forward_flops(classes);
+    let fsod_total: f64 = per_lane.iter().map(|l| l.0).sum();
+    let conv_total: f64 = per_lane.iter().map(|l| l.1).sum();
+    let (fsod_gflops, conv_gflops) = (fsod_flops * fsod_total / 1e9, conv_flops * conv_total / 1e9);
+    let out = serde_json::json!({
+        "query_size": size, "steps": steps, "lanes": lanes, "threads_per_lane": candle_core::utils::get_num_threads(),
+        "fma_peak_gflops": peak, "lanes_matmul_gflops": matmul_peak, "candle_spin_limit": candle_spin_limit,
+        "avx512_gemm": cfg!(feature = "avx512"),
+        "fsod_train_images_per_s": per_lane.iter().map(|l| l.0).collect::<Vec<_>>(),
+        "conv_train_images_per_s": per_lane.iter().map(|l| l.1).collect::<Vec<_>>(),
+        "fsod_last_loss": per_lane.iter().map(|l| l.2).collect::<Vec<_>>(),
+        "conv_last_loss": per_lane.iter().map(|l| l.3).collect::<Vec<_>>(),
+        "fsod_train_images_per_s_total": fsod_total, "conv_train_images_per_s_total": conv_total,
+        "fsod_train_gflops_total": fsod_gflops, "conv_train_gflops_total": conv_gflops,
+        "fsod_train_of_peak": fsod_gflops / peak, "conv_train_of_peak": conv_gflops / peak,
+        "fsod_train_of_lanes_matmul": fsod_gflops / matmul_peak, "conv_train_of_lanes_matmul": conv_gflops / matmul_peak,
+        "peak_rss_mib": peak_rss_mib(),
+    });
+    println!("{}", serde_json::to_string_pretty(&out).unwrap());
+    Ok(())
 }
