@@ -10,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-out/detector_lanes}
-ROUNDS=${ROUNDS:-3}
+ROUNDS=${ROUNDS:-4}
 STEPS=${STEPS:-10}
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
