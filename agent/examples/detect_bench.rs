@@ -92,23 +92,6 @@ fn fma_peak_gflops(threads: usize) -> f64 {
     }
 }
 
-/// fp32 GFLOP/s of candle's matmul of two 2048×2048 matrices (best of three, after a
-/// warm-up product), on the threads candle uses.
-fn matmul_peak_gflops() -> odip_agent::Result<f64> {
-    use candle_core::{Device, Tensor};
-    let n = 2048;
-    let a = Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?;
-    let b = Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?;
-    std::hint::black_box(a.matmul(&b)?);
-    let mut best = f64::INFINITY;
-    for _ in 0..3 {
-        let t = std::time::Instant::now();
-        std::hint::black_box(a.matmul(&b)?);
-        best = best.min(t.elapsed().as_secs_f64());
-    }
-    Ok(2.0 * (n * n * n) as f64 / best / 1e9)
-}
-
 fn main() -> odip_agent::Result<()> {
     let a: Vec<String> = std::env::args().collect();
     let lanes: usize = a.get(5).map(|s| s.parse().map_err(|_| odip_agent::AgentError::Data(format!("LANES = {s:?}: a whole number of jobs, 1 or more")))).transpose()?.unwrap_or(1);
@@ -131,13 +114,13 @@ fn main() -> odip_agent::Result<()> {
     }
     let threads = candle_core::utils::get_num_threads();
     let peak_before = fma_peak_gflops(threads);
-    let matmul_before = matmul_peak_gflops()?;
+    let matmul_before = matmul_gflops(1)?;
     set_fused_kernels(false);
     let mut reference = bench(&train, &test, size, steps)?;
     set_fused_kernels(true);
     let mut fused = bench(&train, &test, size, steps)?;
     let peak = 0.5 * (peak_before + fma_peak_gflops(threads));
-    let matmul_peak = 0.5 * (matmul_before + matmul_peak_gflops()?);
+    let matmul_peak = 0.5 * (matmul_before + matmul_gflops(1)?);
     for run in [&mut reference, &mut fused] {
         for k in ["fsod_train", "conv_train"] {
             let gflops = run[format!("{k}_gflops")].as_f64().unwrap();
@@ -195,18 +178,25 @@ fn bench(train: &ImageSet, test: &ImageSet, size: usize, steps: usize) -> odip_a
     }))
 }
 
-/// `lanes` one-thread fp32 matmuls of two 2048×2048 matrices at once (best of three
-/// rounds, after a warm-up round): their summed GFLOP/s.
-fn lanes_matmul_gflops(lanes: usize) -> odip_agent::Result<f64> {
+/// fp32 GFLOP/s of `jobs` candle matmuls of two 2048×2048 matrices at once, each using
+/// candle's threads (best of three rounds, after a warm-up round): their summed rate.
+/// One job on two threads is the yardstick. A single job runs on this thread,
+/// which in the one-job run is one of rayon's workers (`drive_global_pool`): blocked
+/// on a thread of its own, it would leave the product one worker.
+fn matmul_gflops(jobs: usize) -> odip_agent::Result<f64> {
     use candle_core::{Device, Tensor};
     let n = 2048;
-    let pairs: Vec<(Tensor, Tensor)> = (0..lanes).map(|_| Ok((Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?, Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?))).collect::<odip_agent::Result<_>>()?;
+    let pairs: Vec<(Tensor, Tensor)> = (0..jobs).map(|_| Ok((Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?, Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?))).collect::<odip_agent::Result<_>>()?;
     let round = || -> odip_agent::Result<f64> {
         let t = std::time::Instant::now();
-        std::thread::scope(|s| {
-            let hs: Vec<_> = pairs.iter().map(|(a, b)| s.spawn(move || a.matmul(b).map(std::hint::black_box))).collect();
-            hs.into_iter().try_for_each(|h| h.join().expect("a matmul thread panicked").map(|_| ()))
-        })?;
+        if let [(a, b)] = &pairs[..] {
+            std::hint::black_box(a.matmul(b)?);
+        } else {
+            std::thread::scope(|s| {
+                let hs: Vec<_> = pairs.iter().map(|(a, b)| s.spawn(move || a.matmul(b).map(std::hint::black_box))).collect();
+                hs.into_iter().try_for_each(|h| h.join().expect("a matmul thread panicked").map(|_| ()))
+            })?;
+        }
         Ok(t.elapsed().as_secs_f64())
     };
     round()?;
@@ -214,14 +204,14 @@ fn lanes_matmul_gflops(lanes: usize) -> odip_agent::Result<f64> {
     for _ in 0..3 {
         best = best.min(round()?);
     }
-    Ok(lanes as f64 * 2.0 * (n * n * n) as f64 / best / 1e9)
+    Ok(jobs as f64 * 2.0 * (n * n * n) as f64 / best / 1e9)
 }
 
 /// `lanes` training jobs side by side, one thread each (see the module docs).
 fn side_by_side(train: &ImageSet, size: usize, steps: usize, lanes: usize, candle_spin_limit: String) -> odip_agent::Result<()> {
     set_fused_kernels(true);
     let peak_before = fma_peak_gflops(lanes);
-    let matmul_before = lanes_matmul_gflops(lanes)?;
+    let matmul_before = matmul_gflops(lanes)?;
     let model = DetectorConfig { query_size: size, ..Default::default() };
     let classes = train.category_ids().len();
     let barrier = std::sync::Barrier::new(lanes);
@@ -242,7 +232,7 @@ fn side_by_side(train: &ImageSet, size: usize, steps: usize, lanes: usize, candl
         hs.into_iter().map(|h| h.join().expect("a training lane panicked")).collect::<odip_agent::Result<_>>()
     })?;
     let peak = 0.5 * (peak_before + fma_peak_gflops(lanes));
-    let matmul_peak = 0.5 * (matmul_before + lanes_matmul_gflops(lanes)?);
+    let matmul_peak = 0.5 * (matmul_before + matmul_gflops(lanes)?);
     let ep = if TrainConfig::default().negative_episodes { 2 } else { 1 };
     let fsod_flops = 3.0 * model.fsod_forward_flops(TrainConfig::default().shots, ep);
     let conv_flops = 3.0 * model.conventional_forward_flops(classes);
