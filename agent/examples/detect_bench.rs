@@ -153,12 +153,12 @@ fn bench(train: &ImageSet, test: &ImageSet, size: usize, steps: usize) -> odip_a
     let (train, test) = (train.clone(), test.clone());
     let model = DetectorConfig { query_size: size, ..Default::default() };
     let cfg = TrainConfig { model: model.clone(), steps, ..Default::default() };
+    let (fsod_flops, conv_flops) = train_flops(&cfg, &train);
     let (fsod, r1) = train_fsod_on(&cfg, &train)?;
-    let ep = if cfg.negative_episodes { 2 } else { 1 };
-    let fsod_train_gflops = 3.0 * model.fsod_forward_flops(cfg.shots, ep) * r1.images_per_second / 1e9;
+    let fsod_train_gflops = fsod_flops * r1.images_per_second / 1e9;
     let (conv, r2) = train_conventional_on(&cfg, &train)?;
     let classes = train.category_ids().len();
-    let conv_train_gflops = 3.0 * model.conventional_forward_flops(classes) * r2.images_per_second / 1e9;
+    let conv_train_gflops = conv_flops * r2.images_per_second / 1e9;
     let supports = SupportSet::sample(&train, cfg.shots, model.support_size, 6.0, 0);
     let e1 = evaluate_on(&fsod, &test, Some(&supports))?;
     let k = supports.by_category.len() as f64;
@@ -166,9 +166,9 @@ fn bench(train: &ImageSet, test: &ImageSet, size: usize, steps: usize) -> odip_a
     let e2 = evaluate_on(&conv, &test, None)?;
     Ok(serde_json::json!({
         "fsod_train_images_per_s": r1.images_per_second, "fsod_train_gflops": fsod_train_gflops,
-        "fsod_forward_gflop_per_step": model.fsod_forward_flops(cfg.shots, ep) / 1e9,
+        "fsod_forward_gflop_per_step": fsod_flops / 3.0 / 1e9,
         "conv_train_images_per_s": r2.images_per_second, "conv_train_gflops": conv_train_gflops,
-        "conv_forward_gflop_per_image": model.conventional_forward_flops(classes) / 1e9,
+        "conv_forward_gflop_per_image": conv_flops / 3.0 / 1e9,
         "fsod_infer_images_per_s": e1.images_per_second, "fsod_infer_categories": k,
         "fsod_infer_gflops": fsod_inf_flops * e1.images_per_second / 1e9,
         "conv_infer_images_per_s": e2.images_per_second,
@@ -176,6 +176,13 @@ fn bench(train: &ImageSet, test: &ImageSet, size: usize, steps: usize) -> odip_a
         "fsod_last_loss": r1.losses.last(), "conv_last_loss": r2.losses.last(),
         "fsod_losses": r1.losses,
     }))
+}
+
+/// FLOPs of one few-shot training step and of one conventional training image under
+/// `cfg` on `train`'s categories (analytic; training = 3× forward).
+fn train_flops(cfg: &TrainConfig, train: &ImageSet) -> (f64, f64) {
+    let ep = if cfg.negative_episodes { 2 } else { 1 };
+    (3.0 * cfg.model.fsod_forward_flops(cfg.shots, ep), 3.0 * cfg.model.conventional_forward_flops(train.category_ids().len()))
 }
 
 /// fp32 GFLOP/s of `jobs` candle matmuls of two 2048×2048 matrices at once, each using
@@ -213,7 +220,6 @@ fn side_by_side(train: &ImageSet, size: usize, steps: usize, lanes: usize, candl
     let peak_before = fma_peak_gflops(lanes);
     let matmul_before = matmul_gflops(lanes)?;
     let model = DetectorConfig { query_size: size, ..Default::default() };
-    let classes = train.category_ids().len();
     let barrier = std::sync::Barrier::new(lanes);
     let per_lane: Vec<(f64, f64, f32, f32)> = std::thread::scope(|s| {
         let hs: Vec<_> = (0..lanes)
@@ -233,9 +239,7 @@ fn side_by_side(train: &ImageSet, size: usize, steps: usize, lanes: usize, candl
     })?;
     let peak = 0.5 * (peak_before + fma_peak_gflops(lanes));
     let matmul_peak = 0.5 * (matmul_before + matmul_gflops(lanes)?);
-    let ep = if TrainConfig::default().negative_episodes { 2 } else { 1 };
-    let fsod_flops = 3.0 * model.fsod_forward_flops(TrainConfig::default().shots, ep);
-    let conv_flops = 3.0 * model.conventional_forward_flops(classes);
+    let (fsod_flops, conv_flops) = train_flops(&TrainConfig { model: model.clone(), ..Default::default() }, train);
     let fsod_total: f64 = per_lane.iter().map(|l| l.0).sum();
     let conv_total: f64 = per_lane.iter().map(|l| l.1).sum();
     let (fsod_gflops, conv_gflops) = (fsod_flops * fsod_total / 1e9, conv_flops * conv_total / 1e9);
