@@ -4,6 +4,7 @@
 //! gemms) and a layer norm built from basic ops (candle's fused one has no gradient).
 //! Each is checked against numerical gradients in `agent/tests/detect_gradients.rs`.
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Storage, Tensor, D};
+use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::error::{AgentError, Result};
@@ -87,10 +88,11 @@ impl Geom {
         (lo, hi.max(lo))
     }
     /// im2col of one channel of one batch item by rows: zero runs and (strided) copies,
-    /// no per-tap closure. Fills `out`, that channel's `k·k · Ho·Wo` values.
-    fn im2col_channel<T: Copy + Default>(&self, x: &[T], c: usize, out: &mut [T]) {
+    /// no per-tap closure. Writes every one of `out`'s values, that channel's
+    /// `k·k · Ho·Wo` (so `out` need not be initialised).
+    fn im2col_channel<T: Copy + Default>(&self, x: &[T], c: usize, out: &mut [MaybeUninit<T>]) {
         let (ho, wo) = self.out();
-        let z = T::default();
+        let z = MaybeUninit::new(T::default());
         let mut at = 0;
         for ky in 0..self.k {
             for kx in 0..self.k {
@@ -107,9 +109,12 @@ impl Geom {
                     dst[..lo].fill(z);
                     let first = lo * self.stride + kx - self.pad;
                     if self.stride == 1 {
-                        dst[lo..hi].copy_from_slice(&row[first..first + (hi - lo)]);
+                        let src = &row[first..first + (hi - lo)];
+                        // SAFETY: `MaybeUninit<T>` has `T`'s layout, and the two slices are
+                        // `hi - lo` long and do not overlap (`out` is borrowed exclusively).
+                        unsafe { std::ptr::copy_nonoverlapping(src.as_ptr(), dst[lo..hi].as_mut_ptr().cast::<T>(), src.len()) };
                     } else {
-                        dst[lo..hi].iter_mut().zip(row[first..].iter().step_by(self.stride)).for_each(|(d, &v)| *d = v);
+                        dst[lo..hi].iter_mut().zip(row[first..].iter().step_by(self.stride)).for_each(|(d, &v)| *d = MaybeUninit::new(v));
                     }
                     dst[hi..].fill(z);
                 }
@@ -171,17 +176,41 @@ fn im2col_fast<T: Copy + Default + Send + Sync>(x: &[T], g: &Geom, b: usize) -> 
     use rayon::prelude::*;
     let (ho, wo) = g.out();
     let (per_in, per_c) = (g.c * g.h * g.w, g.k * g.k * ho * wo);
-    let mut out = vec![T::default(); b * g.c * per_c];
-    if per_c == 0 {
-        return out; // no taps or no output positions
+    let task = |(j, o): (usize, &mut [MaybeUninit<T>])| g.im2col_channel(&x[(j / g.c) * per_in..(j / g.c + 1) * per_in], j % g.c, o);
+    // SAFETY: the chunks of `per_c` values tile the whole buffer (`b·C` of them, and none
+    // when `per_c` is 0), and `im2col_channel` writes every value of its chunk.
+    unsafe {
+        written_by(b * g.c * per_c, |out| {
+            if per_c == 0 {
+            } else if parallel_copies(out.len()) {
+                out.par_chunks_mut(per_c).enumerate().for_each(task);
+            } else {
+                out.chunks_mut(per_c).enumerate().for_each(task);
+            }
+        })
     }
-    let task = |(j, o): (usize, &mut [T])| g.im2col_channel(&x[(j / g.c) * per_in..(j / g.c + 1) * per_in], j % g.c, o);
-    if parallel_copies(out.len()) {
-        out.par_chunks_mut(per_c).enumerate().for_each(task);
-    } else {
-        out.chunks_mut(per_c).enumerate().for_each(task);
-    }
-    out
+}
+
+/// A vector of `n` values that `fill` writes, without zero-filling it first: the
+/// convolution's columns and its gemm destinations are written whole, and zeroing them
+/// beforehand was 5 % of a few-shot training step (`memset` in a one-thread profile).
+///
+/// # Safety
+/// `fill` must write every one of the `n` values (on return; if it panics, the vector
+/// is dropped empty).
+unsafe fn written_by<T>(n: usize, fill: impl FnOnce(&mut [MaybeUninit<T>])) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    fill(&mut v.spare_capacity_mut()[..n]);
+    // SAFETY: the capacity is at least `n`, and the caller's `fill` initialised `..n`.
+    unsafe { v.set_len(n) };
+    v
+}
+
+/// `s` as a destination to be overwritten: sound, since only initialised `T`s are ever
+/// written through it.
+fn as_dst<T>(s: &mut [T]) -> &mut [MaybeUninit<T>] {
+    // SAFETY: `MaybeUninit<T>` has `T`'s layout, and the callers write only values of `T`.
+    unsafe { &mut *(s as *mut [T] as *mut [MaybeUninit<T>]) }
 }
 
 fn slice<'a, T>(v: &'a [T], l: &Layout) -> candle_core::Result<&'a [T]> {
@@ -300,7 +329,7 @@ impl ConvScalar for f64 {
 /// product runs as one call where it would not), so the bits do not depend on the thread
 /// count (tested).
 #[allow(clippy::too_many_arguments)]
-fn gemm_into<T: ConvScalar>(m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+fn gemm_into<T: ConvScalar>(m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<T>], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
     let threads = gemm_threads();
     let parts = if threads > 1 && m * n * k >= SPLIT_MIN_MACS { threads } else { 1 };
     gemm_parts(parts, m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
@@ -311,7 +340,7 @@ fn gemm_into<T: ConvScalar>(m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[
 /// the same bits as candle's `Tensor::matmul` of those views on any thread count.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn matmul_f32(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], lhs_rs: usize, lhs_cs: usize, rhs: &[f32], rhs_rs: usize, rhs_cs: usize) {
-    gemm_into(m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
+    gemm_into(m, n, k, as_dst(dst), lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
 }
 
 /// Runs `f(i, out_i, split)` on each image's `per` values of `out`: the images in
@@ -332,7 +361,7 @@ fn for_images<T: Send>(out: &mut [T], per: usize, f: impl Fn(usize, &mut [T], bo
 
 /// [`gemm_into`] where `split`, else one single-threaded call: the same bits.
 #[allow(clippy::too_many_arguments)]
-fn product<T: ConvScalar>(split: bool, m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+fn product<T: ConvScalar>(split: bool, m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<T>], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
     if split {
         gemm_into(m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
     } else {
@@ -361,9 +390,11 @@ impl<T> SharedMut<T> {
     }
 }
 
-/// [`gemm_into`] in `parts` blocks (1: one call).
+/// [`gemm_into`] in `parts` blocks (1: one call). Writes all of `dst[..m·n]` whatever
+/// it held before: `gemm` is called without reading its destination (`read_dst` false,
+/// and then it neither reads nor scales the old values, also where `k` is 0).
 #[allow(clippy::too_many_arguments)]
-fn gemm_parts<T: ConvScalar>(parts: usize, m: usize, n: usize, k: usize, dst: &mut [T], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+fn gemm_parts<T: ConvScalar>(parts: usize, m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<T>], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
     use rayon::prelude::*;
     let last = |rows: usize, cols: usize, rs: usize, cs: usize| (rows.max(1) - 1) * rs + (cols.max(1) - 1) * cs;
     assert!(dst.len() >= m * n, "gemm: destination of {} for {m}×{n}", dst.len());
@@ -375,10 +406,10 @@ fn gemm_parts<T: ConvScalar>(parts: usize, m: usize, n: usize, k: usize, dst: &m
     if parts <= 1 || m * n == 0 || !same_gemm_path((m, n), smallest) {
         // SAFETY: the asserts above keep every index the strides reach inside the slices,
         // and `dst` (exclusively borrowed) overlaps neither input.
-        unsafe { gemm_raw(m, n, k, dst.as_mut_ptr(), n, lhs.as_ptr(), lhs_rs, lhs_cs, rhs.as_ptr(), rhs_rs, rhs_cs) };
+        unsafe { gemm_raw(m, n, k, dst.as_mut_ptr().cast::<T>(), n, lhs.as_ptr(), lhs_rs, lhs_cs, rhs.as_ptr(), rhs_rs, rhs_cs) };
     } else if n >= m {
         // column blocks, multiples of 16 wide: block j is dst[.., c0..c0 + w] = lhs · rhs[.., c0..c0 + w]
-        let out = SharedMut(dst.as_mut_ptr());
+        let out = SharedMut(dst.as_mut_ptr().cast::<T>());
         (0..n.div_ceil(width)).into_par_iter().for_each(|j| {
             let (c0, w) = (j * width, width.min(n - j * width));
             // SAFETY: as above, and the blocks write disjoint columns of `dst`.
@@ -389,7 +420,7 @@ fn gemm_parts<T: ConvScalar>(parts: usize, m: usize, n: usize, k: usize, dst: &m
         dst[..m * n].par_chunks_mut(height * n).enumerate().for_each(|(j, d)| {
             let r0 = j * height;
             // SAFETY: as above; `d` is this block's rows of `dst`.
-            unsafe { gemm_raw(d.len() / n, n, k, d.as_mut_ptr(), n, lhs.as_ptr().add(r0 * lhs_rs), lhs_rs, lhs_cs, rhs.as_ptr(), rhs_rs, rhs_cs) };
+            unsafe { gemm_raw(d.len() / n, n, k, d.as_mut_ptr().cast::<T>(), n, lhs.as_ptr().add(r0 * lhs_rs), lhs_rs, lhs_cs, rhs.as_ptr(), rhs_rs, rhs_cs) };
         });
     }
 }
@@ -467,8 +498,8 @@ impl Conv2d {
         let l = ho * wo;
         let cols = (!g.pointwise()).then(|| im2col_fast(x, g, b));
         let src = cols.as_deref().unwrap_or(x);
-        let mut y = vec![T::default(); b * o * l];
-        for_images(&mut y, o * l, |i, yi, split| product(split, o, l, ckk, yi, w, ckk, 1, &src[i * ckk * l..(i + 1) * ckk * l], l, 1));
+        // SAFETY: `for_images` hands out every image's `o·l` values, and each product writes all of them.
+        let y = unsafe { written_by(b * o * l, |y| for_images(y, o * l, |i, yi, split| product(split, o, l, ckk, yi, w, ckk, 1, &src[i * ckk * l..(i + 1) * ckk * l], l, 1))) };
         (y, cols)
     }
     /// `(dX, dW)`; `dX` only when `want_dx`.
@@ -484,8 +515,8 @@ impl Conv2d {
         // product over L; the batch sum is candle's order (sum over the broadcast batch).
         let mut dw = vec![T::default(); o * ckk];
         if b > 0 && o * ckk > 0 {
-            let mut parts = vec![T::default(); b * ckk * o];
-            for_images(&mut parts, ckk * o, |i, d, split| product(split, ckk, o, l, d, &src[i * ckk * l..(i + 1) * ckk * l], l, 1, &dy[i * o * l..(i + 1) * o * l], 1, l));
+            // SAFETY: as in `fwd`, every image's `ckk·o` values are written by its product.
+            let mut parts = unsafe { written_by(b * ckk * o, |p| for_images(p, ckk * o, |i, d, split| product(split, ckk, o, l, d, &src[i * ckk * l..(i + 1) * ckk * l], l, 1, &dy[i * o * l..(i + 1) * o * l], 1, l))) };
             let (dwt, rest) = parts.split_at_mut(ckk * o);
             for part in rest.chunks_exact(ckk * o) {
                 dwt.iter_mut().zip(part).for_each(|(d, &p)| *d += p);
@@ -502,10 +533,10 @@ impl Conv2d {
                 let dyi = &dy[i * o * l..(i + 1) * o * l];
                 // Wᵀ (C·k·k × O) · dY_b (O × L)
                 if g.pointwise() {
-                    product(split, ckk, l, o, dxi, w, 1, ckk, dyi, l, 1);
+                    product(split, ckk, l, o, as_dst(dxi), w, 1, ckk, dyi, l, 1);
                 } else {
-                    let mut dcols = vec![T::default(); ckk * l];
-                    product(split, ckk, l, o, &mut dcols, w, 1, ckk, dyi, l, 1);
+                    // SAFETY: the product writes all `ckk·l` values.
+                    let dcols = unsafe { written_by(ckk * l, |d| product(split, ckk, l, o, d, w, 1, ckk, dyi, l, 1)) };
                     g.col2im_rows(&dcols, dxi);
                 }
             });
@@ -667,10 +698,10 @@ mod tests {
             let (lrs, lcs) = if lt { (1, m) } else { (k, 1) };
             let (rrs, rcs) = if rt { (1, k) } else { (n, 1) };
             let mut one = vec![T::default(); m * n];
-            gemm_parts(1, m, n, k, &mut one, &lhs, lrs, lcs, &rhs, rrs, rcs);
+            gemm_parts(1, m, n, k, as_dst(&mut one), &lhs, lrs, lcs, &rhs, rrs, rcs);
             for parts in [2, 3, 5] {
                 let mut split = vec![T::default(); m * n];
-                gemm_parts(parts, m, n, k, &mut split, &lhs, lrs, lcs, &rhs, rrs, rcs);
+                gemm_parts(parts, m, n, k, as_dst(&mut split), &lhs, lrs, lcs, &rhs, rrs, rcs);
                 assert!(one == split, "{m}×{n}×{k} in {parts} blocks differs");
             }
             let (i, j) = (m / 2, n - 1);
