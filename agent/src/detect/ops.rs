@@ -192,8 +192,10 @@ fn im2col_fast<T: Copy + Default + Send + Sync>(x: &[T], g: &Geom, b: usize) -> 
 }
 
 /// A vector of `n` values that `fill` writes, without zero-filling it first: the
-/// convolution's columns and its gemm destinations are written whole, and zeroing them
-/// beforehand was 5 % of a few-shot training step (`memset` in a one-thread profile).
+/// convolution's columns and its gemm destinations are written whole. Zeroing them
+/// beforehand was 5 % of a one-thread profile of few-shot training; measured in turn,
+/// dropping it gained 1–7 % in conventional training and nothing beyond the noise in
+/// few-shot training (docs/detectors.md, "quiet").
 ///
 /// # Safety
 /// `fill` must write every one of the `n` values (on return; if it panics, the vector
