@@ -393,8 +393,9 @@ impl<T> SharedMut<T> {
 }
 
 /// [`gemm_into`] in `parts` blocks (1: one call). Writes all of `dst[..m·n]` whatever
-/// it held before: `gemm` is called without reading its destination (`read_dst` false,
-/// and then it neither reads nor scales the old values, also where `k` is 0).
+/// it held before: `gemm` is called without reading its destination (`read_dst` false:
+/// gemm 0.19's x86 kernels and its gemv and gevv paths then store without loading the
+/// old values, also where `k` is 0).
 #[allow(clippy::too_many_arguments)]
 fn gemm_parts<T: ConvScalar>(parts: usize, m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<T>], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
     use rayon::prelude::*;
