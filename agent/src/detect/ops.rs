@@ -180,13 +180,10 @@ fn im2col_fast<T: Copy + Default + Send + Sync>(x: &[T], g: &Geom, b: usize) -> 
     // SAFETY: the chunks of `per_c` values tile the whole buffer (`b·C` of them, and none
     // when `per_c` is 0), and `im2col_channel` writes every value of its chunk.
     unsafe {
-        written_by(b * g.c * per_c, |out| {
-            if per_c == 0 {
-            } else if parallel_copies(out.len()) {
-                out.par_chunks_mut(per_c).enumerate().for_each(task);
-            } else {
-                out.chunks_mut(per_c).enumerate().for_each(task);
-            }
+        written_by(b * g.c * per_c, |out| match per_c {
+            0 => {} // no taps or no output positions: nothing to write
+            _ if parallel_copies(out.len()) => out.par_chunks_mut(per_c).enumerate().for_each(task),
+            _ => out.chunks_mut(per_c).enumerate().for_each(task),
         })
     }
 }
