@@ -11,7 +11,7 @@ use super::layout::{self, Table, B_TABLE, HOME_TCP, N_TABLE, TABLE_HALF};
 use super::props::cuboid_mesh;
 use super::config::Randomization;
 use crate::error::Result;
-use crate::objects::{build_model, sample_style, Category, InstanceStyle, ObjectModel};
+use crate::objects::{build_model, sample_style, Appearance, Category, InstanceStyle, ObjectModel};
 use crate::physics::{Gripper, GripperParameters, PhysicsParameters, PhysicsWorld};
 use crate::render::{Camera, DrawInstance, Frame, Intrinsics, Lighting, MeshId, Renderer};
 
@@ -54,6 +54,11 @@ pub struct Scene {
     renderer: Renderer,
     models: Vec<ObjectModel>,
     meshes: Vec<Vec<MeshId>>,
+    /// Models of the universe categories this scene has spawned, built on first use.
+    universe: std::collections::HashMap<u16, ObjectModel>,
+    /// Meshes up to here live as long as the scene; later ones (painted universe
+    /// instances) are freed by [`Scene::clear`].
+    fixed_meshes: usize,
     table_meshes: Vec<MeshId>,
     /// Tray walls along x and along y.
     tray_meshes: [MeshId; 2],
@@ -65,7 +70,7 @@ pub struct Scene {
     next_id: u32,
 }
 
-/// Index of a category in [`Category::EVERY`].
+/// Index of a named category in [`Category::EVERY`].
 fn cat_index(c: Category) -> usize {
     (c.coco_id() - 1) as usize
 }
@@ -91,6 +96,7 @@ impl Scene {
         let mut world = PhysicsWorld::new(physics.clone());
         let g = Gripper::spawn(&mut world, gripper.clone(), home_pose());
         let cameras = table_cameras(image_size, focal_256, None, 0.0);
+        let fixed_meshes = renderer.mesh_count();
         Ok(Scene {
             world,
             gripper: g,
@@ -101,6 +107,8 @@ impl Scene {
             renderer,
             models,
             meshes,
+            universe: Default::default(),
+            fixed_meshes,
             table_meshes,
             tray_meshes,
             palm_mesh,
@@ -129,6 +137,7 @@ impl Scene {
         }
         self.gripper = Gripper::spawn(&mut self.world, self.gripper_params.clone(), home_pose());
         self.objects.clear();
+        self.renderer.truncate_meshes(self.fixed_meshes);
         self.next_id = 1;
         self.lighting = if rand.light { random_lighting(rng) } else { Lighting::default() };
         if rand.table {
@@ -140,17 +149,44 @@ impl Scene {
         self.cameras = table_cameras(image_size, focal_256, rand.camera.then_some(&mut *rng), rand.camera_jitter_m);
     }
 
-    /// The canonical model of a category.
+    /// The canonical model of a category. A universe category's model exists once the
+    /// scene has spawned one ([`Scene::ensure_models`]); before that this panics.
     pub fn model(&self, c: Category) -> &ObjectModel {
-        &self.models[cat_index(c)]
+        match c {
+            Category::Universe(i) => self.universe.get(&i).unwrap_or_else(|| panic!("{c}: no model yet; call Scene::ensure_models first")),
+            _ => &self.models[cat_index(c)],
+        }
     }
 
-    /// Adds an object of `category` with a seeded style at `pose`, on `table`.
+    /// Builds the models of the universe categories among `categories` that this scene
+    /// has not built yet (named categories are built with the scene).
+    pub fn ensure_models(&mut self, categories: &[Category]) {
+        for &c in categories {
+            if let Category::Universe(i) = c {
+                self.universe.entry(i).or_insert_with(|| build_model(c));
+            }
+        }
+    }
+
+    /// Adds an object of `category` with a seeded style at `pose`, on `table`. A universe
+    /// object also draws its appearance from the shared bank, painted on a mesh of its own
+    /// that lives until the next [`Scene::clear`].
     pub fn spawn(&mut self, category: Category, pose: Isometry3<f32>, table: Table, rng: &mut ChaCha8Rng) -> Option<usize> {
-        let model = &self.models[cat_index(category)];
+        self.ensure_models(&[category]);
+        // fields borrowed one by one, so the world and the renderer stay free to change
+        let model = match category {
+            Category::Universe(i) => &self.universe[&i],
+            _ => &self.models[cat_index(category)],
+        };
         let style = sample_style(model, rng);
         let body = self.world.add_object(&model.collision_parts, &style.scale, model.density, pose)?;
-        let mesh = self.meshes[cat_index(category)][style.variant.min(model.variants.len() - 1)];
+        let mesh = if category.is_universe() {
+            let mut m = model.variants[0].clone();
+            Appearance::sample(rng).paint(&mut m, model.half_extents);
+            self.renderer.add_mesh(&m).ok()?
+        } else {
+            self.meshes[cat_index(category)][style.variant.min(model.variants.len() - 1)]
+        };
         let instance_id = self.next_id;
         self.next_id += 1;
         self.objects.push(SceneObject { body, category, style, instance_id, table, mesh });
@@ -174,6 +210,7 @@ impl Scene {
     /// apart, lowest layer `z0` above the top, random orientations), fall and
     /// settle. Returns the simulated settling time and whether all came to rest.
     pub fn drop_pile(&mut self, categories: &[Category], table: Table, region: f32, z0: f32, rng: &mut ChaCha8Rng) -> (f32, bool) {
+        self.ensure_models(categories);
         let centre = table_centre(table);
         let spacing = categories
             .iter()
@@ -202,6 +239,7 @@ impl Scene {
     /// Places `categories` upright with random yaw at non-touching spots within
     /// `±half` of the centre of `table` (at least `gap` metres apart), then settles.
     pub fn scatter(&mut self, categories: &[Category], table: Table, half: f32, gap: f32, rng: &mut ChaCha8Rng) -> (f32, bool) {
+        self.ensure_models(categories);
         let centre = table_centre(table);
         let mut placed: Vec<(f32, f32, f32)> = self
             .objects

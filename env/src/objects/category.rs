@@ -6,12 +6,18 @@
 //! Eight *extra* shapes (egg, spinning top, dome, tri prism, gem, spool, arch,
 //! star) exist only for pretraining on more categories (`odip dataset pretrain`):
 //! they never appear in the cell, its piles or the test sets.
+//!
+//! Beyond the twenty named ones, [`Category::Universe`] names the generated
+//! categories of the procedural universe (`super::universe`): `u0000` to
+//! `u4095`, each a frozen shape specification, for pretraining a detector on
+//! many categories (`odip dataset universe`).
+
+use std::sync::OnceLock;
 
 use crate::error::{EnvError, Result};
 
 /// An object category. Serialised as its snake-case [`Category::name`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Category {
     Cube,
     Can,
@@ -33,6 +39,33 @@ pub enum Category {
     Spool,
     Arch,
     Star,
+    /// A generated category of the procedural universe, `0..Category::UNIVERSE_SIZE`
+    /// (named `u0042`; its shape is [`super::universe::spec`] of the id).
+    Universe(u16),
+}
+
+/// The first COCO id of the universe's categories (`u0000` is 1000).
+pub const UNIVERSE_COCO_BASE: u32 = 1000;
+
+fn universe_names() -> &'static [String] {
+    static NAMES: OnceLock<Vec<String>> = OnceLock::new();
+    NAMES.get_or_init(|| (0..Category::UNIVERSE_SIZE).map(|i| format!("u{i:04}")).collect())
+}
+
+impl serde::Serialize for Category {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Category {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Category, D::Error> {
+        let name = <std::borrow::Cow<'de, str>>::deserialize(d)?;
+        // exact names only, as the derived form accepted
+        Category::from_name(&name).ok().filter(|c| c.name() == name).ok_or_else(|| {
+            serde::de::Error::custom(format!("unknown category {name:?}: expected one of {} or u0000..u{:04}", Category::EVERY.map(Category::name).join(", "), Category::UNIVERSE_SIZE - 1))
+        })
+    }
 }
 
 impl Category {
@@ -90,9 +123,13 @@ impl Category {
         Category::HexPrism,
     ];
 
-    /// The snake-case name (`"cube"`, `"hex_prism"`), as in configs and datasets.
+    /// How many generated categories the universe holds (`u0000` to `u4095`).
+    pub const UNIVERSE_SIZE: u16 = 4096;
+
+    /// The snake-case name (`"cube"`, `"hex_prism"`, `"u0042"`), as in configs and datasets.
     pub fn name(self) -> &'static str {
         match self {
+            Category::Universe(i) => universe_names().get(i as usize).map(String::as_str).unwrap_or("u????"),
             Category::Cube => "cube",
             Category::Can => "can",
             Category::Box => "box",
@@ -120,10 +157,31 @@ impl Category {
     /// An unknown name gives [`EnvError::UnknownCategory`] listing the known names.
     pub fn from_name(name: &str) -> Result<Category> {
         let wanted = name.trim().to_ascii_lowercase();
-        Category::EVERY.into_iter().find(|c| c.name() == wanted).ok_or_else(|| EnvError::UnknownCategory {
+        let universe = wanted
+            .strip_prefix('u')
+            .filter(|d| d.len() == 4 && d.bytes().all(|b| b.is_ascii_digit()))
+            .and_then(|d| d.parse::<u16>().ok())
+            .filter(|&i| i < Category::UNIVERSE_SIZE)
+            .map(Category::Universe);
+        universe.or_else(|| Category::EVERY.into_iter().find(|c| c.name() == wanted)).ok_or_else(|| EnvError::UnknownCategory {
             name: name.to_string(),
-            known: Category::EVERY.map(Category::name).join(", "),
+            known: format!("{}, or a universe category u0000 to u{:04}", Category::EVERY.map(Category::name).join(", "), Category::UNIVERSE_SIZE - 1),
         })
+    }
+
+    /// Universe category `id`; an id at or beyond [`Category::UNIVERSE_SIZE`] is an error
+    /// naming it.
+    pub fn universe(id: u32) -> Result<Category> {
+        if id < Category::UNIVERSE_SIZE as u32 {
+            Ok(Category::Universe(id as u16))
+        } else {
+            Err(EnvError::invalid("universe category", id, &format!("must be below {}", Category::UNIVERSE_SIZE)))
+        }
+    }
+
+    /// Whether this is a generated category of the universe.
+    pub fn is_universe(self) -> bool {
+        matches!(self, Category::Universe(_))
     }
 
     /// Whether this is one of the four novel categories.
@@ -137,9 +195,20 @@ impl Category {
     }
 
     /// The COCO category id: the 1-based position in [`Category::EVERY`] (stable:
-    /// the cell's twelve are 1–12).
+    /// the cell's twelve are 1–12); universe category `i` is `1000 + i`.
     pub fn coco_id(self) -> u32 {
+        if let Category::Universe(i) = self {
+            return UNIVERSE_COCO_BASE + i as u32;
+        }
         Category::EVERY.iter().position(|&c| c == self).map(|i| i as u32 + 1).unwrap_or(0)
+    }
+
+    /// The category of a COCO id ([`Category::coco_id`]'s inverse), if it names one.
+    pub fn from_coco_id(id: u32) -> Option<Category> {
+        if id >= UNIVERSE_COCO_BASE {
+            return Category::universe(id - UNIVERSE_COCO_BASE).ok();
+        }
+        Category::EVERY.get((id as usize).checked_sub(1)?).copied()
     }
 
     /// How many objects of this category a dense N-table pile holds, inclusive
@@ -203,6 +272,26 @@ mod tests {
         assert_eq!(&Category::ALL[4..], &Category::BASE[..]);
         assert!(Category::NOVEL.iter().all(|c| c.is_novel()));
         assert!(Category::BASE.iter().all(|c| !c.is_novel()));
+    }
+
+    #[test]
+    fn universe_categories_are_named_numbered_and_bounded() {
+        let c = Category::Universe(42);
+        assert_eq!(c.name(), "u0042");
+        assert_eq!(Category::from_name("U0042").unwrap(), c);
+        assert_eq!(c.coco_id(), 1042);
+        assert_eq!(Category::from_coco_id(1042), Some(c));
+        assert_eq!(Category::from_coco_id(3), Some(Category::Box));
+        assert_eq!(Category::from_coco_id(0), None);
+        assert_eq!(serde_json::to_string(&c).unwrap(), "\"u0042\"");
+        assert_eq!(serde_json::from_str::<Category>("\"u0042\"").unwrap(), c);
+        assert!(serde_json::from_str::<Category>("\"u4096\"").is_err());
+        assert!(serde_json::from_str::<Category>("\"Cube\"").is_err(), "serialised names are exact");
+        assert!(Category::from_name("u4096").is_err() && Category::from_name("u42").is_err());
+        let e = Category::universe(5000).unwrap_err().to_string();
+        assert!(e.contains("5000") && e.contains("4096"), "{e}");
+        assert!(c.is_universe() && !c.is_novel() && !c.is_extra());
+        assert_eq!(c.dense_pile_range(), (12, 16));
     }
 
     #[test]

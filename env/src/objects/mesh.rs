@@ -13,7 +13,8 @@ pub struct Vertex {
     pub normal: [f32; 3],
     /// Linear RGB albedo in `[0, 1]`.
     pub color: [f32; 3],
-    /// Surface pattern code: 0 plain, 1 checker, 2 wood grain, 3 speckle noise
+    /// Surface pattern code: 0 plain, 1 checker, 2 wood grain, 3 speckle noise,
+    /// 4 stripes, 5 dots, 6 blotches
     /// (evaluated in the shader from the local position; see `render/shader.wgsl`).
     pub pattern: u32,
 }

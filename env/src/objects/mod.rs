@@ -15,19 +15,31 @@
 //! closed, CCW-outward mesh (≤ 1,500 triangles, metres, origin at the AABB
 //! centre), convex collision parts and a density. [`sample_style`] draws one
 //! instance's scale, variant and tint; [`load_obj`] reads a user's OBJ file.
+//!
+//! The procedural universe (`universe.rs`) generates thousands more categories
+//! ([`Category::Universe`]) from five shape families for pretraining, painted per
+//! instance from one shared appearance bank (`appearance.rs`) and checked against
+//! the novelty rule (`novelty.rs`) that keeps them away from the novel four.
+mod appearance;
 mod base;
 mod category;
 mod extra;
 mod mesh;
 mod model;
 mod novel;
+mod novelty;
 mod obj;
 mod shapes;
 mod style;
+mod universe;
 
 pub use category::Category;
 pub use mesh::{Mesh, Vertex};
 pub use model::{build_model, ObjectModel};
 pub use obj::load_obj;
-pub use shapes::{CHECKER, PLAIN, SPECKLE, WOOD};
+pub use appearance::{Appearance, Layout};
+pub use category::UNIVERSE_COCO_BASE;
+pub use novelty::{voxels_of, NoveltyRule, Rejection, Voxels};
+pub use shapes::{CHECKER, DOTS, NOISE, PLAIN, SPECKLE, STRIPES, WOOD};
+pub use universe::{spec as universe_spec, Family, Shape, UniverseSpec};
 pub use style::{sample_style, InstanceStyle};

@@ -69,7 +69,13 @@ pub fn build_model(category: Category) -> ObjectModel {
         Category::Spool => extra::spool(),
         Category::Arch => extra::arch(),
         Category::Star => extra::star(),
+        Category::Universe(id) => return super::universe::universe_model(id),
     };
+    finish(category, built)
+}
+
+/// Centres a built model on its AABB and converts it to metres.
+pub(crate) fn finish(category: Category, built: Built) -> ObjectModel {
     let (lo, hi) = built.variants[0].bounds();
     let centre = nalgebra::center(&lo, &hi).coords;
     const CM: f32 = 0.01;
@@ -142,7 +148,7 @@ pub(crate) mod tests {
             Category::Capsule => PI * 1.6 * 1.6 * 3.8 + 4.0 / 3.0 * PI * 1.6f32.powi(3),
             Category::HexPrism => 1.5 * 3f32.sqrt() * 2.6 * 2.6 * 4.0,
             Category::Mug => PI * (3.5 * 3.5 * 7.5 - 3.15 * 3.15 * 6.9),
-            Category::Bowl => return None,
+            Category::Bowl | Category::Universe(_) => return None,
             Category::Egg => 2.0 / 3.0 * PI * 2.2 * 2.2 * (2.4 + 3.4),
             Category::Top => frustum(2.2, 0.0, 2.8) + PI * 2.8 * 2.8 * 0.6 + frustum(0.8, 2.8, 0.5) + PI * 0.25 * 1.4,
             Category::Dome => 2.0 / 3.0 * PI * 27.0,

@@ -12,6 +12,12 @@ pub const PLAIN: u32 = 0;
 pub const CHECKER: u32 = 1;
 pub const WOOD: u32 = 2;
 pub const SPECKLE: u32 = 3;
+/// Stripes 1 cm apart across the local z axis (the universe's appearance bank).
+pub const STRIPES: u32 = 4;
+/// Dots on a 1.5 cm lattice.
+pub const DOTS: u32 = 5;
+/// Large soft blotches of value noise.
+pub const NOISE: u32 = 6;
 
 /// A surface colour (linear RGB) and pattern.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -192,6 +192,17 @@ impl Renderer {
         Ok(id)
     }
 
+    /// How many meshes are uploaded.
+    pub fn mesh_count(&self) -> usize {
+        self.meshes.len()
+    }
+
+    /// Frees every mesh from index `n` on (meshes uploaded for one scene only, such as
+    /// the universe's per-instance paint jobs); ids below `n` stay valid.
+    pub fn truncate_meshes(&mut self, n: usize) {
+        self.meshes.truncate(n);
+    }
+
     /// Renders `instances` seen by `camera` and reads RGB, depth and ids back.
     pub fn render(&mut self, camera: &Camera, lighting: &Lighting, instances: &[DrawInstance]) -> Result<Frame> {
         let mut frame = Frame::default();

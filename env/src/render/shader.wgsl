@@ -119,6 +119,19 @@ fn pattern_factor(code: u32, p: vec3<f32>) -> f32 {
             // Speckle: independent ±10 % per 2 mm cell.
             return 0.9 + 0.2 * hash3(vec3<i32>(floor(p * 500.0)));
         }
+        case 4u: {
+            // Stripes: bands 1 cm apart across the local z axis.
+            return select(0.6, 1.0, fract(p.z * 50.0) < 0.5);
+        }
+        case 5u: {
+            // Dots: 4 mm discs on a 1.5 cm lattice.
+            let q = fract(p * 66.6667) - vec3<f32>(0.5);
+            return select(1.0, 0.45, length(q) < 0.27);
+        }
+        case 6u: {
+            // Blotches: value noise at 3 cm, between 0.55 and 1.15.
+            return 0.55 + 0.6 * value_noise(p * 33.0);
+        }
         default: {
             return 1.0;
         }
