@@ -64,3 +64,36 @@ fn dataset_files_do_not_depend_on_thread_count() {
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
 }
+
+/// A universe dataset lists exactly its generated categories, each with its shape family
+/// as supercategory; its objects are of those categories only; the same seed gives the
+/// same files on one or two threads; and an out-of-range universe is refused by name.
+#[test]
+fn universe_datasets_list_their_generated_categories() {
+    let kind = DatasetKind::universe(40, 30).unwrap();
+    let dirs: Vec<_> = [1usize, 2].iter().map(|t| std::env::temp_dir().join(format!("odip-coco-universe-{t}-{}", std::process::id()))).collect();
+    for (t, dir) in [1usize, 2].iter().zip(&dirs) {
+        generate(kind, 4, 5, 96, *t, dir, &|_| {}).unwrap();
+    }
+    let read = |d: &std::path::Path, f: &str| std::fs::read(d.join(f)).unwrap();
+    assert_eq!(read(&dirs[0], "annotations.json"), read(&dirs[1], "annotations.json"));
+    for i in 0..4 {
+        let f = format!("images/{i:06}.png");
+        assert_eq!(read(&dirs[0], &f), read(&dirs[1], &f), "{f}");
+    }
+    let v: Value = serde_json::from_slice(&read(&dirs[0], "annotations.json")).unwrap();
+    let cats = v["categories"].as_array().unwrap();
+    assert_eq!(cats.iter().map(|c| c["id"].as_u64().unwrap()).collect::<Vec<_>>(), (1040..1070).collect::<Vec<u64>>());
+    assert_eq!(cats[0]["name"], "u0040");
+    assert!(cats.iter().all(|c| c["supercategory"].as_str().unwrap().starts_with("universe/")));
+    let anns = v["annotations"].as_array().unwrap();
+    assert!(anns.len() >= 16, "{} objects in 4 scenes", anns.len());
+    assert!(anns.iter().all(|a| (1040..1070).contains(&a["category_id"].as_u64().unwrap())));
+    for d in &dirs {
+        let _ = std::fs::remove_dir_all(d);
+    }
+    for (first, count) in [(0, 1), (4090, 10), (0, 5000)] {
+        let e = DatasetKind::universe(first, count).unwrap_err().to_string();
+        assert!(e.contains(&first.to_string()) || e.contains(&count.to_string()), "{e}");
+    }
+}

@@ -7,8 +7,16 @@ use odip_env::dataset::{generate, DatasetKind};
 
 #[derive(clap::Args)]
 pub struct DatasetArgs {
-    /// ycb2d | dense-ycb2d | finetune | base | pretrain (base + eight extra shapes)
+    /// ycb2d | dense-ycb2d | finetune | base | pretrain (base + eight extra shapes) |
+    /// universe (generated categories: --categories, --first)
     pub kind: String,
+    /// `universe`: how many generated categories (u<first> onwards), 2 to 4096.
+    #[arg(long, default_value_t = 1000)]
+    pub categories: u32,
+    /// `universe`: the first generated category's id (held-out sets use a range of
+    /// their own, e.g. --first 4000 --categories 96).
+    #[arg(long, default_value_t = 0)]
+    pub first: u32,
     /// Number of images.
     #[arg(long, default_value_t = 100)]
     pub n: usize,
@@ -26,7 +34,10 @@ pub struct DatasetArgs {
 }
 
 pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
-    let kind = DatasetKind::from_name(&a.kind)?;
+    let kind = if a.kind == "universe" { DatasetKind::universe(a.first, a.categories)? } else { DatasetKind::from_name(&a.kind)? };
+    if a.kind == "universe" && a.out.join("annotations.json").exists() {
+        anyhow::bail!("{} already holds a dataset (annotations.json); choose another --out or remove it", a.out.display());
+    }
     let bar = ProgressBar::new(a.n as u64);
     bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {per_sec} ETA {eta}")?.progress_chars("=> "));
     bar.set_message(kind.name());

@@ -128,12 +128,19 @@ pub fn categories() -> Vec<CocoCategory> {
     categories_of(&Category::ALL)
 }
 
-/// COCO categories of `list`: supercategory `novel`, `base` or `extra`.
+/// COCO categories of `list`: supercategory `novel`, `base` or `extra`, and for a
+/// universe category its shape family (`universe/lathe`, …), which training reads to
+/// draw hard negatives from the same family.
 pub fn categories_of(list: &[Category]) -> Vec<CocoCategory> {
     list.iter()
-        .map(|c| {
-            let sup = if c.is_novel() { "novel" } else if c.is_extra() { "extra" } else { "base" };
-            CocoCategory { id: c.coco_id(), name: c.name().into(), supercategory: sup.into() }
+        .map(|&c| {
+            let sup = match c {
+                Category::Universe(i) => format!("universe/{}", crate::objects::universe_spec(i).family.name()),
+                _ if c.is_novel() => "novel".into(),
+                _ if c.is_extra() => "extra".into(),
+                _ => "base".into(),
+            };
+            CocoCategory { id: c.coco_id(), name: c.name().into(), supercategory: sup }
         })
         .collect()
 }

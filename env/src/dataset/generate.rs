@@ -31,6 +31,12 @@ pub enum DatasetKind {
     /// Pretraining on 16 categories: as `Base`, each object drawn from the
     /// eight base categories and the eight [`Category::EXTRA`] shapes.
     Pretrain,
+    /// The procedural universe's categories `first..first + count`
+    /// ([`Category::Universe`]), for pretraining on many categories. Half the scenes
+    /// are dense single-category trays on the N-table (10–16 objects of one
+    /// category and 0–2 of each of two others, as a pile the robot picks from), half
+    /// sparse tables of 4–8 objects of distinct categories on the B-table.
+    Universe { first: u16, count: u16 },
 }
 
 impl DatasetKind {
@@ -41,6 +47,29 @@ impl DatasetKind {
             DatasetKind::Finetune => "finetune",
             DatasetKind::Base => "base",
             DatasetKind::Pretrain => "pretrain",
+            DatasetKind::Universe { .. } => "universe",
+        }
+    }
+
+    /// The universe's categories `first..first + count`; the range must lie within
+    /// `0..Category::UNIVERSE_SIZE` and hold at least two categories.
+    pub fn universe(first: u32, count: u32) -> Result<Self> {
+        let size = Category::UNIVERSE_SIZE as u32;
+        if count < 2 || count > size {
+            return Err(EnvError::invalid("universe categories", count, format!("must be 2 to {size}")));
+        }
+        if first.checked_add(count).is_none_or(|end| end > size) {
+            return Err(EnvError::invalid("universe first category", first, format!("first + categories ({count}) must be at most {size}")));
+        }
+        Ok(DatasetKind::Universe { first: first as u16, count: count as u16 })
+    }
+
+    /// The categories a dataset of this kind lists.
+    pub fn categories(self) -> Vec<Category> {
+        match self {
+            DatasetKind::Pretrain => Category::EVERY.to_vec(),
+            DatasetKind::Universe { first, count } => (first..first + count).map(Category::Universe).collect(),
+            _ => Category::ALL.to_vec(),
         }
     }
 
@@ -51,7 +80,8 @@ impl DatasetKind {
             "finetune" => Ok(DatasetKind::Finetune),
             "base" => Ok(DatasetKind::Base),
             "pretrain" => Ok(DatasetKind::Pretrain),
-            _ => Err(EnvError::invalid("dataset kind", s, "must be one of ycb2d, dense-ycb2d, finetune, base, pretrain")),
+            "universe" => Err(EnvError::invalid("dataset kind", s, "needs its categories: DatasetKind::universe(first, count)")),
+            _ => Err(EnvError::invalid("dataset kind", s, "must be one of ycb2d, dense-ycb2d, finetune, base, pretrain, universe")),
         }
     }
 
@@ -92,6 +122,17 @@ impl DatasetKind {
                 }
                 (v, 0.24)
             }
+            DatasetKind::Universe { first, count } => {
+                let pick = |rng: &mut ChaCha8Rng| Category::Universe(first + rng.random_range(0..count));
+                let main = pick(rng);
+                v = vec![main; rng.random_range(10..=16)];
+                for _ in 0..2 {
+                    let other = pick(rng);
+                    let k = rng.random_range(0..=2);
+                    v.extend(std::iter::repeat_n(other, k));
+                }
+                (v, layout::PILE_REGION)
+            }
         }
     }
 }
@@ -99,12 +140,45 @@ impl DatasetKind {
 /// Renders one scene of `kind` from `(seed, index)`: its image and annotations.
 pub fn generate_scene(scene: &mut Scene, config: &CellConfig, kind: DatasetKind, seed: u64, index: u64) -> Result<(RgbImage, GroundTruth)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17));
+    if let DatasetKind::Universe { first, count } = kind {
+        return universe_scene(scene, config, first, count, &mut rng);
+    }
     let (objects, region) = kind.draw(&mut rng);
     scene.clear(config.image_size, config.focal_256, &config.randomization, &mut rng);
     scene.drop_pile(&objects, Table::N, region, 0.02, &mut rng);
     scene.remove_fallen();
     let frame = scene.render_table(Table::N)?;
     let truth = GroundTruth::from_frame(scene, Table::N, &frame, &scene.cameras[0]);
+    Ok((RgbImage { width: frame.width, height: frame.height, data: frame.rgb }, truth))
+}
+
+/// A universe scene: a dense tray on the N-table or a sparse B-table (see
+/// [`DatasetKind::Universe`]).
+fn universe_scene(scene: &mut Scene, config: &CellConfig, first: u16, count: u16, rng: &mut ChaCha8Rng) -> Result<(RgbImage, GroundTruth)> {
+    let dense = rng.random_bool(0.5);
+    let table = if dense { Table::N } else { Table::B };
+    let objects = if dense {
+        DatasetKind::Universe { first, count }.draw(rng).0
+    } else {
+        let k = rng.random_range(4..=8usize).min(count as usize);
+        let mut ids: Vec<u16> = Vec::with_capacity(k);
+        while ids.len() < k {
+            let c = first + rng.random_range(0..count);
+            if !ids.contains(&c) {
+                ids.push(c);
+            }
+        }
+        ids.into_iter().map(Category::Universe).collect()
+    };
+    scene.clear(config.image_size, config.focal_256, &config.randomization, rng);
+    if dense {
+        scene.drop_pile(&objects, table, layout::PILE_REGION, 0.02, rng);
+    } else {
+        scene.scatter(&objects, table, 0.13, 0.008, rng);
+    }
+    scene.remove_fallen();
+    let frame = scene.render_table(table)?;
+    let truth = GroundTruth::from_frame(scene, table, &frame, &scene.cameras[table as usize]);
     Ok((RgbImage { width: frame.width, height: frame.height, data: frame.rgb }, truth))
 }
 
@@ -143,8 +217,8 @@ pub fn generate(kind: DatasetKind, n: usize, seed: u64, image_size: u32, threads
     }
     all.sort_by_key(|(i, _)| *i);
     let mut ds = CocoDataset::new(kind.name(), seed);
-    if kind == DatasetKind::Pretrain {
-        ds.categories = super::coco::categories_of(&Category::EVERY);
+    if matches!(kind, DatasetKind::Pretrain | DatasetKind::Universe { .. }) {
+        ds.categories = super::coco::categories_of(&kind.categories());
     }
     for (i, truth) in all {
         ds.images.push(CocoImage { id: i, file_name: format!("images/{i:06}.png"), width: truth.width, height: truth.height });
