@@ -178,3 +178,58 @@ fn shipped_f0_is_the_checkpoint_in_models() {
         assert_eq!(values(va), values(&b[name]), "tensor {name}");
     }
 }
+
+/// Many-way episodes (two negatives, hard negatives, the competition loss, hue, grey and
+/// support-scale augmentation) train deterministically; a run stopped after 3 of 6 steps
+/// and resumed from its saved state (through the files, into a fresh model) ends with
+/// the same losses and weights as one that never stopped; and a state of another
+/// schedule is refused by name.
+#[test]
+fn many_way_training_resumes_bit_identically() {
+    use odip_agent::detect::{fine_tune_fsod_resumable, Checkpoints, TrainState};
+    let set = common::squares(6, 64, 3, 2, false);
+    let cfg = TrainConfig {
+        steps: 6,
+        positive_episodes: 2,
+        negatives: 2,
+        hard_negatives: 0.5,
+        compete: 1.0,
+        hue: 0.3,
+        grey: 0.3,
+        support_scale: 0.2,
+        ..TrainConfig::smoke()
+    };
+    let whole = FewShotModel::new(&cfg.model, cfg.seed).unwrap();
+    let a = fine_tune_fsod_resumable(&whole, &cfg, &set, None, None, &mut Checkpoints::none(), &mut |_, _| true).unwrap();
+    assert_eq!(a.losses.len(), 6);
+    assert!(a.losses.iter().all(|l| l.is_finite()));
+    assert!(a.last.compete.is_some_and(|c| c.is_finite() && c > 0.0), "{:?}", a.last);
+    let plain = TrainConfig { steps: 6, positive_episodes: 2, ..TrainConfig::smoke() };
+    assert_ne!(a.losses, train_fsod_on(&plain, &set).unwrap().1.losses);
+
+    let dir = common::tmp_dir("resume");
+    let path = dir.join("ckpt");
+    let first = FewShotModel::new(&cfg.model, cfg.seed).unwrap();
+    let mut saved = 0;
+    let mut save = |s: &TrainState| {
+        saved = s.step;
+        s.save(&path, &first)
+    };
+    let mut ck = Checkpoints { every: 3, save: Some(&mut save) };
+    let cut = fine_tune_fsod_resumable(&first, &cfg, &set, None, None, &mut ck, &mut |step, _| step < 2).unwrap();
+    assert_eq!((cut.losses.len(), saved), (3, 3));
+
+    let second = FewShotModel::new(&cfg.model, 99).unwrap();
+    let state = TrainState::load(&path, &second).unwrap();
+    assert_eq!(state.step, 3);
+    let b = fine_tune_fsod_resumable(&second, &cfg, &set, None, Some(&state), &mut Checkpoints::none(), &mut |_, _| true).unwrap();
+    assert_eq!(a.losses, b.losses);
+    assert_eq!(whole.to_safetensors().unwrap(), second.to_safetensors().unwrap());
+
+    let other = TrainConfig { steps: 8, ..cfg.clone() };
+    let e = fine_tune_fsod_resumable(&second, &other, &set, None, Some(&state), &mut Checkpoints::none(), &mut |_, _| true).unwrap_err().to_string();
+    assert!(e.contains("another schedule") && e.contains("\"steps\":6"), "{e}");
+    let e = fine_tune_fsod_resumable(&second, &TrainConfig { hue: 0.7, ..cfg.clone() }, &set, None, None, &mut Checkpoints::none(), &mut |_, _| true).unwrap_err().to_string();
+    assert!(e.contains("hue = 0.7"), "{e}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

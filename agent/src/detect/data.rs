@@ -98,7 +98,12 @@ pub fn images_to_tensor(images: &[&RgbImage], size: usize) -> Result<Tensor> {
 /// A square support crop around `bbox` (xywh): side `1.2·max(w, h)` (at least 8 px),
 /// centred on the box, zero outside the image, resized to `size`².
 pub fn crop_support(img: &RgbImage, bbox: [f64; 4], size: usize) -> RgbImage {
-    let side = (1.2 * bbox[2].max(bbox[3])).max(8.0);
+    crop_support_margin(img, bbox, 1.2, size)
+}
+
+/// [`crop_support`] with a side of `margin·max(w, h)` (scale augmentation).
+pub fn crop_support_margin(img: &RgbImage, bbox: [f64; 4], margin: f64, size: usize) -> RgbImage {
+    let side = (margin * bbox[2].max(bbox[3])).max(8.0);
     let (cx, cy) = (bbox[0] + bbox[2] / 2.0, bbox[1] + bbox[3] / 2.0);
     let (x0, y0) = ((cx - side / 2.0).round() as i64, (cy - side / 2.0).round() as i64);
     let s = side.round() as u32;
@@ -143,4 +148,64 @@ pub fn color_jitter(img: &RgbImage, strength: f32, rng: &mut impl Rng) -> RgbIma
         }
     }
     out
+}
+
+/// Rotates every pixel's hue by `turns` (a rotation of the chroma plane of YIQ; grey
+/// stays grey, brightness is kept).
+pub fn hue_rotate(img: &RgbImage, turns: f32) -> RgbImage {
+    let (sn, cs) = (turns * std::f32::consts::TAU).sin_cos();
+    let mut out = img.clone();
+    for (o, px) in out.data.chunks_mut(3).zip(img.data.chunks(3)) {
+        let [r, g, b] = [px[0] as f32, px[1] as f32, px[2] as f32];
+        let y = 0.299 * r + 0.587 * g + 0.114 * b;
+        let i = 0.596 * r - 0.274 * g - 0.322 * b;
+        let q = 0.211 * r - 0.523 * g + 0.312 * b;
+        let (i, q) = (i * cs - q * sn, i * sn + q * cs);
+        let rgb = [y + 0.956 * i + 0.621 * q, y - 0.272 * i - 0.647 * q, y - 1.106 * i + 1.703 * q];
+        for k in 0..3 {
+            o[k] = rgb[k].round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    out
+}
+
+/// The image in grey (luma), as three equal channels.
+pub fn greyscale(img: &RgbImage) -> RgbImage {
+    let mut out = img.clone();
+    for (o, px) in out.data.chunks_mut(3).zip(img.data.chunks(3)) {
+        let y = (0.299 * px[0] as f32 + 0.587 * px[1] as f32 + 0.114 * px[2] as f32).round().clamp(0.0, 255.0) as u8;
+        o.copy_from_slice(&[y, y, y]);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hue_rotation_keeps_grey_and_turns_red_towards_green_and_back() {
+        let mut img = RgbImage::filled(2, 1, [128, 128, 128]);
+        img.put(1, 0, [200, 30, 30]);
+        assert_eq!(hue_rotate(&img, 0.0).data, img.data);
+        let third = hue_rotate(&img, 1.0 / 3.0);
+        assert!(third.get(0, 0).iter().all(|&c| (c as i32 - 128).abs() <= 1), "{:?}", third.get(0, 0));
+        let p = third.get(1, 0);
+        assert!(p[1] > p[0] && p[1] > p[2], "a third of a turn: red -> green-ish, got {p:?}");
+        let back = hue_rotate(&hue_rotate(&img, 0.2), -0.2);
+        assert!(back.data.iter().zip(&img.data).all(|(a, b)| (*a as i32 - *b as i32).abs() <= 3), "{:?}", back.data);
+        let g = greyscale(&img);
+        assert_eq!(g.get(1, 0), [82, 82, 82]);
+    }
+
+    #[test]
+    fn crop_support_is_the_margin_crop_at_1_2() {
+        let mut img = RgbImage::filled(40, 40, [0, 0, 0]);
+        for x in 10..20 {
+            img.put(x, 15, [255, 0, 0]);
+        }
+        let b = [10.0, 12.0, 10.0, 6.0];
+        assert_eq!(crop_support(&img, b, 16).data, crop_support_margin(&img, b, 1.2, 16).data);
+        assert_ne!(crop_support(&img, b, 16).data, crop_support_margin(&img, b, 2.0, 16).data);
+    }
 }

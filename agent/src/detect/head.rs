@@ -154,6 +154,20 @@ pub(crate) fn center_loss(out: &Tensor, t: &Targets, classes: usize) -> Result<(
 /// Decodes one image's head output `(classes + 4, H, W)` into boxes in the query input's
 /// pixels: 3×3 local maxima of the sigmoid heat above `threshold`, best `max_det` per
 /// class; `category_ids[c]` labels channel `c`.
+/// The competition term of many-way episodes: `out` holds one episode a batch row (the
+/// same query, each with another category's supports); at each object centre of an
+/// episode's targets, the episodes' heat logits go through a softmax over the episodes
+/// and the loss is the negative log-probability of the episode the object belongs to,
+/// averaged over the centres. Zero where there is no centre.
+pub(crate) fn compete_loss(out: &Tensor, t: &Targets) -> Result<Tensor> {
+    let logits = out.narrow(1, 0, 1)?;
+    let lse = logits.log_sum_exp(0)?.unsqueeze(0)?;
+    let log_p = logits.broadcast_sub(&lse)?;
+    let pos = t.heat.eq(1f32)?.to_dtype(candle_core::DType::F32)?;
+    let n = pos.sum_all()?.to_scalar::<f32>()?.max(1.0) as f64;
+    Ok((log_p.mul(&pos)?.sum_all()? * (-1.0 / n))?)
+}
+
 pub(crate) fn decode(out: &Tensor, category_ids: &[u32], stride: usize, threshold: f32, max_det: usize) -> Result<Vec<Detection>> {
     let classes = category_ids.len();
     let (_, h, w) = out.dims3()?;

@@ -122,6 +122,7 @@ mod layers;
 pub mod norm;
 pub mod model;
 pub mod ops;
+mod optim;
 mod train;
 
 pub use boxes::{iou, nms, nms_detections, top_k, xywh_to_xyxy, xyxy_to_xywh, Detection};
@@ -130,9 +131,11 @@ pub use conventional::Detector;
 pub use data::ImageSet;
 pub use fewshot::FewShotDetector;
 pub use head::{LossParts, TargetBox};
-pub use infer::{draw_detections, draw_report, evaluate, evaluate_on, BoxPredictor, EvalReport, SupportSet};
+pub use infer::{draw_detections, draw_report, evaluate, evaluate_on, resolve_categories, BoxPredictor, EvalReport, SupportSet};
 pub use model::{AnyModel, CheckpointMeta, ConventionalModel, FewShotModel};
+pub use optim::{AdamW, AdamWParams, AdamWState};
 pub use train::{
+    fine_tune_fsod_resumable, Checkpoints, TrainState,
     continue_fsod, continue_fsod_with, fine_tune_conventional, fine_tune_fsod, train_conventional, train_conventional_on, train_conventional_with, train_fsod, train_fsod_on, LossPartsSer, Progress,
     TrainConfig, TrainReport,
 };
