@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use odip_agent::detect::{
-    continue_fsod_with, draw_report, evaluate_on, fine_tune_conventional, train_conventional_with, AnyModel, ConventionalModel, DetectorConfig, FewShotModel, ImageSet, SupportSet,
-    TrainConfig, TrainReport,
+    draw_report, evaluate_on, fine_tune_conventional, fine_tune_fsod_resumable, train_conventional_with, AnyModel, Checkpoints, ConventionalModel, DetectorConfig, FewShotModel, ImageSet,
+    SupportSet, TrainConfig, TrainReport, TrainState,
 };
 
 /// Which detector `odip train-detector` trains.
@@ -70,6 +70,36 @@ pub struct TrainArgs {
     /// one query pass (`TrainConfig::positive_episodes`; 1 is DAnA's one a step).
     #[arg(long, default_value_t = 1)]
     pub positive_episodes: usize,
+    /// Negative episodes a step (fsod; `TrainConfig::negatives`).
+    #[arg(long, default_value_t = 1)]
+    pub negatives: usize,
+    /// Probability that a negative comes from a positive's shape family (fsod).
+    #[arg(long, default_value_t = 0.0)]
+    pub hard_negatives: f32,
+    /// Weight of the loss in which the episodes' categories compete at each object (fsod).
+    #[arg(long, default_value_t = 0.0)]
+    pub compete: f32,
+    /// Largest hue rotation in turns, drawn for the query and each support apart (fsod).
+    #[arg(long, default_value_t = 0.0)]
+    pub hue: f32,
+    /// Probability of greyscale, for the query and each support apart (fsod).
+    #[arg(long, default_value_t = 0.0)]
+    pub grey: f32,
+    /// Support crop scale jitter, `1 ± s` times the usual margin (fsod).
+    #[arg(long, default_value_t = 0.0)]
+    pub support_scale: f32,
+    /// Every N steps write the model (OUT.safetensors, OUT.json) and the training state
+    /// (OUT.state.json, OUT.state.safetensors), so that `--resume` can go on (fsod).
+    #[arg(long, default_value_t = 0)]
+    pub checkpoint_every: usize,
+    /// Go on from the last checkpoint at OUT (same command otherwise): the result is
+    /// bit-identical to a run that never stopped (fsod).
+    #[arg(long)]
+    pub resume: bool,
+    /// Write the model to resolve each place to one category at inference
+    /// (`DetectorConfig::resolve_categories`; fsod).
+    #[arg(long)]
+    pub resolve_categories: bool,
 }
 
 fn bar(steps: usize, kind: &str) -> anyhow::Result<ProgressBar> {
@@ -81,7 +111,7 @@ fn bar(steps: usize, kind: &str) -> anyhow::Result<ProgressBar> {
 
 pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     let base = if a.tiny { DetectorConfig::tiny() } else { DetectorConfig::default() };
-    let model = DetectorConfig { query_size: a.size, prototype_logit: a.prototype_logit, ..base };
+    let model = DetectorConfig { query_size: a.size, prototype_logit: a.prototype_logit, resolve_categories: a.resolve_categories, ..base };
     if a.positive_episodes == 0 {
         bail!("--positive-episodes 0: a step needs at least one positive episode");
     }
@@ -93,8 +123,25 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
         shots: a.shots,
         batch_size: a.batch_size,
         positive_episodes: a.positive_episodes,
+        negatives: a.negatives,
+        hard_negatives: a.hard_negatives,
+        compete: a.compete,
+        hue: a.hue,
+        grey: a.grey,
+        support_scale: a.support_scale,
         ..Default::default()
     };
+    let fsod_only = a.negatives != 1 || a.hard_negatives != 0.0 || a.compete != 0.0 || a.hue != 0.0 || a.grey != 0.0 || a.support_scale != 0.0 || a.checkpoint_every != 0 || a.resume || a.resolve_categories;
+    if a.kind == Kind::Conventional && fsod_only {
+        bail!("--negatives, --hard-negatives, --compete, --hue, --grey, --support-scale, --checkpoint-every, --resume and --resolve-categories are few-shot (fsod) options");
+    }
+    let state_file = a.out.with_extension("state.json");
+    if a.resume && !state_file.is_file() {
+        bail!("--resume: no training state at {} (a run with --checkpoint-every writes it)", state_file.display());
+    }
+    if !a.resume && state_file.exists() {
+        bail!("{} holds the state of an unfinished training: go on with --resume, or choose another --out", state_file.display());
+    }
     let set = ImageSet::load(&a.data).with_context(|| format!("loading {}", a.data.display()))?;
     let bar = bar(a.steps, a.kind.name())?;
     // Mean loss of the last 20 steps: single steps are too noisy to read.
@@ -113,6 +160,11 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                 Some(p) => FewShotModel::load(p).with_context(|| format!("loading {}", p.display()))?,
                 None => FewShotModel::new(&cfg.model, cfg.seed)?,
             };
+            // the saved weights replace the start's; the state must be of this very schedule
+            let resume = if a.resume { Some(TrainState::load(&a.out, &m).with_context(|| format!("loading the training state of {}", a.out.display()))?) } else { None };
+            if let Some(r) = &resume {
+                bar.set_position(r.step as u64);
+            }
             if m.net.config().prototype_logit != a.prototype_logit {
                 bail!(
                     "--prototype-logit is {} but the --init checkpoint has prototype_logit = {}: a checkpoint keeps its architecture",
@@ -120,8 +172,23 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                     m.net.config().prototype_logit
                 );
             }
-            let r = continue_fsod_with(&m, &cfg, &set, &mut progress)?;
+            let out = a.out.clone();
+            let mut save = |s: &TrainState| -> odip_agent::Result<()> {
+                m.save(&out)?;
+                s.save(&out, &m)
+            };
+            let mut ck = Checkpoints { every: a.checkpoint_every, save: (a.checkpoint_every > 0).then_some(&mut save as &mut dyn FnMut(&TrainState) -> odip_agent::Result<()>) };
+            let r = fine_tune_fsod_resumable(&m, &cfg, &set, None, resume.as_ref(), &mut ck, &mut |s, l| {
+                progress(s, l);
+                true
+            })?;
             m.save(&a.out)?;
+            if a.checkpoint_every > 0 {
+                // finished: the state is no longer needed, and would refuse a new run here
+                for ext in ["state.json", "state.safetensors"] {
+                    let _ = std::fs::remove_file(a.out.with_extension(ext));
+                }
+            }
             r
         }
         Kind::Conventional => {

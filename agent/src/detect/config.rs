@@ -29,7 +29,18 @@ pub struct DetectorConfig {
     /// configs, checkpoints and runs without it serialise as they did before it existed.
     #[serde(default, skip_serializing_if = "is_false")]
     pub prototype_logit: bool,
+    /// Resolve each place to one category at inference: when the supports of several
+    /// categories are run on one image, a box that overlaps a higher-scoring box of
+    /// another category (IoU ≥ [`RESOLVE_IOU`]) keeps [`RESOLVE_FACTOR`] of its score.
+    /// `false` by default; written only when on.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub resolve_categories: bool,
 }
+
+/// The overlap at which [`DetectorConfig::resolve_categories`] calls two boxes one place.
+pub const RESOLVE_IOU: f32 = 0.6;
+/// The share of its score a box keeps where another category wins its place.
+pub const RESOLVE_FACTOR: f32 = 0.3;
 
 fn is_false(b: &bool) -> bool {
     !*b
@@ -47,6 +58,7 @@ impl Default for DetectorConfig {
             max_detections: 100,
             score_threshold: 0.01,
             prototype_logit: false,
+            resolve_categories: false,
         }
     }
 }

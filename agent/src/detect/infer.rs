@@ -111,7 +111,45 @@ impl BoxPredictor for FewShotModel {
             let sf = self.net.support_features(&images_to_tensor(&crops.iter().collect::<Vec<_>>(), cfg.support_size)?)?;
             out.extend(self.net.detect_features(&qf, &sf, crops.len(), c, image.width, image.height)?);
         }
+        if cfg.resolve_categories {
+            resolve_categories(&mut out);
+        }
         Ok(out)
+    }
+}
+
+/// [`DetectorConfig::resolve_categories`](super::DetectorConfig::resolve_categories):
+/// in order of score, a box whose place a higher-scoring box of another category has
+/// already taken (IoU ≥ `RESOLVE_IOU`) keeps `RESOLVE_FACTOR` of its score. The boxes
+/// keep their order; only scores change.
+pub fn resolve_categories(dets: &mut [Detection]) {
+    use super::config::{RESOLVE_FACTOR, RESOLVE_IOU};
+    let mut order: Vec<usize> = (0..dets.len()).collect();
+    order.sort_by(|&a, &b| dets[b].score.total_cmp(&dets[a].score).then(a.cmp(&b)));
+    let mut winners: Vec<usize> = Vec::new();
+    for &i in &order {
+        let lost = winners.iter().any(|&w| dets[w].category_id != dets[i].category_id && super::boxes::iou(&dets[w].bbox, &dets[i].bbox) >= RESOLVE_IOU);
+        if lost {
+            dets[i].score *= RESOLVE_FACTOR;
+        } else {
+            winners.push(i);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resolving_categories_lowers_the_loser_of_a_place_only() {
+        let d = |x: f32, score: f32, c: u32| Detection { bbox: [x, 0.0, x + 10.0, 10.0], score, category_id: c };
+        let mut v = vec![d(0.0, 0.5, 1), d(1.0, 0.9, 2), d(0.0, 0.4, 1), d(40.0, 0.3, 1), d(41.0, 0.2, 3)];
+        resolve_categories(&mut v);
+        let s: Vec<f32> = v.iter().map(|x| x.score).collect();
+        // category 2 wins the place at x ~ 0; both category-1 boxes there lose; the box at
+        // x = 40 wins its own place, and category 3's overlapping box loses to it
+        assert_eq!(s, vec![0.5 * 0.3, 0.9, 0.4 * 0.3, 0.3, 0.2 * 0.3]);
     }
 }
 
