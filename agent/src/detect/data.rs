@@ -184,18 +184,22 @@ mod tests {
     use super::*;
 
     #[test]
-    fn hue_rotation_keeps_grey_and_turns_red_towards_green_and_back() {
+    fn hue_rotation_keeps_grey_and_turns_red_to_blue_and_green() {
         let mut img = RgbImage::filled(2, 1, [128, 128, 128]);
         img.put(1, 0, [200, 30, 30]);
         assert_eq!(hue_rotate(&img, 0.0).data, img.data);
         let third = hue_rotate(&img, 1.0 / 3.0);
         assert!(third.get(0, 0).iter().all(|&c| (c as i32 - 128).abs() <= 1), "{:?}", third.get(0, 0));
-        let p = third.get(1, 0);
-        assert!(p[1] > p[0] && p[1] > p[2], "a third of a turn: red -> green-ish, got {p:?}");
-        let back = hue_rotate(&hue_rotate(&img, 0.2), -0.2);
-        assert!(back.data.iter().zip(&img.data).all(|(a, b)| (*a as i32 - *b as i32).abs() <= 3), "{:?}", back.data);
+        // a third of a turn either way: red becomes blue one way and green the other
+        let (p, q) = (third.get(1, 0), hue_rotate(&img, -1.0 / 3.0).get(1, 0));
+        assert!(p[2] > p[0] && p[2] > p[1], "+1/3 turn: red -> blue-ish, got {p:?}");
+        assert!(q[1] > q[0] && q[1] > q[2], "-1/3 turn: red -> green-ish, got {q:?}");
+        // there and back, on a colour that no channel clips on the way
+        let soft = RgbImage::filled(1, 1, [150, 100, 90]);
+        let back = hue_rotate(&hue_rotate(&soft, 0.2), -0.2);
+        assert!(back.data.iter().zip(&soft.data).all(|(a, b)| (*a as i32 - *b as i32).abs() <= 2), "{:?}", back.data);
         let g = greyscale(&img);
-        assert_eq!(g.get(1, 0), [82, 82, 82]);
+        assert_eq!(g.get(1, 0), [81, 81, 81], "0.299·200 + 0.587·30 + 0.114·30 = 80.8");
     }
 
     #[test]

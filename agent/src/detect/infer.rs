@@ -138,7 +138,7 @@ pub fn resolve_categories(dets: &mut [Detection]) {
 }
 
 #[cfg(test)]
-mod tests {
+mod resolve_tests {
     use super::*;
 
     #[test]

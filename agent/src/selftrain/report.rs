@@ -118,6 +118,43 @@ fn full_stage(r: &RoundResult, p: &super::preset::Preset) -> bool {
     r.categories.len() == p.categories.len()
 }
 
+/// Bootstrap resamples of the stage slope, and their seed (fixed: the same run gives the
+/// same interval).
+const SLOPE_RESAMPLES: usize = 2000;
+const SLOPE_SEED: u64 = 0x510_9e;
+
+/// The least-squares slope of `ys` over `xs` (0 when the xs do not vary).
+fn slope(xs: &[f64], ys: &[f64]) -> f64 {
+    let n = xs.len() as f64;
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let sxx: f64 = xs.iter().map(|x| (x - mx) * (x - mx)).sum();
+    let sxy: f64 = xs.iter().zip(ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+    if sxx <= 0.0 {
+        0.0
+    } else {
+        sxy / sxx
+    }
+}
+
+/// The 95 % percentile interval of the slope over `resamples` resamples of the
+/// `(x, y)` pairs with replacement (resamples whose xs do not vary are drawn again).
+fn slope_interval(xs: &[f64], ys: &[f64], resamples: usize, seed: u64) -> (f64, f64) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let n = xs.len();
+    let mut v = Vec::with_capacity(resamples);
+    while v.len() < resamples {
+        let idx: Vec<usize> = (0..n).map(|_| rng.random_range(0..n)).collect();
+        if idx.iter().all(|&i| xs[i] == xs[idx[0]]) {
+            continue;
+        }
+        let (a, b): (Vec<f64>, Vec<f64>) = idx.iter().map(|&i| (xs[i], ys[i])).unzip();
+        v.push(slope(&a, &b));
+    }
+    v.sort_by(f64::total_cmp);
+    (v[(0.025 * resamples as f64) as usize], v[((0.975 * resamples as f64) as usize).min(resamples - 1)])
+}
+
 /// The claims of the paper, decided on this run.
 pub fn claims(res: &Results) -> Vec<Claim> {
     let p = &res.preset;
@@ -140,23 +177,31 @@ pub fn claims(res: &Results) -> Vec<Claim> {
         },
         _ => Claim { claim: "ODIP at stage 4 beats the conventional detector".into(), holds: None, evidence: "no stage-4 row or no baseline".into() },
     });
-    // 2. AP rises with stages
-    if stages.len() >= 2 {
-        let (a, b) = (stages[0], stages[stages.len() - 1]);
+    // 2. AP rises with stages: the least-squares slope of AP over the full stages, with a
+    //    95 % bootstrap interval over the stages (pairs resampled), must exclude 0 on both
+    //    test sets; stage 16 above stage 1 alone is not a trend
+    if stages.len() >= 3 {
+        let xs: Vec<f64> = stages.iter().map(|r| r.stage as f64).collect();
+        let fit = |ys: Vec<f64>| (slope(&xs, &ys), slope_interval(&xs, &ys, SLOPE_RESAMPLES, SLOPE_SEED));
+        let (ys, yi) = fit(stages.iter().map(|r| r.ycb2d.summary.ap).collect());
+        let (ds, di) = fit(stages.iter().map(|r| r.dense.summary.ap).collect());
+        let per = |v: f64| format!("{:+.2}", 100.0 * v);
         out.push(Claim {
-            claim: format!("AP rises with stages (stage {} to stage {}, on both test sets)", a.stage, b.stage),
-            holds: Some(b.ycb2d.summary.ap > a.ycb2d.summary.ap && b.dense.summary.ap > a.dense.summary.ap),
+            claim: format!("AP rises with stages (slope over stages {} to {}, 95 % bootstrap interval above 0 on both test sets)", stages[0].stage, stages[stages.len() - 1].stage),
+            holds: Some(yi.0 > 0.0 && di.0 > 0.0),
             evidence: format!(
-                "YCB2D AP {} -> {}, Dense AP {} -> {}; by stage (Dense): {}",
-                pct(a.ycb2d.summary.ap),
-                pct(b.ycb2d.summary.ap),
-                pct(a.dense.summary.ap),
-                pct(b.dense.summary.ap),
+                "AP points a stage: YCB2D {} ({} to {}), Dense {} ({} to {}); by stage (Dense): {}",
+                per(ys),
+                per(yi.0),
+                per(yi.1),
+                per(ds),
+                per(di.0),
+                per(di.1),
                 stages.iter().map(|r| pct(r.dense.summary.ap)).collect::<Vec<_>>().join(", ")
             ),
         });
     } else {
-        out.push(Claim { claim: "AP rises with stages".into(), holds: None, evidence: "fewer than two full stages".into() });
+        out.push(Claim { claim: "AP rises with stages".into(), holds: None, evidence: "fewer than three full stages: no slope interval".into() });
     }
     // 3. joint training beats UDO-only and MOA-only (Dense AP, at each ablation stage)
     let abl: Vec<(usize, f64, f64, f64)> = res
@@ -178,26 +223,30 @@ pub fn claims(res: &Results) -> Vec<Claim> {
             evidence: abl.iter().map(|(s, j, u, m)| format!("stage {s}: both {} / UDO {} / MOA {}", pct(*j), pct(*u), pct(*m))).collect::<Vec<_>>().join("; "),
         }
     });
-    // 4. no forgetting: an earlier category's AP after later ones arrive stays within 5 points
+    // 4. no forgetting: an earlier category's AP after later ones arrive stays within 5
+    //    points of its best score in the rounds before
     let seq: Vec<&RoundResult> = res.odip.iter().filter(|r| r.stage == 1).collect();
     if p.sequential_first_stage && seq.len() >= 2 {
         let mut worst = (0.0f64, String::new());
         for (i, c) in p.categories.iter().enumerate() {
-            let Some(first) = seq.iter().find(|r| r.categories.len() == i + 1) else { continue };
-            let a0 = cat_ap(&first.ycb2d, *c);
-            for later in seq.iter().filter(|r| r.categories.len() > i + 1) {
-                let a1 = cat_ap(&later.ycb2d, *c);
-                if a0 < 0.0 || a1 < 0.0 {
-                    continue; // no ground truth of this category in one of them
+            let mut best: Option<(f64, &str)> = None;
+            for r in seq.iter().filter(|r| r.categories.len() > i) {
+                let a = cat_ap(&r.ycb2d, *c);
+                if a < 0.0 {
+                    continue; // no ground truth of this category in this round's set
                 }
-                let drop = a0 - a1;
-                if drop > worst.0 {
-                    worst = (drop, format!("{} AP {} at 1.{} -> {} at {}", c.name(), pct(a0), i + 1, pct(cat_ap(&later.ycb2d, *c)), later.label));
+                if let Some((b, at)) = best {
+                    if b - a > worst.0 {
+                        worst = (b - a, format!("{} AP {} at {at} -> {} at {}", c.name(), pct(b), pct(a), r.label));
+                    }
+                }
+                if best.is_none_or(|(b, _)| a > b) {
+                    best = Some((a, r.label.as_str()));
                 }
             }
         }
         out.push(Claim {
-            claim: "no catastrophic forgetting as categories arrive one after another (YCB2D AP of earlier categories drops < 5 points)".into(),
+            claim: "no catastrophic forgetting as categories arrive one after another (YCB2D AP of earlier categories stays within 5 points of their best earlier score)".into(),
             holds: Some(worst.0 < 0.05),
             evidence: if worst.1.is_empty() { "no earlier category lost AP".into() } else { format!("largest drop: {}", worst.1) },
         });
@@ -462,4 +511,21 @@ fn contact_sheets(trainer: &mut SelfTrainer<'_>, res: &Results) -> Result<Vec<Pa
         files.push(f);
     }
     Ok(files)
+}
+
+#[cfg(test)]
+mod claim_tests {
+    use super::*;
+
+    #[test]
+    fn a_rising_trend_needs_a_slope_interval_above_zero() {
+        let xs = [1.0, 2.0, 4.0, 8.0, 16.0];
+        assert!((slope(&xs, &[1.0, 2.0, 4.0, 8.0, 16.0]) - 1.0).abs() < 1e-12);
+        let (lo, hi) = slope_interval(&xs, &[0.10, 0.12, 0.15, 0.19, 0.30], 2000, 1);
+        assert!(lo > 0.0 && hi > lo, "({lo}, {hi})");
+        // stage 16 above stage 1, but no trend in between: the interval holds 0
+        let (lo, hi) = slope_interval(&xs, &[0.10, 0.16, 0.08, 0.15, 0.12], 2000, 1);
+        assert!(lo < 0.0 && hi > 0.0, "({lo}, {hi})");
+        assert_eq!(slope_interval(&xs, &[0.1, 0.2, 0.1, 0.3, 0.2], 500, 7), slope_interval(&xs, &[0.1, 0.2, 0.1, 0.3, 0.2], 500, 7));
+    }
 }
