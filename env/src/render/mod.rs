@@ -27,6 +27,7 @@
 //!   squares (albedo ×1 / ×0.75), 2 wood rings around local x (±15 %),
 //!   3 speckle noise (±10 %).
 mod camera;
+mod driver;
 mod frame;
 mod renderer;
 mod setup;
@@ -34,5 +35,6 @@ mod setup;
 mod tests;
 
 pub use camera::{Camera, Intrinsics};
+pub use driver::VulkanNamespace;
 pub use frame::Frame;
 pub use renderer::{DrawInstance, Lighting, MeshId, Renderer, MAX_SIDE};

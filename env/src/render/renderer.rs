@@ -8,6 +8,7 @@ use nalgebra::{Isometry3, Vector3};
 use wgpu::util::DeviceExt;
 
 use super::camera::Camera;
+use super::driver::{enter_thread, open_adapter, Opened, VulkanNamespace};
 use super::frame::Frame;
 use super::setup::{instance_raw, make_globals, make_instance_buffer, make_pipeline, make_targets, unpack, Globals, GpuMesh, InstanceRaw, Targets};
 use crate::error::{EnvError, Result};
@@ -62,6 +63,7 @@ pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
+    namespace: Option<VulkanNamespace>,
     /// Culling back faces; for instances with a mirroring scale, culling front faces.
     pipelines: [wgpu::RenderPipeline; 2],
     globals: wgpu::Buffer,
@@ -78,9 +80,18 @@ fn render_err(what: &str, e: impl std::fmt::Display) -> EnvError {
 }
 
 impl Renderer {
-    /// Opens the first adapter wgpu offers (`WGPU_BACKEND=vulkan|gl` restricts the
-    /// backends) and builds the pipelines.
+    /// Opens the first adapter wgpu offers, Vulkan before GL
+    /// (`WGPU_BACKEND=vulkan|gl` restricts the backends), with the Vulkan
+    /// driver in its own namespace where supported ([`VulkanNamespace::from_env`]),
+    /// and builds the pipelines.
     pub fn new() -> Result<Renderer> {
+        Self::with_namespace(VulkanNamespace::from_env())
+    }
+
+    /// [`Renderer::new`] with the Vulkan loader and driver loaded in `namespace`.
+    /// Use `Shared` only to compare with wgpu's own loading: a second LLVM in the
+    /// process (triton, PyTorch) may then crash it (see [`VulkanNamespace`]).
+    pub fn with_namespace(namespace: VulkanNamespace) -> Result<Renderer> {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
         // wgpu is built without its `std` feature here, so `from_env` cannot read
         // the environment: apply WGPU_BACKEND ourselves.
@@ -88,11 +99,8 @@ impl Renderer {
             desc.backends = wgpu::Backends::from_comma_list(&list);
         }
         quiet_xdg_runtime_dir();
-        let instance = wgpu::Instance::new(desc);
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            ..Default::default()
-        }))
-        .map_err(|e| render_err("no graphics adapter (install mesa-vulkan-drivers for software Vulkan)", e))?;
+        let Opened { adapter, namespace } = open_adapter(&desc, namespace)
+            .map_err(|e| render_err("no graphics adapter (install mesa-vulkan-drivers for software Vulkan)", e))?;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("odip-render"),
             required_limits: adapter.limits(),
@@ -143,6 +151,7 @@ impl Renderer {
             device,
             queue,
             info,
+            namespace,
             pipelines,
             globals,
             bind_group,
@@ -157,6 +166,11 @@ impl Renderer {
     /// Adapter name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)`.
     pub fn adapter_name(&self) -> String {
         format!("{} ({:?})", self.info.name, self.info.backend)
+    }
+
+    /// Where the Vulkan driver was loaded; `None` when the adapter is not Vulkan's.
+    pub fn vulkan_namespace(&self) -> Option<VulkanNamespace> {
+        self.namespace
     }
 
     /// Uploads a mesh once; draw it with [`DrawInstance::mesh`] = the returned id.
@@ -176,6 +190,7 @@ impl Renderer {
             return Err(EnvError::invalid(format!("mesh.vertices[{k}]"), "non-finite", "position, normal and color must be finite"));
         }
         let id = MeshId(self.meshes.len() as u32);
+        enter_thread();
         let scope = ErrorScope::push(&self.device);
         let vertices = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("mesh vertices"),
@@ -222,6 +237,7 @@ impl Renderer {
             self.staging.push(raw);
         }
 
+        enter_thread();
         let scope = ErrorScope::push(&self.device);
         if instances.len() > self.instance_capacity {
             self.instance_capacity = instances.len().next_power_of_two();
@@ -313,6 +329,13 @@ impl Renderer {
             Err(_) => drop(self.targets.remove(&(w, h))),
         }
         read
+    }
+}
+
+impl Drop for Renderer {
+    /// The fields' drops call into the driver: make this thread ready for it.
+    fn drop(&mut self) {
+        enter_thread();
     }
 }
 

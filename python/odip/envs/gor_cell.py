@@ -9,6 +9,7 @@ import numpy as np
 
 from odip import _core
 from odip.envs import infos as _infos
+from odip.envs import llvm_guard
 from odip.envs.actions import check_action
 from odip.envs.config import config_json, make_config
 from odip.envs.spaces import CONTROL_MODES, action_space, observation_space
@@ -160,6 +161,7 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
         self.config = make_config(**config)
         text = config_json(self.config)
         self._cell: _core.Cell | None = _core.Cell(text, num_candidates if control_mode == "proposer" else None)
+        llvm_guard.guard()
         self.observation_space = observation_space(text)
         self.action_space = action_space(text, control_mode, self.auto_release, num_candidates)
 

@@ -11,6 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from odip import _core
 from odip.envs import infos as _infos
+from odip.envs import llvm_guard
 from odip.envs.actions import check_actions
 from odip.envs.config import config_json, make_config
 from odip.envs.spaces import CONTROL_MODES, action_space, observation_space
@@ -63,6 +64,7 @@ class GorCellVectorEnv(VectorEnv):
         self.config = make_config(max_steps=max_episode_steps, **config)
         text = config_json(self.config)
         self._cells: _core.CellVec | None = _core.CellVec(num_envs, text, num_candidates if control_mode == "proposer" else None)
+        llvm_guard.guard()
         self.single_observation_space = observation_space(text)
         self.single_action_space = action_space(text, control_mode, self.auto_release, num_candidates)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
