@@ -32,7 +32,7 @@ PICKS = 5
 def make_env(max_steps: int = PICKS) -> gym.Env:
     import odip  # noqa: F401  (in a spawned worker)
 
-    return gym.make("odip/GorCell-v0", max_episode_steps=max_steps, **CFG)
+    return gym.make("odip/GorCell-v1", max_episode_steps=max_steps, **CFG)
 
 
 def make_vector_sub_env() -> gym.Env:

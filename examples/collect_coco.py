@@ -18,7 +18,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-import odip  # noqa: F401  (registers odip/GorCell-v0)
+import odip  # noqa: F401  (registers odip/GorCell-v1)
 
 NOVEL = ["cube", "can", "box", "bottle"]
 
@@ -31,7 +31,7 @@ def save_png(path: Path, rgb: np.ndarray) -> None:
 
 def main(out: Path) -> dict:
     (out / "images").mkdir(parents=True, exist_ok=True)
-    env = gym.make("odip/GorCell-v0", control_mode="proposer", image_size=96, support_views=2, support_size=48, pile_size=(4, 6))
+    env = gym.make("odip/GorCell-v1", control_mode="proposer", image_size=96, support_views=2, support_size=48, pile_size=(4, 6))
     images, annotations = [], []
     categories = [{"id": i + 1, "name": n, "supercategory": "novel"} for i, n in enumerate(NOVEL)]
     for episode in range(2):

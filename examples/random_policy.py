@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-import odip  # noqa: F401  (registers odip/GorCell-v0)
+import odip  # noqa: F401  (registers odip/GorCell-v1)
 
 
 def main() -> None:
-    env = gym.make("odip/GorCell-v0", render_mode="rgb_array", image_size=64, support_views=2, support_size=32, pile_size=(3, 4))
+    env = gym.make("odip/GorCell-v1", render_mode="rgb_array", image_size=64, support_views=2, support_size=32, pile_size=(3, 4))
     env.action_space.seed(0)
     obs, info = env.reset(seed=0)
     grasps = 0

@@ -12,7 +12,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-import odip  # noqa: F401  (registers odip/GorCell-v0)
+import odip  # noqa: F401  (registers odip/GorCell-v1)
 
 TRAY_HALF = 0.17  # inner half side of the N-table tray, metres
 RIM = 0.025  # ignore points this close to the tray walls
@@ -38,7 +38,7 @@ def propose(cloud: np.ndarray, tried: list[np.ndarray]) -> np.ndarray:
 
 
 def main() -> None:
-    env = gym.make("odip/GorCell-v0", image_size=96, support_views=2, support_size=48, pile_size=(4, 5), categories=["cube"])
+    env = gym.make("odip/GorCell-v1", image_size=96, support_views=2, support_size=48, pile_size=(4, 5), categories=["cube"])
     obs, info = env.reset(seed=0)
     labels, tried = 0, []
     for _ in range(12):

@@ -1,9 +1,9 @@
 """odip: a simulated robot cell for Grasp-Observe-Release (GOR), as gymnasium environments.
 
 >>> import gymnasium as gym, odip
->>> env = gym.make("odip/GorCell-v0", render_mode="rgb_array", image_size=64)
+>>> env = gym.make("odip/GorCell-v1", render_mode="rgb_array", image_size=64)
 
-Importing :mod:`odip` registers ``odip/GorCell-v0`` (see :class:`odip.envs.GorCellEnv`).
+Importing :mod:`odip` registers ``odip/GorCell-v1`` (see :class:`odip.envs.GorCellEnv`).
 The detectors trained by ``odip train-detector`` load with :func:`odip.detect.load`.
 The main job (``odip run``: staged self-training, ablation, baselines, report) runs with
 :func:`odip.run`, with a built-in or a Python grasp policy.

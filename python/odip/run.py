@@ -56,7 +56,7 @@ def run(
             Run the same call again to resume; everything the database holds is skipped.
         grasp_policy: ``None`` (the built-in top-down policy), a built-in name (see
             :data:`BUILTIN_POLICIES`), or a callable ``policy(obs)``. ``obs`` is the
-            observation dict of ``odip/GorCell-v0`` (``udo_rgb``, ``udo_depth``, ``cloud``,
+            observation dict of ``odip/GorCell-v1`` (``udo_rgb``, ``udo_depth``, ``cloud``,
             ...); the policy returns one action or a sequence / 2-D array of actions, best
             first (after a miss the run tries the best one more than 4 cm from the grasps
             that missed since the last success, or the next one when none is), or

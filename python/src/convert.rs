@@ -99,7 +99,7 @@ pub fn config(json: &str) -> Result<CellConfig, BindError> {
 }
 
 /// One row of an action in control mode `mode`:
-/// `pose`: `x y z qw qx qy qz width [release_x release_y]`;
+/// `pose`: `x y z tilt azimuth yaw width [release_x release_y]` (`GorAction::tilted`);
 /// `top_down`: `x y yaw width [release_x release_y]`; `proposer`: `index`.
 pub fn command(mode: &str, row: &[f64]) -> Result<Command, BindError> {
     let v: Vec<f32> = row.iter().map(|&x| x as f32).collect();
@@ -112,8 +112,11 @@ pub fn command(mode: &str, row: &[f64]) -> Result<Command, BindError> {
     };
     Ok(match mode {
         "pose" => {
-            let release = release(8)?;
-            Command::Pose(GorAction { position: [v[0], v[1], v[2]], orientation: [v[3], v[4], v[5], v[6]], width: v[7], release })
+            let release = release(7)?;
+            for (f, x) in [("action.tilt", v[3]), ("action.azimuth", v[4]), ("action.yaw", v[5])] {
+                odip_env::error::ensure_finite(f, x)?;
+            }
+            Command::Pose(GorAction { release, ..GorAction::tilted([v[0], v[1], v[2]], v[3], v[4], v[5], v[6]) })
         }
         "top_down" => {
             let release = release(4)?;

@@ -27,7 +27,7 @@ pub fn action_specs<'py>(py: Python<'py>, config_json: &str) -> PyResult<Bound<'
     let cfg = convert::config(config_json)?;
     let env = ReachEnvelope::default();
     let d = PyDict::new(py);
-    d.set_item("pose", convert::to_py(py, &spaces::action_spec(&env, cfg.gripper.max_opening))?)?;
+    d.set_item("pose", convert::to_py(py, &spaces::pose_spec(&env, cfg.gripper.max_opening))?)?;
     d.set_item("top_down", convert::to_py(py, &spaces::top_down_spec(&env, cfg.gripper.max_opening))?)?;
     d.set_item("envelope", convert::to_py(py, &env)?)?;
     Ok(d)

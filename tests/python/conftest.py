@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-import odip  # noqa: F401  (registers odip/GorCell-v0)
+import odip  # noqa: F401  (registers odip/GorCell-v1)
 
 #: A small cell: 64 px images, 2 support views, piles of 3-4 (a reset and a step take a few ms).
 SMALL: dict[str, Any] = dict(image_size=64, support_views=2, support_size=32, pile_size=(3, 4))

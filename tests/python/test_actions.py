@@ -17,7 +17,7 @@ GOOD = np.array([0.01, -0.02, 0.3, 0.06], dtype=np.float32)
         (np.array([np.nan, 0.0, 0.0, 0.05], dtype=np.float32), "action.x", "not a finite"),
         (np.array([0.0, 0.5, 0.0, 0.05], dtype=np.float32), "action.y", "outside the action space"),
         (np.array([0.0, 0.0, 4.0, 0.05], dtype=np.float32), "action.yaw", "outside the action space"),
-        (np.array([0.0, 0.0, 0.0, 0.0], dtype=np.float32), "action.width", r"within \(0"),  # inside the Box, rejected by the cell
+        (np.array([0.0, 0.0, 0.0, 0.0], dtype=np.float32), "action.width", "outside the action space"),  # v0's Box held 0, which the cell rejects
         (np.zeros(5, dtype=np.float32), "action", r"shape must be \(4,\)"),
         (np.array([0, 0, 0, 1]), "action", "dtype must be floating"),
         ("abcd", "action", "dtype"),
@@ -38,16 +38,39 @@ def test_bad_top_down_action_names_field_and_changes_nothing(action, field: str,
     assert after[1:] == expected[1:]
 
 
-def test_pose_beyond_the_tilt_limit_is_rejected_by_the_cell() -> None:
+def test_pose_beyond_the_tilt_limit_is_outside_the_space() -> None:
     env = odip.GorCellEnv(control_mode="pose", **SMALL)
-    obs0, _ = env.reset(seed=1)
-    level = np.array([0.0, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0, 0.05], dtype=np.float32)  # identity: approach straight up
-    with pytest.raises(odip.InvalidActionError, match="deg from straight down") as e:
+    env.reset(seed=1)
+    level = np.array([0.0, 0.0, 0.05, np.radians(81), 0.0, 0.0, 0.05], dtype=np.float32)  # 1 deg past the 80 deg limit
+    with pytest.raises(odip.InvalidActionError, match="outside the action space") as e:
         env.step(level)
-    assert e.value.field == "action.orientation"
-    down = np.array([0.0, 0.0, 0.02, 0.0, 1.0, 0.0, 0.0, 0.05], dtype=np.float32)
-    obs, *_ = env.step(down)
+    assert e.value.field == "action.tilt"
+    limit = np.array([0.0, 0.0, 0.02, np.radians(80), 2.0, -1.0, 0.05], dtype=np.float32)
+    obs, *_, info = env.step(limit)
     assert env.observation_space.contains(obs)
+    # info["action"] is the pose as a quaternion: its approach axis is 80 deg from straight down
+    w, x, y, z = info["action"][3:7]
+    approach_z = 1 - 2 * (x * x + y * y)  # (R e_z).z of the unit quaternion
+    assert np.degrees(np.arccos(-approach_z)) == pytest.approx(80, abs=1e-3)
+
+
+def test_normalized_actions_map_onto_the_bounds() -> None:
+    raw = odip.GorCellEnv(control_mode="pose", auto_release=False, **SMALL)
+    norm = odip.GorCellEnv(control_mode="pose", auto_release=False, normalized_actions=True, **SMALL)
+    low, high = (b.astype(np.float64) for b in (raw.action_space.low, raw.action_space.high))
+    for u in (-np.ones(9), np.ones(9), np.zeros(9), np.linspace(-1, 1, 9)):
+        a = (low + (u + 1) * 0.5 * (high - low)).astype(np.float32)
+        if abs(u).max() == 1 and (u == u[0]).all():
+            np.testing.assert_array_equal(a, raw.action_space.low if u[0] < 0 else raw.action_space.high)
+        for env in (raw, norm):
+            env.reset(seed=2)
+        want = raw.step(a)
+        got = norm.step(u.astype(np.float32))
+        assert got[4]["action"] == want[4]["action"]
+        assert_obs_equal(got[0], want[0])
+    with pytest.raises(odip.InvalidActionError, match="outside the normalised action space") as e:
+        norm.step(np.full(9, 1.5, dtype=np.float32))
+    assert e.value.field == "action.position[0]"
 
 
 def test_release_point_outside_the_b_table_region() -> None:

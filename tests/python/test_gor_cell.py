@@ -1,4 +1,4 @@
-"""The gymnasium contract of ``odip/GorCell-v0`` (``odip.envs.gor_cell``)."""
+"""The gymnasium contract of ``odip/GorCell-v1`` (``odip.envs.gor_cell``)."""
 
 from __future__ import annotations
 
@@ -13,13 +13,13 @@ from conftest import SMALL, assert_obs_equal
 
 @pytest.mark.parametrize("control_mode", ["top_down", "proposer"])
 def test_check_env_passes_with_render_check(control_mode: str) -> None:
-    env = gym.make("odip/GorCell-v0", render_mode="rgb_array", control_mode=control_mode, **SMALL)
+    env = gym.make("odip/GorCell-v1", render_mode="rgb_array", control_mode=control_mode, **SMALL)
     check_env(env.unwrapped, skip_render_check=False)
     env.close()
 
 
 def test_check_env_passes_with_release_points() -> None:
-    env = gym.make("odip/GorCell-v0", render_mode="rgb_array", auto_release=False, **SMALL)
+    env = gym.make("odip/GorCell-v1", render_mode="rgb_array", auto_release=False, **SMALL)
     assert env.action_space.shape == (6,)
     check_env(env.unwrapped, skip_render_check=False)
 
@@ -33,11 +33,21 @@ def test_spaces_mirror_the_rust_specs() -> None:
     assert sp["cloud"].shape == (2048, 3) and sp["cloud"].dtype == np.float32
     assert sp["supports"].shape == (2, 32, 32, 3)
     assert sp["one_shot_box"].high.max() == 64
-    # top-down mode: x, y within the reach envelope (tray half side 0.17 m), yaw, width up to 0.085 m
-    np.testing.assert_allclose(env.action_space.low, [-0.17, -0.17, -np.pi, 0.0], rtol=1e-6)
+    # finite where the physics bounds them: depth to the far plane, the cloud inside the tray, below the camera
+    assert sp["udo_depth"].low.min() == 0 and sp["udo_depth"].high.max() == np.float32(1.5)
+    np.testing.assert_allclose(sp["cloud"].low[0], [-0.17, -0.17, -0.01], rtol=1e-6)
+    np.testing.assert_allclose(sp["cloud"].high[0], [0.17, 0.17, 0.46], rtol=1e-6)  # 0.45 m + 0.01 m of camera jitter
+    assert all(np.isfinite(s.low).all() and np.isfinite(s.high).all() for s in sp.spaces.values())
+    # top-down mode: x, y within the reach envelope (tray half side 0.17 m), yaw, width from 5 mm to 0.085 m
+    np.testing.assert_allclose(env.action_space.low, [-0.17, -0.17, -np.pi, 0.005], rtol=1e-6)
     np.testing.assert_allclose(env.action_space.high, [0.17, 0.17, np.pi, 0.085], rtol=1e-6)
-    assert odip.GorCellEnv(control_mode="pose", **SMALL).action_space.shape == (8,)
-    assert odip.GorCellEnv(control_mode="pose", auto_release=False, **SMALL).action_space.shape == (10,)
+    # pose mode: x, y, z, tilt up to 80 deg, azimuth, yaw, width
+    pose = odip.GorCellEnv(control_mode="pose", **SMALL).action_space
+    np.testing.assert_allclose(pose.low, [-0.17, -0.17, 0.0, 0.0, -np.pi, -np.pi, 0.005], rtol=1e-6)
+    np.testing.assert_allclose(pose.high, [0.17, 0.17, 0.3, np.radians(80), np.pi, np.pi, 0.085], rtol=1e-6)
+    assert odip.GorCellEnv(control_mode="pose", auto_release=False, **SMALL).action_space.shape == (9,)
+    normalized = odip.GorCellEnv(control_mode="pose", normalized_actions=True, **SMALL).action_space
+    assert normalized == gym.spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
     assert odip.GorCellEnv(control_mode="proposer", num_candidates=5, **SMALL).action_space == gym.spaces.Discrete(5)
 
 
@@ -65,7 +75,7 @@ def test_seeded_reset_and_steps_reproduce() -> None:
 
 
 def test_ground_truth_only_through_privileged_accessors() -> None:
-    env = gym.make("odip/GorCell-v0", control_mode="proposer", **SMALL)
+    env = gym.make("odip/GorCell-v1", control_mode="proposer", **SMALL)
     obs, info = env.reset(seed=0)
     assert not any("truth" in k or "mask" in k or "instance" in k for k in obs)
     gt = env.unwrapped.privileged_ground_truth("n")
@@ -106,7 +116,7 @@ def test_a_labelled_step_fills_supports_box_and_moa_image() -> None:
 
 
 def test_render_is_the_composite_view() -> None:
-    env = gym.make("odip/GorCell-v0", render_mode="rgb_array", **SMALL)
+    env = gym.make("odip/GorCell-v1", render_mode="rgb_array", **SMALL)
     obs, _ = env.reset(seed=2)
     frame = env.render()
     assert frame.shape == (64, 132, 3) and frame.dtype == np.uint8
@@ -115,7 +125,7 @@ def test_render_is_the_composite_view() -> None:
 
 
 def test_make_kwargs_configure_the_cell() -> None:
-    env = gym.make("odip/GorCell-v0", categories=["can"], pile_size=(5, 5), randomization=False, image_size=48, support_views=1, support_size=16)
+    env = gym.make("odip/GorCell-v1", categories=["can"], pile_size=(5, 5), randomization=False, image_size=48, support_views=1, support_size=16)
     obs, info = env.reset(seed=0)
     assert info["category"] == "can" and info["pile_size"] == 5
     assert obs["udo_rgb"].shape == (48, 48, 3) and obs["supports"].shape == (1, 16, 16, 3)

@@ -14,7 +14,7 @@ ACTIONS = np.array([[0.01, -0.02, 0.3, 0.06], [-0.05, 0.04, -1.0, 0.05]], dtype=
 
 
 def test_make_vec_returns_the_native_vector_env() -> None:
-    envs = gym.make_vec("odip/GorCell-v0", num_envs=2, vectorization_mode="vector_entry_point", **SMALL)
+    envs = gym.make_vec("odip/GorCell-v1", num_envs=2, vectorization_mode="vector_entry_point", **SMALL)
     assert isinstance(envs, odip.GorCellVectorEnv) and isinstance(envs, VectorEnv)
     assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     assert envs.num_envs == 2 and envs.single_action_space.shape == (4,) and envs.action_space.shape == (2, 4)
@@ -77,7 +77,7 @@ def test_bad_batch_names_the_sub_env_and_changes_nothing() -> None:
 
 
 def test_proposer_mode_and_render() -> None:
-    envs = gym.make_vec("odip/GorCell-v0", num_envs=2, control_mode="proposer", render_mode="rgb_array", **SMALL)
+    envs = gym.make_vec("odip/GorCell-v1", num_envs=2, control_mode="proposer", render_mode="rgb_array", **SMALL)
     envs.reset(seed=0)
     envs.step(np.array([0, 3]))
     frames = envs.render()

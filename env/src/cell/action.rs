@@ -6,6 +6,10 @@ use serde::{Deserialize, Serialize};
 use super::layout::{ReachEnvelope, B_TABLE, N_TABLE};
 use crate::error::{ensure_finite, EnvError, Result};
 
+/// How far past `max_tilt_deg` an approach may be and still count as within
+/// it: the f32 rounding of [`GorAction::tilted`] at the limit, with a margin.
+const TILT_TOLERANCE_DEG: f32 = 1e-3;
+
 /// One GOR: a 6-DoF grasp pose of the TCP (see [`crate::physics::Gripper`]
 /// for the frame), the finger opening to approach with, and an optional
 /// release point on the B-table (`None`: the robot picks a free spot from its
@@ -27,6 +31,19 @@ impl GorAction {
     pub fn top_down(x: f32, y: f32, z: f32, yaw: f32, width: f32) -> Self {
         let q = top_down_rotation(yaw);
         GorAction { position: [x, y, z], orientation: [q.w, q.i, q.j, q.k], width, release: None }
+    }
+
+    /// A grasp whose approach axis leans `tilt` radians from straight down
+    /// towards the world direction `azimuth` (radians from world x towards y),
+    /// its closing axis turned by `yaw` about that approach axis; `tilt = 0`
+    /// is [`GorAction::top_down`] with the same `yaw`. The parameterisation of
+    /// the `pose` control mode: every `tilt` within the envelope's
+    /// `max_tilt_deg` is a valid orientation, whatever `azimuth` and `yaw`.
+    pub fn tilted(position: [f32; 3], tilt: f32, azimuth: f32, yaw: f32, width: f32) -> Self {
+        // rotating -z about (sin az, -cos az, 0) by `tilt` leans it towards (cos az, sin az, 0)
+        let axis = nalgebra::Unit::new_normalize(Vector3::new(azimuth.sin(), -azimuth.cos(), 0.0));
+        let q = UnitQuaternion::from_axis_angle(&axis, tilt) * top_down_rotation(yaw);
+        GorAction { position, orientation: [q.w, q.i, q.j, q.k], width, release: None }
     }
 
     /// The same action with a release point.
@@ -64,7 +81,8 @@ impl GorAction {
         let rot = UnitQuaternion::from_quaternion(q);
         let approach = rot * Vector3::z();
         let tilt = approach.angle(&-Vector3::z()).to_degrees();
-        if tilt > envelope.max_tilt_deg {
+        // the tolerance absorbs f32 rounding of a pose built at the limit (`tilted`)
+        if tilt > envelope.max_tilt_deg + TILT_TOLERANCE_DEG {
             return Err(EnvError::invalid("action.orientation", format!("{:?}", self.orientation), format!("approach axis is {tilt:.1} deg from straight down; at most {} deg", envelope.max_tilt_deg)));
         }
         if !(self.width > 0.0 && self.width <= max_opening + 1e-6) {

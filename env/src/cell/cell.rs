@@ -269,7 +269,7 @@ impl Cell {
         let half = self.envelope.xy_half;
         let pts: Vec<Point3<f32>> = back_project(&udo_depth, &cam, CloudFrame::World)
             .into_iter()
-            .filter(|p| (p.x - N_TABLE.x).abs() <= half && (p.y - N_TABLE.y).abs() <= half && p.z > N_TABLE.z - 0.01)
+            .filter(|p| (p.x - N_TABLE.x).abs() <= half && (p.y - N_TABLE.y).abs() <= half && p.z > N_TABLE.z - layout::CLOUD_FLOOR_MARGIN)
             .collect();
         let cloud = sample_fixed(&pts, self.config.cloud_points, &mut self.rng).into_iter().map(|p| p.coords.into()).collect();
         Observation {

@@ -27,6 +27,10 @@ pub const TRAY_WALL_HEIGHT: f32 = 0.06;
 pub const TRAY_WALL_HALF_THICKNESS: f32 = 0.006;
 /// Height of the table cameras above the table top (looking straight down).
 pub const CAMERA_HEIGHT: f32 = 0.45;
+/// Far plane of the table cameras, metres: no depth pixel is beyond it.
+pub const TABLE_CAMERA_FAR: f32 = 1.5;
+/// The N-table cloud keeps points higher than this below the table top.
+pub const CLOUD_FLOOR_MARGIN: f32 = 0.01;
 /// Side of the square region piles are dropped over, centred on the N-table.
 pub const PILE_REGION: f32 = 0.18;
 /// Half side of the square region of the B-table that objects are scattered and released over.

@@ -384,7 +384,7 @@ fn home_pose() -> Isometry3<f32> {
 
 /// Overhead cameras of both tables, optionally jittered.
 fn table_cameras(size: u32, focal_256: f32, rng: Option<&mut ChaCha8Rng>, jitter: f32) -> [Camera; 2] {
-    let k = Intrinsics::centered(size, size, focal_256 * size as f32 / 256.0, 0.02, 1.5);
+    let k = Intrinsics::centered(size, size, focal_256 * size as f32 / 256.0, 0.02, layout::TABLE_CAMERA_FAR);
     let mut offsets = [(Vector3::zeros(), Vector3::zeros()); 2];
     if let Some(rng) = rng {
         let tilt = (1.5f32).to_radians().tan() * layout::CAMERA_HEIGHT;

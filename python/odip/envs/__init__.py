@@ -10,7 +10,7 @@ from odip.envs.vector import GorCellVectorEnv
 __all__ = ["GorCellEnv", "GorCellVectorEnv", "ENV_ID"]
 
 #: The id to pass to ``gymnasium.make`` and ``gymnasium.make_vec``.
-ENV_ID = "odip/GorCell-v0"
+ENV_ID = "odip/GorCell-v1"
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(

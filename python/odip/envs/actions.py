@@ -33,9 +33,17 @@ def _check_index(action: Any, n: int, env_index: int | None) -> np.ndarray:
     return np.array([float(i)])
 
 
-def check_action(action: Any, space: spaces.Space[Any], control_mode: str, auto_release: bool, env_index: int | None = None) -> np.ndarray:
+def check_action(
+    action: Any,
+    space: spaces.Space[Any],
+    control_mode: str,
+    auto_release: bool,
+    env_index: int | None = None,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """The action as a float64 row for ``odip._core``; raises :class:`InvalidActionError`
-    for a wrong shape or dtype, a non-finite element or one outside ``space``'s bounds."""
+    for a wrong shape or dtype, a non-finite element or one outside ``space``'s bounds.
+    ``bounds``: ``space`` is normalised (``[-1, 1]``) and maps affinely onto these."""
     if isinstance(space, spaces.Discrete):
         return _check_index(action, int(space.n), env_index)
     assert isinstance(space, spaces.Box)
@@ -52,19 +60,30 @@ def check_action(action: Any, space: spaces.Space[Any], control_mode: str, auto_
             raise _fail(name, f"{float(a[j])} is not a finite number", env_index)
         lo, hi = space.low[j], space.high[j]
         if not lo <= v <= hi:
-            raise _fail(name, f"{float(a[j])} is outside the action space: must be within [{lo:.6g}, {hi:.6g}]", env_index)
-    return a32.astype(np.float64)
+            raise _fail(name, f"{float(a[j])} is outside the {'normalised ' if bounds else ''}action space: must be within [{lo:.6g}, {hi:.6g}]", env_index)
+    if bounds is None:
+        return a32.astype(np.float64)
+    low, high = (b.astype(np.float64) for b in bounds)
+    # the clip only undoes rounding: -1 and 1 map onto the bounds themselves
+    return np.clip(low + (a32.astype(np.float64) + 1.0) * 0.5 * (high - low), low, high).astype(np.float32).astype(np.float64)
 
 
-def check_actions(actions: Any, single: spaces.Space[Any], num_envs: int, control_mode: str, auto_release: bool) -> np.ndarray:
+def check_actions(
+    actions: Any,
+    single: spaces.Space[Any],
+    num_envs: int,
+    control_mode: str,
+    auto_release: bool,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
     """A batch of actions as a ``(num_envs, d)`` float64 array; see :func:`check_action`."""
     if isinstance(single, spaces.Discrete):
         a = np.asarray(actions)
         if a.shape != (num_envs,):
             raise _fail("action", f"a batch of proposer actions has shape ({num_envs},), got {a.shape}")
-        return np.stack([check_action(a[i], single, control_mode, auto_release, i) for i in range(num_envs)])
+        return np.stack([check_action(a[i], single, control_mode, auto_release, i, bounds) for i in range(num_envs)])
     a = np.asarray(actions)
     want = (num_envs, *single.shape)
     if a.shape != want:
         raise _fail("action", f"a batch of actions has shape {want}, got {a.shape}")
-    return np.stack([check_action(a[i], single, control_mode, auto_release, i) for i in range(num_envs)])
+    return np.stack([check_action(a[i], single, control_mode, auto_release, i, bounds) for i in range(num_envs)])

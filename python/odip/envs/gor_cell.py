@@ -1,4 +1,4 @@
-"""``odip/GorCell-v0``: one robot cell, one Grasp-Observe-Release per step."""
+"""``odip/GorCell-v1``: one robot cell, one Grasp-Observe-Release per step."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from odip.envs import infos as _infos
 from odip.envs import llvm_guard
 from odip.envs.actions import check_action
 from odip.envs.config import config_json, make_config
-from odip.envs.spaces import CONTROL_MODES, action_space, observation_space
+from odip.envs.spaces import CONTROL_MODES, action_bounds, action_space, observation_space
 from odip.errors import InvalidConfigError
 
 __all__ = ["GorCellEnv"]
@@ -35,24 +35,34 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
 
     ## Action Space
 
-    Chosen by ``control_mode``:
+    Chosen by ``control_mode``. Every action the space contains is valid: the
+    Box bounds are exactly what ``step`` accepts, so clipped or sampled actions
+    never raise.
 
     - ``"top_down"`` (default): ``Box(4,)`` float32 ``[x, y, yaw, width]``: the
       grasp point on the N-table (m, world frame, within the reach envelope
       ``|x|, |y| <= 0.17``), the closing-axis yaw (rad, ``[-pi, pi]``) and the
-      finger opening (m, ``(0, 0.085]``). The approach is straight down and the
+      finger opening (m, ``[0.005, 0.085]``). The approach is straight down and the
       height comes from the robot's own depth image (``Cell::top_down_action``).
-    - ``"pose"``: ``Box(8,)`` float32 ``[x, y, z, qw, qx, qy, qz, width]``: the
-      full 6-DoF GOR action (``odip_env::cell::spaces::action_spec``). The box
-      bounds the quaternion by ``[-1, 1]``; the cell normalises it, and a pose
-      whose approach is more than 80 deg from straight down (or the zero
-      quaternion) raises :class:`odip.InvalidActionError` naming
-      ``action.orientation``, so random samples of this space are often invalid.
+    - ``"pose"``: ``Box(7,)`` float32 ``[x, y, z, tilt, azimuth, yaw, width]``:
+      a 6-DoF grasp (``odip_env::cell::spaces::pose_spec``): the TCP position
+      (``|x|, |y| <= 0.17``, ``z`` within ``[0, 0.3]`` above the table), the
+      approach axis tilted ``tilt`` rad from straight down (``[0, 80 deg]``)
+      towards the horizontal direction ``azimuth`` (rad from world x towards y,
+      ``[-pi, pi]``), the closing axis turned by ``yaw`` about the approach axis
+      (``[-pi, pi]``; ``tilt = 0`` is the top-down grasp of that yaw) and the
+      finger opening (m, ``[0.005, 0.085]``). ``info["action"]`` reports the
+      pose as ``[x, y, z, qw, qx, qy, qz, width]``.
     - ``"proposer"``: ``Discrete(num_candidates)``: index ``i`` picks the
       ``i``-th best candidate of the top-down grasp proposer
       (``odip_agent::TopDownPolicy``), recomputed on each observation. When
       fewer candidates exist the index wraps (``i % m``); with none the grasp
       goes to the table centre. ``info["proposer_candidates"]`` is ``m``.
+
+    With ``normalized_actions=True`` the Box modes take ``Box(-1, 1)`` of the
+    same shape instead, mapped affinely onto the bounds above (``-1`` the
+    lower bound, ``1`` the upper): what RL libraries that assume symmetric
+    action spaces expect. ``proposer`` stays ``Discrete``.
 
     The release point: with ``auto_release=True`` (default) the cell chooses
     a free spot on the B-table from its own depth image. With
@@ -72,8 +82,8 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
     | key | shape | dtype | meaning |
     |---|---|---|---|
     | ``udo_rgb`` | ``(s, s, 3)`` | uint8 | N-table RGB (the dense pile) |
-    | ``udo_depth`` | ``(s, s)`` | float32 | N-table metric depth, m (0 = no hit) |
-    | ``cloud`` | ``(cloud_points, 3)`` | float32 | seeded fixed-size N-table cloud, world frame, m |
+    | ``udo_depth`` | ``(s, s)`` | float32 | N-table metric depth, m (0 = no hit), at most 1.5 (the far plane) |
+    | ``cloud`` | ``(cloud_points, 3)`` | float32 | seeded fixed-size N-table cloud, world frame, m: ``x, y`` within the tray (``[-0.17, 0.17]``), ``z`` from -0.01 to below the camera (``0.45 + camera_jitter_m``) |
     | ``moa_rgb`` | ``(s, s, 3)`` | uint8 | B-table RGB: the MOA image of this step's release when it produced a label (the image ``one_shot_box`` refers to), else the B-table as it stands |
     | ``supports`` | ``(k, ss, ss, 3)`` | uint8 | support crops of this step's object (zeros without a label) |
     | ``one_shot_box`` | ``(4,)`` | float32 | one-shot box ``x0, y0, x1, y1`` in MOA pixels (zeros without a label) |
@@ -116,14 +126,16 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
     ## Arguments
 
     ```python
-    gymnasium.make("odip/GorCell-v0", render_mode="rgb_array", control_mode="top_down",
-                   auto_release=True, num_candidates=8, image_size=256, support_views=5,
+    gymnasium.make("odip/GorCell-v1", render_mode="rgb_array", control_mode="top_down",
+                   auto_release=True, num_candidates=8, normalized_actions=False,
+                   image_size=256, support_views=5,
                    support_size=128, categories=["cube", "can", "box", "bottle"], pile_size=None,
                    randomization=True)
     ```
 
     - ``render_mode``: ``"rgb_array"`` (N-table | B-table side by side) or ``None``.
-    - ``control_mode``, ``auto_release``, ``num_candidates``: see Action Space.
+    - ``control_mode``, ``auto_release``, ``num_candidates``, ``normalized_actions``:
+      see Action Space.
     - Every other keyword sets the Rust ``CellConfig`` field of its name:
       ``image_size`` (32-2048), ``focal_256``, ``support_views`` (``k``, 1-16),
       ``support_size``, ``categories`` (names), ``pile_size`` (``(lo, hi)``,
@@ -135,8 +147,13 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
 
     ## Version History
 
-    - v0: initial version. Since 2026-12-20 an episode ends when the tray is empty:
-      objects thrown out of it no longer keep it going until truncation.
+    - v1: every action of the spaces is valid: ``pose`` takes ``[x, y, z, tilt,
+      azimuth, yaw, width]`` instead of a quaternion (whose samples were often
+      rejected), the width starts at 0.005 m instead of 0 (which ``step``
+      rejected); ``normalized_actions``; finite bounds of ``udo_depth`` and
+      ``cloud``.
+    - v0: initial version. An episode ends when the tray is empty: objects
+      thrown out of it do not keep it going until truncation.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
@@ -147,6 +164,7 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
         control_mode: str = "top_down",
         auto_release: bool = True,
         num_candidates: int = 8,
+        normalized_actions: bool = False,
         **config: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -163,7 +181,9 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
         self._cell: _core.Cell | None = _core.Cell(text, num_candidates if control_mode == "proposer" else None)
         llvm_guard.guard()
         self.observation_space = observation_space(text)
-        self.action_space = action_space(text, control_mode, self.auto_release, num_candidates)
+        self.normalized_actions = bool(normalized_actions)
+        self.action_space = action_space(text, control_mode, self.auto_release, num_candidates, self.normalized_actions)
+        self._bounds = action_bounds(text, control_mode, self.auto_release) if self.normalized_actions and control_mode != "proposer" else None
 
     def _require_cell(self) -> _core.Cell:
         if self._cell is None:
@@ -189,7 +209,7 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
     def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
         """One Grasp-Observe-Release; see the class docstring for the action."""
         cell = self._require_cell()
-        row = check_action(action, self.action_space, self.control_mode, self.auto_release)
+        row = check_action(action, self.action_space, self.control_mode, self.auto_release, bounds=self._bounds)
         if self.control_mode == "proposer":
             info_m = len(cell.candidates()[1])
         obs, reward, terminated, truncated, info = cell.step(self.control_mode, row)

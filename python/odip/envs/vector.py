@@ -14,7 +14,7 @@ from odip.envs import infos as _infos
 from odip.envs import llvm_guard
 from odip.envs.actions import check_actions
 from odip.envs.config import config_json, make_config
-from odip.envs.spaces import CONTROL_MODES, action_space, observation_space
+from odip.envs.spaces import CONTROL_MODES, action_bounds, action_space, observation_space
 from odip.errors import InvalidConfigError, StateError
 
 __all__ = ["GorCellVectorEnv"]
@@ -24,7 +24,7 @@ class GorCellVectorEnv(VectorEnv):
     """``num_envs`` GOR cells (see :class:`odip.envs.GorCellEnv`) in one process,
     each step run on ``num_envs`` Rust threads with the GIL released.
 
-    What ``gymnasium.make_vec("odip/GorCell-v0", num_envs=n)`` returns (the
+    What ``gymnasium.make_vec("odip/GorCell-v1", num_envs=n)`` returns (the
     registered ``vector_entry_point``). Takes the keywords of ``GorCellEnv``
     plus ``max_episode_steps`` (truncation inside the cells; 40 as registered).
 
@@ -48,6 +48,7 @@ class GorCellVectorEnv(VectorEnv):
         control_mode: str = "top_down",
         auto_release: bool = True,
         num_candidates: int = 8,
+        normalized_actions: bool = False,
         max_episode_steps: int | None = None,
         **config: Any,
     ) -> None:
@@ -66,7 +67,9 @@ class GorCellVectorEnv(VectorEnv):
         self._cells: _core.CellVec | None = _core.CellVec(num_envs, text, num_candidates if control_mode == "proposer" else None)
         llvm_guard.guard()
         self.single_observation_space = observation_space(text)
-        self.single_action_space = action_space(text, control_mode, self.auto_release, num_candidates)
+        self.normalized_actions = bool(normalized_actions)
+        self.single_action_space = action_space(text, control_mode, self.auto_release, num_candidates, self.normalized_actions)
+        self._bounds = action_bounds(text, control_mode, self.auto_release) if self.normalized_actions and control_mode != "proposer" else None
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._width = 1 if control_mode == "proposer" else int(np.prod(self.single_action_space.shape))
@@ -111,7 +114,7 @@ class GorCellVectorEnv(VectorEnv):
         cells = self._require()
         if not self._started:
             raise StateError("step called before reset")
-        rows = check_actions(actions, self.single_action_space, self.num_envs, self.control_mode, self.auto_release)
+        rows = check_actions(actions, self.single_action_space, self.num_envs, self.control_mode, self.auto_release, self._bounds)
         resets = [(self._seed(), None, None) if done else None for done in self._autoreset]
         obs, rewards, terminated, truncated, infos = cells.run(resets, self.control_mode, rows)
         infos = [info if resets[i] is not None else _infos.step_info(info) for i, info in enumerate(infos)]
