@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import hashlib
 from typing import Any, SupportsFloat
 
 import gymnasium
@@ -13,11 +16,32 @@ from odip.envs import llvm_guard
 from odip.envs.actions import check_action
 from odip.envs.config import config_json, make_config
 from odip.envs.spaces import CONTROL_MODES, action_bounds, action_space, observation_space
-from odip.errors import InvalidConfigError
+from odip.errors import InvalidConfigError, StateError
 
 __all__ = ["GorCellEnv"]
 
 ObsType = dict[str, np.ndarray]
+
+
+@dataclasses.dataclass
+class _Episode:
+    """What reproduces the current episode: its reset and the action rows since."""
+
+    seed: int
+    category: str | None
+    pile_size: int | None
+    rows: list[np.ndarray]
+    last_obs: ObsType
+
+
+def _digest(obs: ObsType) -> str:
+    """A hash of every observation array (key, dtype, shape, bytes)."""
+    h = hashlib.sha256()
+    for k in sorted(obs):
+        a = np.ascontiguousarray(obs[k])
+        h.update(f"{k}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 class GorCellEnv(gymnasium.Env[ObsType, Any]):
@@ -145,6 +169,13 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
       ``table``, ``camera``, ``camera_jitter_m``), ``physics``, ``gripper``
       (dicts). An unknown keyword raises :class:`odip.InvalidConfigError`.
 
+    The env pickles (multiprocessing, ``AsyncVectorEnv(context="spawn")``, Ray)
+    as these arguments, its random generators and the current episode's reset
+    and actions. Unpickling re-creates the cell and replays the episode (as long
+    as its steps took) and raises :class:`odip.StateError` if the replay does not
+    end in the pickled observation. In a freshly spawned process use
+    ``gymnasium.make("odip:odip/GorCell-v1", ...)``, which imports odip first.
+
     ## Version History
 
     - v1: every action of the spaces is valid: ``pose`` takes ``[x, y, z, tilt,
@@ -173,6 +204,16 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
             raise InvalidConfigError(f"unknown control_mode {control_mode!r}; known: {', '.join(CONTROL_MODES)}")
         if not (isinstance(num_candidates, int) and 1 <= num_candidates <= 64):
             raise InvalidConfigError(f"num_candidates = {num_candidates!r} must be an int within 1..=64")
+        # what pickling keeps: the arguments, not the cell (see __getstate__)
+        self._init_args = dict(
+            render_mode=render_mode,
+            control_mode=control_mode,
+            auto_release=auto_release,
+            num_candidates=num_candidates,
+            normalized_actions=normalized_actions,
+            **copy.deepcopy(config),
+        )
+        self._episode: _Episode | None = None
         self.render_mode = render_mode
         self.control_mode = control_mode
         self.auto_release = bool(auto_release)
@@ -187,8 +228,6 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
 
     def _require_cell(self) -> _core.Cell:
         if self._cell is None:
-            from odip.errors import StateError
-
             raise StateError("the environment is closed")
         return self._cell
 
@@ -204,6 +243,7 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
         if cell_seed < 0:
             raise InvalidConfigError(f"seed = {seed} must be non-negative")
         obs, info = self._require_cell().reset(cell_seed, category, pile_size)
+        self._episode = _Episode(cell_seed, category, pile_size, [], obs)
         return obs, info
 
     def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -213,6 +253,9 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
         if self.control_mode == "proposer":
             info_m = len(cell.candidates()[1])
         obs, reward, terminated, truncated, info = cell.step(self.control_mode, row)
+        if self._episode is not None:
+            self._episode.rows.append(row)
+            self._episode.last_obs = obs
         info = _infos.step_info(info)
         if self.control_mode == "proposer":
             info["proposer_candidates"] = info_m
@@ -245,6 +288,48 @@ class GorCellEnv(gymnasium.Env[ObsType, Any]):
         """PRIVILEGED: ground truth of the MOA image of the last release (the released
         object included), or ``None`` before the first release. Evaluation only."""
         return self._require_cell().privileged_moa_truth()
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles as the constructor's arguments, the random generators and the
+        current episode's reset and actions, never the cell itself."""
+        ep = self._episode
+        return {
+            "format": 1,
+            "args": self._init_args,
+            "spec": self.spec,
+            "closed": self._cell is None,
+            "np_random": self._np_random,
+            "np_random_seed": self._np_random_seed,
+            "action_space": self.action_space,
+            "episode": None if ep is None else (ep.seed, ep.category, ep.pile_size, [r.copy() for r in ep.rows], _digest(ep.last_obs)),
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Re-creates the cell from the arguments and, mid-episode, replays the
+        episode's reset and actions (as long as the steps took); raises
+        :class:`odip.StateError` if the replay does not end in the pickled
+        observation (another odip build, say)."""
+        if state.get("format") != 1:
+            raise StateError(f"cannot unpickle a GorCellEnv of format {state.get('format')!r}; this odip reads format 1")
+        self.__init__(**state["args"])  # type: ignore[misc]
+        self.spec = state["spec"]
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        self.action_space = state["action_space"]
+        if state["episode"] is not None:
+            seed, category, pile_size, rows, digest = state["episode"]
+            cell = self._require_cell()
+            obs, _ = cell.reset(seed, category, pile_size)
+            for row in rows:
+                obs = cell.step(self.control_mode, row)[0]
+            if _digest(obs) != digest:
+                raise StateError(
+                    f"unpickling a GorCellEnv mid-episode replayed its reset (seed {seed}) and {len(rows)} steps, "
+                    "but the observation differs from the pickled one: the cell behaves differently here "
+                    "(another odip version or machine?); pickle it right after reset instead"
+                )
+            self._episode = _Episode(seed, category, pile_size, list(rows), obs)
+        if state["closed"]:
+            self.close()
 
     def close(self) -> None:
         """Frees the cell and its renderer; calling it again is harmless."""

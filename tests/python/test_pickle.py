@@ -1,0 +1,119 @@
+"""Issue 35, item 3: ``GorCellEnv`` pickles, for multiprocessing, spawn-based vector
+envs and Ray (``odip.envs.gor_cell``).
+
+An env pickles as its constructor's arguments, its random generators and the
+current episode's reset and actions; unpickling re-creates the cell and replays
+them, and checks that the replay ends in the pickled observation.
+"""
+
+from __future__ import annotations
+
+import functools
+import multiprocessing
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import odip
+from conftest import SMALL, assert_obs_equal
+
+ACTION = np.array([0.01, -0.02, 0.3, 0.06], dtype=np.float32)
+
+
+def _steps(env, n: int) -> list:
+    return [env.step(ACTION) for _ in range(n)]
+
+
+def _assert_steps_equal(a: list, b: list) -> None:
+    for x, y in zip(a, b, strict=True):
+        assert_obs_equal(x[0], y[0])
+        assert x[1:4] == y[1:4]
+
+
+def test_a_fresh_env_pickles_as_its_arguments() -> None:
+    env = odip.GorCellEnv(control_mode="pose", normalized_actions=True, **SMALL)
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.control_mode == "pose" and copy.normalized_actions and copy.config == env.config
+    assert copy.action_space == env.action_space and copy.observation_space == env.observation_space
+    with pytest.raises(odip.StateError):
+        copy.step(copy.action_space.sample())  # no episode yet, like the original
+
+
+def test_after_reset_and_mid_episode_the_copy_continues_exactly() -> None:
+    env = odip.GorCellEnv(**SMALL)
+    env.reset(seed=7)
+    after_reset = pickle.loads(pickle.dumps(env))
+    _steps(env, 2)
+    mid = pickle.dumps(env)
+    expected = _steps(env, 3)
+    _assert_steps_equal(_steps(pickle.loads(mid), 3), expected)
+    # the copy taken right after reset replays the same five steps
+    _assert_steps_equal(_steps(after_reset, 5)[2:], expected)
+
+
+def test_the_random_generators_travel_with_the_env() -> None:
+    env = odip.GorCellEnv(**SMALL)
+    env.reset(seed=3)
+    env.action_space.seed(5)
+    copy = pickle.loads(pickle.dumps(env))
+    np.testing.assert_array_equal(copy.action_space.sample(), env.action_space.sample())
+    # an unseeded reset draws the cell's seed from np_random: the same one in both
+    assert_obs_equal(copy.reset()[0], env.reset()[0])
+
+
+def test_a_wrapped_env_from_make_pickles() -> None:
+    env = gym.make(odip.envs.ENV_ID, **SMALL)
+    env.reset(seed=1)
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.spec == env.spec and copy.unwrapped.spec.id == odip.envs.ENV_ID
+    _assert_steps_equal(_steps(copy, 1), _steps(env, 1))
+
+
+def test_a_closed_env_stays_closed() -> None:
+    env = odip.GorCellEnv(**SMALL)
+    env.close()
+    with pytest.raises(odip.StateError, match="closed"):
+        pickle.loads(pickle.dumps(env)).reset(seed=0)
+
+
+def test_a_replay_that_differs_raises_a_clear_error() -> None:
+    env = odip.GorCellEnv(**SMALL)
+    env.reset(seed=2)
+    env.step(ACTION)
+    state = env.__getstate__()
+    seed, category, pile, rows, _ = state["episode"]
+    state["episode"] = (seed, category, pile, rows, "0" * 64)  # as if the cell behaved differently
+    with pytest.raises(odip.StateError, match="observation differs from the pickled one"):
+        odip.GorCellEnv.__new__(odip.GorCellEnv).__setstate__(state)
+
+
+def _step_in_child(env: odip.GorCellEnv) -> tuple:
+    obs, reward, terminated, truncated, _ = env.step(ACTION)
+    return obs, reward, terminated, truncated
+
+
+def test_an_env_steps_in_a_spawned_process() -> None:
+    env = odip.GorCellEnv(**SMALL)
+    env.reset(seed=4)
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        theirs = pool.apply(_step_in_child, (env,))
+    ours = env.step(ACTION)
+    assert_obs_equal(theirs[0], ours[0])
+    assert theirs[1:] == ours[1:4]
+
+
+def test_async_vector_env_with_spawned_workers() -> None:
+    # a spawned worker starts without odip imported: "odip:" makes gym.make import it
+    envs = gym.vector.AsyncVectorEnv([functools.partial(gym.make, f"odip:{odip.envs.ENV_ID}", **SMALL)] * 2, context="spawn")
+    try:
+        obs, _ = envs.reset(seed=0)
+        obs, rewards, *_ = envs.step(np.tile(ACTION, (2, 1)))
+        assert envs.observation_space.contains(obs) and rewards.shape == (2,)
+        # sub-env 0 was seeded 0, like a local env
+        local = odip.GorCellEnv(**SMALL)
+        local.reset(seed=0)
+        np.testing.assert_array_equal(obs["udo_rgb"][0], local.step(ACTION)[0]["udo_rgb"])
+    finally:
+        envs.close()
