@@ -9,6 +9,12 @@
 //! [`DrawInstance`]s as needed. One [`Renderer::render`] call produces a
 //! [`Frame`] with RGB, depth and instance ids from a single render pass.
 //!
+//! On Linux with glibc the Vulkan loader and driver are loaded in a link-map
+//! namespace of their own, so that lavapipe's LLVM and any other LLVM in the
+//! process (PyTorch's triton, numba's llvmlite) never bind to each other
+//! ([`VulkanNamespace`]; docs/python.md tells the story). GL is initialised only
+//! when Vulkan gives no adapter.
+//!
 //! Conventions:
 //! - Cameras follow OpenCV (see [`Camera`]): x right, y down, z forward;
 //!   a world point projecting by [`Camera::project`] to continuous pixel
