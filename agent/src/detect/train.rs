@@ -456,7 +456,6 @@ pub fn fine_tune_fsod(
 
 /// When a resumable training hands out its state: every `every` steps, at the last
 /// step and at an early stop, to `save` (`None`: never).
-#[derive(Default)]
 pub struct Checkpoints<'a> {
     pub every: usize,
     pub save: Option<&'a mut dyn FnMut(&TrainState) -> Result<()>>,

@@ -70,6 +70,15 @@ pub struct Scene {
     next_id: u32,
 }
 
+/// The model of `c` among the named `models` (indexed by [`cat_index`]) and the built
+/// universe ones; a universe category not built yet panics (see [`Scene::ensure_models`]).
+fn model_of<'a>(models: &'a [ObjectModel], universe: &'a std::collections::HashMap<u16, ObjectModel>, c: Category) -> &'a ObjectModel {
+    match c {
+        Category::Universe(i) => universe.get(&i).unwrap_or_else(|| panic!("{c}: no model yet; call Scene::ensure_models first")),
+        _ => &models[cat_index(c)],
+    }
+}
+
 /// Index of a named category in [`Category::EVERY`].
 fn cat_index(c: Category) -> usize {
     (c.coco_id() - 1) as usize
@@ -152,10 +161,7 @@ impl Scene {
     /// The canonical model of a category. A universe category's model exists once the
     /// scene has spawned one ([`Scene::ensure_models`]); before that this panics.
     pub fn model(&self, c: Category) -> &ObjectModel {
-        match c {
-            Category::Universe(i) => self.universe.get(&i).unwrap_or_else(|| panic!("{c}: no model yet; call Scene::ensure_models first")),
-            _ => &self.models[cat_index(c)],
-        }
+        model_of(&self.models, &self.universe, c)
     }
 
     /// Builds the models of the universe categories among `categories` that this scene
@@ -174,10 +180,7 @@ impl Scene {
     pub fn spawn(&mut self, category: Category, pose: Isometry3<f32>, table: Table, rng: &mut ChaCha8Rng) -> Option<usize> {
         self.ensure_models(&[category]);
         // fields borrowed one by one, so the world and the renderer stay free to change
-        let model = match category {
-            Category::Universe(i) => &self.universe[&i],
-            _ => &self.models[cat_index(category)],
-        };
+        let model = model_of(&self.models, &self.universe, category);
         let style = sample_style(model, rng);
         let body = self.world.add_object(&model.collision_parts, &style.scale, model.density, pose)?;
         let mesh = if category.is_universe() {

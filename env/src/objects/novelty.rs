@@ -42,7 +42,9 @@ pub const GRID: usize = 20;
 /// IoU at or above which the strict rule calls a shape a cuboid or a cylinder.
 pub const STRICT_IOU: f32 = 0.8;
 
-/// A convex hull as the planes of its faces (outward normals).
+/// A convex hull as the planes of its faces (outward normals). Built from parry's
+/// `convex_hull` rather than `ConvexPolyhedron::from_convex_hull`, which gives `None` for
+/// point sets with repeated points (the cube's and the torus's parts have them).
 struct Hull(Vec<(Vector3<f32>, f32)>);
 
 impl Hull {

@@ -108,22 +108,28 @@ pub fn spec(id: u16) -> UniverseSpec {
 /// [`spec`] under another novelty rule (the strict rule also rejects every cuboid and
 /// cylinder).
 pub fn spec_with(id: u16, rule: NoveltyRule) -> UniverseSpec {
+    first_passing(id, rule).0
+}
+
+/// The first draw of `id` that passes `rule`, with the shape built for the check.
+fn first_passing(id: u16, rule: NoveltyRule) -> (UniverseSpec, Built) {
     let mut last = None;
     for attempt in 0..MAX_ATTEMPTS {
         let s = draw_spec(id, attempt);
-        if novelty::check(&s, &build_spec(&s), rule).is_ok() {
-            return s;
+        let built = build_spec(&s);
+        if novelty::check(&s, &built, rule).is_ok() {
+            return (s, built);
         }
-        last = Some(s);
+        last = Some((s, built));
     }
     // Unreachable in practice (a test draws every id); keep the last draw rather than panic.
     last.expect("MAX_ATTEMPTS > 0")
 }
 
-/// The model of universe category `id` under the default rule.
+/// The model of universe category `id` under the default rule (the shape the rule
+/// checked, not built a second time).
 pub fn universe_model(id: u16) -> ObjectModel {
-    let s = spec(id);
-    finish(Category::Universe(id), build_spec(&s))
+    finish(Category::Universe(id), first_passing(id, NoveltyRule::Near).1)
 }
 
 /// Draw `attempt` of `id`'s specification, before any novelty check.
