@@ -1,7 +1,7 @@
 """`odip grasp-eval` writes one `attempts.jsonl` line an attempt, and its lines add up
 to the figures of `results.json`; `scripts/attempts.py` reads them; two policies get a
 paired comparison whose difference is that of their rows. Needs the binary: `cargo
-build --release` (or set ODIP_BIN); skipped without it."""
+build --release` (or set ODIP_BIN); skipped without it (a failure under scripts/test.sh)."""
 
 from __future__ import annotations
 

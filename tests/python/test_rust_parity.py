@@ -3,7 +3,8 @@
 `odip demo --seed S` writes the N- and B-table images right after
 `reset(S)` with the default config (PNG, lossless); the Python env reset
 with the same seed and config must return the same pixels. Needs the
-binary: `cargo build --release` (or set ODIP_BIN); skipped without it.
+binary: `cargo build --release` (or set ODIP_BIN); skipped without it (a failure under
+scripts/test.sh).
 """
 
 from __future__ import annotations
