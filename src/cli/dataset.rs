@@ -17,6 +17,11 @@ pub struct DatasetArgs {
     /// their own, e.g. --first 4000 --categories 96).
     #[arg(long, default_value_t = 0)]
     pub first: u32,
+    /// `universe`: the percentage of categories that own a few looks drawn once from
+    /// the appearance bank (as the named categories own their palettes), so that their
+    /// supports and instances look alike; 0, every instance drawn anew, by default.
+    #[arg(long, default_value_t = 0)]
+    pub owned_looks: u32,
     /// Number of images.
     #[arg(long, default_value_t = 100)]
     pub n: usize,
@@ -34,9 +39,12 @@ pub struct DatasetArgs {
 }
 
 pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
-    let kind = if a.kind == "universe" { DatasetKind::universe(a.first, a.categories)? } else { DatasetKind::from_name(&a.kind)? };
+    let kind = if a.kind == "universe" { DatasetKind::universe(a.first, a.categories)?.with_owned_looks(a.owned_looks)? } else { DatasetKind::from_name(&a.kind)? };
     if a.kind == "universe" && a.out.join("annotations.json").exists() {
         anyhow::bail!("{} already holds a dataset (annotations.json); choose another --out or remove it", a.out.display());
+    }
+    if a.kind != "universe" && a.owned_looks != 0 {
+        anyhow::bail!("--owned-looks {} applies to universe datasets only, not {}", a.owned_looks, a.kind);
     }
     let bar = ProgressBar::new(a.n as u64);
     bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {per_sec} ETA {eta}")?.progress_chars("=> "));

@@ -11,7 +11,7 @@ use super::layout::{self, Table, B_TABLE, HOME_TCP, N_TABLE, TABLE_HALF};
 use super::props::cuboid_mesh;
 use super::config::Randomization;
 use crate::error::Result;
-use crate::objects::{build_model, sample_style, Appearance, Category, InstanceStyle, ObjectModel};
+use crate::objects::{build_model, sample_style, Category, InstanceStyle, Looks, ObjectModel};
 use crate::physics::{Gripper, GripperParameters, PhysicsParameters, PhysicsWorld};
 use crate::render::{Camera, DrawInstance, Frame, Intrinsics, Lighting, MeshId, Renderer};
 
@@ -56,6 +56,8 @@ pub struct Scene {
     meshes: Vec<Vec<MeshId>>,
     /// Models of the universe categories this scene has spawned, built on first use.
     universe: std::collections::HashMap<u16, ObjectModel>,
+    /// How universe instances get their looks ([`Scene::set_looks`]).
+    looks: Looks,
     /// Meshes up to here live as long as the scene; later ones (painted universe
     /// instances) are freed by [`Scene::clear`].
     fixed_meshes: usize,
@@ -117,6 +119,7 @@ impl Scene {
             models,
             meshes,
             universe: Default::default(),
+            looks: Looks::default(),
             fixed_meshes,
             table_meshes,
             tray_meshes,
@@ -158,6 +161,12 @@ impl Scene {
         self.cameras = table_cameras(image_size, focal_256, rand.camera.then_some(&mut *rng), rand.camera_jitter_m);
     }
 
+    /// How the universe objects spawned from now on get their looks
+    /// ([`Looks::PerInstance`] unless set).
+    pub fn set_looks(&mut self, looks: Looks) {
+        self.looks = looks;
+    }
+
     /// The canonical model of a category. A universe category's model exists once the
     /// scene has spawned one ([`Scene::ensure_models`]); before that this panics.
     pub fn model(&self, c: Category) -> &ObjectModel {
@@ -183,9 +192,9 @@ impl Scene {
         let model = model_of(&self.models, &self.universe, category);
         let style = sample_style(model, rng);
         let body = self.world.add_object(&model.collision_parts, &style.scale, model.density, pose)?;
-        let mesh = if category.is_universe() {
+        let mesh = if let Category::Universe(i) = category {
             let mut m = model.variants[0].clone();
-            Appearance::sample(rng).paint(&mut m, model.half_extents);
+            self.looks.draw(i, rng).paint(&mut m, model.half_extents);
             self.renderer.add_mesh(&m).ok()?
         } else {
             self.meshes[cat_index(category)][style.variant.min(model.variants.len() - 1)]

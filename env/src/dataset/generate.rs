@@ -11,7 +11,7 @@ use crate::cell::layout::{self, Table};
 use crate::cell::{CellConfig, GroundTruth, Randomization, Scene};
 use crate::error::{EnvError, Result};
 use crate::image::RgbImage;
-use crate::objects::Category;
+use crate::objects::{Category, Looks};
 
 /// Which dataset.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -36,7 +36,10 @@ pub enum DatasetKind {
     /// are dense single-category trays on the N-table (10–16 objects of one
     /// category and 0–2 of each of two others, as a pile the robot picks from), half
     /// sparse tables of 4–8 objects of distinct categories on the B-table.
-    Universe { first: u16, count: u16 },
+    /// `owned_looks`: the percentage of categories that own their looks
+    /// ([`Looks::Owned`]); 0 (every instance drawn anew) unless
+    /// [`DatasetKind::with_owned_looks`] sets it.
+    Universe { first: u16, count: u16, owned_looks: u8 },
 }
 
 impl DatasetKind {
@@ -61,14 +64,32 @@ impl DatasetKind {
         if first.checked_add(count).is_none_or(|end| end > size) {
             return Err(EnvError::invalid("universe first category", first, format!("first + categories ({count}) must be at most {size}")));
         }
-        Ok(DatasetKind::Universe { first: first as u16, count: count as u16 })
+        Ok(DatasetKind::Universe { first: first as u16, count: count as u16, owned_looks: 0 })
+    }
+
+    /// A universe dataset in which `percent` % of the categories own their looks
+    /// ([`Looks::Owned`]); an error for other kinds or a percentage above 100.
+    pub fn with_owned_looks(self, percent: u32) -> Result<Self> {
+        match self {
+            DatasetKind::Universe { first, count, .. } if percent <= 100 => Ok(DatasetKind::Universe { first, count, owned_looks: percent as u8 }),
+            DatasetKind::Universe { .. } => Err(EnvError::invalid("owned looks", percent, "must be a percentage, 0 to 100")),
+            _ => Err(EnvError::invalid("owned looks", percent, format!("apply to universe datasets only, not {}", self.name()))),
+        }
+    }
+
+    /// The looks a scene of this kind gives universe objects.
+    fn looks(self) -> Looks {
+        match self {
+            DatasetKind::Universe { owned_looks, .. } if owned_looks > 0 => Looks::Owned { share: owned_looks as f32 / 100.0 },
+            _ => Looks::PerInstance,
+        }
     }
 
     /// The categories a dataset of this kind lists.
     pub fn categories(self) -> Vec<Category> {
         match self {
             DatasetKind::Pretrain => Category::EVERY.to_vec(),
-            DatasetKind::Universe { first, count } => (first..first + count).map(Category::Universe).collect(),
+            DatasetKind::Universe { first, count, .. } => (first..first + count).map(Category::Universe).collect(),
             _ => Category::ALL.to_vec(),
         }
     }
@@ -122,7 +143,7 @@ impl DatasetKind {
                 }
                 (v, 0.24)
             }
-            DatasetKind::Universe { first, count } => {
+            DatasetKind::Universe { first, count, .. } => {
                 let pick = |rng: &mut ChaCha8Rng| Category::Universe(first + rng.random_range(0..count));
                 let main = pick(rng);
                 v = vec![main; rng.random_range(10..=16)];
@@ -140,7 +161,8 @@ impl DatasetKind {
 /// Renders one scene of `kind` from `(seed, index)`: its image and annotations.
 pub fn generate_scene(scene: &mut Scene, config: &CellConfig, kind: DatasetKind, seed: u64, index: u64) -> Result<(RgbImage, GroundTruth)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17));
-    if let DatasetKind::Universe { first, count } = kind {
+    scene.set_looks(kind.looks());
+    if let DatasetKind::Universe { first, count, .. } = kind {
         return universe_scene(scene, config, first, count, &mut rng);
     }
     let (objects, region) = kind.draw(&mut rng);
@@ -158,7 +180,7 @@ fn universe_scene(scene: &mut Scene, config: &CellConfig, first: u16, count: u16
     let dense = rng.random_bool(0.5);
     let table = if dense { Table::N } else { Table::B };
     let objects = if dense {
-        DatasetKind::Universe { first, count }.draw(rng).0
+        DatasetKind::Universe { first, count, owned_looks: 0 }.draw(rng).0
     } else {
         let k = rng.random_range(4..=8usize).min(count as usize);
         let mut ids: Vec<u16> = Vec::with_capacity(k);
@@ -240,4 +262,22 @@ pub fn generate(kind: DatasetKind, n: usize, seed: u64, image_size: u32, threads
     }
     ds.save(out.join("annotations.json"))?;
     Ok(ds)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn owned_looks_are_a_universe_percentage() {
+        let u = DatasetKind::universe(0, 10).unwrap();
+        assert_eq!(u.looks(), Looks::PerInstance);
+        assert_eq!(u.with_owned_looks(0).unwrap().looks(), Looks::PerInstance);
+        assert_eq!(u.with_owned_looks(50).unwrap().looks(), Looks::Owned { share: 0.5 });
+        let e = u.with_owned_looks(101).unwrap_err().to_string();
+        assert!(e.contains("101") && e.contains("percentage"), "{e}");
+        let e = DatasetKind::Base.with_owned_looks(50).unwrap_err().to_string();
+        assert!(e.contains("50") && e.contains("base"), "{e}");
+        assert_eq!(u.with_owned_looks(50).unwrap().categories(), u.categories());
+    }
 }

@@ -37,7 +37,7 @@ pub use category::Category;
 pub use mesh::{Mesh, Vertex};
 pub use model::{build_model, ObjectModel};
 pub use obj::load_obj;
-pub use appearance::{Appearance, Layout};
+pub use appearance::{owned_looks, Appearance, Layout, Looks};
 pub use category::UNIVERSE_COCO_BASE;
 pub use novelty::{voxels_of, NoveltyRule, Rejection, Voxels};
 pub use shapes::{CHECKER, DOTS, NOISE, PLAIN, SPECKLE, STRIPES, WOOD};
