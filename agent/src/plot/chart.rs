@@ -674,12 +674,10 @@ mod tests {
         assert_eq!(palette(8), palette(0));
     }
 
-    /// `ODIP_PLOT_PNG=1 cargo test -p odip-agent --lib plot` writes an example chart to look at.
+    /// The example chart draws each series and reference line in its colour;
+    /// `ODIP_PLOT_PNG=1 cargo test -p odip-agent --lib plot` also writes it to the temp dir.
     #[test]
-    fn write_example_png() {
-        if std::env::var("ODIP_PLOT_PNG").as_deref() != Ok("1") {
-            return;
-        }
+    fn example_png_shows_what_it_draws() {
         let mut chart = LineChart::new("Few-shot AP50 over self-training stages");
         chart.x_label = "stage".into();
         chart.y_label = "AP50".into();
@@ -688,6 +686,14 @@ mod tests {
         chart.add_series("single point", vec![(2.5, 0.3)]);
         chart.add_ref("baseline (pretrained)", 0.30, [110, 110, 110]);
         chart.add_ref("oracle", 0.61, [200, 40, 40]);
-        chart.render().save_png("/tmp/plot_check_chart.png").unwrap();
+        let img = chart.render();
+        let count = |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
+        for i in 0..3 {
+            assert!(count(&img, palette(i)) > 20, "series {i} is drawn in its colour");
+        }
+        assert!(count(&img, [200, 40, 40]) > 100 && count(&img, [110, 110, 110]) > 100, "both reference lines are drawn");
+        if std::env::var("ODIP_PLOT_PNG").as_deref() == Ok("1") {
+            img.save_png(std::env::temp_dir().join("plot_check_chart.png")).unwrap();
+        }
     }
 }

@@ -295,12 +295,10 @@ mod tests {
         }
     }
 
-    /// `ODIP_PLOT_PNG=1 cargo test -p odip-agent --lib plot` writes the specimen to look at.
+    /// The specimen inks every line in its colour; `ODIP_PLOT_PNG=1 cargo test -p
+    /// odip-agent --lib plot` also writes it to the temp dir to look at.
     #[test]
-    fn write_example_png() {
-        if std::env::var("ODIP_PLOT_PNG").as_deref() != Ok("1") {
-            return;
-        }
+    fn example_png_shows_what_it_draws() {
         let lines: Vec<String> = (32u8..=126).collect::<Vec<u8>>().chunks(24).map(|c| c.iter().map(|&b| b as char).collect()).collect();
         let mut img = RgbImage::filled(420, 160, WHITE);
         let mut y = 6;
@@ -311,6 +309,11 @@ mod tests {
         draw_text(&mut img, 6, y, "AP50 = 0.734 (stage 3/5) [few-shot] +12.5% <ok?> #7 & 'x' \"y\"!", [30, 60, 160], 1);
         draw_text(&mut img, 6, y + 12, "The quick brown fox jumps over the lazy dog; unknown: \u{e9}\u{3bb}", [0, 0, 0], 1);
         draw_text_up(&mut img, 404, 6, "rotated AP", [160, 30, 30], 1);
-        img.save_png("/tmp/plot_check_font.png").unwrap();
+        let count = |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
+        assert!(count(&img, [0, 0, 0]) > 2000, "the specimen's black lines are inked");
+        assert!(count(&img, [30, 60, 160]) > 100 && count(&img, [160, 30, 30]) > 30, "the coloured and the rotated line are inked");
+        if std::env::var("ODIP_PLOT_PNG").as_deref() == Ok("1") {
+            img.save_png(std::env::temp_dir().join("plot_check_font.png")).unwrap();
+        }
     }
 }

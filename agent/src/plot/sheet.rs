@@ -145,12 +145,10 @@ mod tests {
         assert_eq!(titled(&RgbImage::default(), "x").height, bar);
     }
 
-    /// `ODIP_PLOT_PNG=1 cargo test -p odip-agent --lib plot` writes an example sheet to look at.
+    /// The example sheet holds every tile's colour and its title; `ODIP_PLOT_PNG=1 cargo
+    /// test -p odip-agent --lib plot` also writes it to the temp dir to look at.
     #[test]
-    fn write_example_png() {
-        if std::env::var("ODIP_PLOT_PNG").as_deref() != Ok("1") {
-            return;
-        }
+    fn example_png_shows_what_it_draws() {
         let tiles: Vec<(RgbImage, String)> = (0..7u32)
             .map(|i| {
                 let (w, h) = (64 + 16 * i, 48);
@@ -166,6 +164,13 @@ mod tests {
             })
             .collect();
         let sheet = titled(&grid(&tiles, 4, 96), "Stage 2: support crops");
-        sheet.save_png("/tmp/plot_check_sheet.png").unwrap();
+        let count = |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
+        for i in 0..7 {
+            assert!(count(&sheet, super::super::chart::palette(i)) > 500, "tile {i}'s colour is on the sheet");
+        }
+        assert!(count(&sheet, TITLE_TEXT) > 50, "the title is drawn");
+        if std::env::var("ODIP_PLOT_PNG").as_deref() == Ok("1") {
+            sheet.save_png(std::env::temp_dir().join("plot_check_sheet.png")).unwrap();
+        }
     }
 }
