@@ -11,12 +11,18 @@ Checkpoints are written by ``odip train-detector {fsod|conventional}`` (or the R
 
 Errors are :class:`odip.DetectorError` (an :class:`odip.OdipError`) with ``field``
 naming the bad argument.
+
+A :class:`Detector` pickles as its checkpoint's bytes (the safetensors and the config
+JSON as loaded), so it crosses process boundaries (``multiprocessing``, Ray) without a
+shared file system; unpickling loads those bytes, never the path again.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import tempfile
 from typing import Any, Union
 
 import numpy as np
@@ -56,7 +62,32 @@ class Detector:
     """
 
     def __init__(self, path: PathLike) -> None:
-        self._inner = _core.Detector(os.fspath(path))
+        path = os.fspath(path)
+        self._inner = _core.Detector(path)
+        # the bytes just loaded, for pickling (read after the load succeeded, so a bad
+        # path is reported by the loader, which names it)
+        self._files = {ext: _read(path + ext) for ext in (".safetensors", ".json")}
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The checkpoint's bytes and their sha256, never a path."""
+        return {"format": 1, "files": self._files, "sha256": {k: hashlib.sha256(v).hexdigest() for k, v in self._files.items()}}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Loads the pickled checkpoint bytes (through a private temporary folder)."""
+        if not isinstance(state, dict) or state.get("format") != 1:
+            got = state.get("format") if isinstance(state, dict) else type(state).__name__
+            raise DetectorError(f"cannot unpickle a Detector of format {got!r}; this odip reads format 1")
+        files = state["files"]
+        for ext, digest in state["sha256"].items():
+            if hashlib.sha256(files[ext]).hexdigest() != digest:
+                raise DetectorError(f"the pickled detector's {ext} bytes do not match their sha256 {digest[:12]}...: corrupted in transit")
+        with tempfile.TemporaryDirectory(prefix="odip-detector-") as tmp:
+            base = os.path.join(tmp, "model")
+            for ext, data in files.items():
+                with open(base + ext, "wb") as f:
+                    f.write(data)
+            self._inner = _core.Detector(base)
+        self._files = files
 
     @property
     def kind(self) -> str:
@@ -96,6 +127,11 @@ class Detector:
     def __repr__(self) -> str:
         c = self.config
         return f"Detector(kind={self.kind!r}, query_size={c['query_size']}, widths={c['widths']})"
+
+
+def _read(path: str) -> bytes:
+    with open(path, "rb") as f:
+        return f.read()
 
 
 def load(path: PathLike) -> Detector:

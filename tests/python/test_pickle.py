@@ -1,9 +1,10 @@
-"""Issue 35, item 3: ``GorCellEnv`` pickles, for multiprocessing, spawn-based vector
-envs and Ray (``odip.envs.gor_cell``).
+"""Issue 35, item 3: ``GorCellEnv``, ``GorCellVectorEnv`` and ``odip.detect.Detector``
+pickle, for multiprocessing, spawn-based vector envs and Ray.
 
 An env pickles as its constructor's arguments, its random generators and the
-current episode's reset and actions; unpickling re-creates the cell and replays
-them, and checks that the replay ends in the pickled observation.
+current episode's reset and actions (the vector env: the calls since its last
+reset); unpickling re-creates the cell and replays them, and checks that the
+replay ends in the pickled observation. A detector pickles as its checkpoint's bytes.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import functools
 import multiprocessing
 import pickle
+import shutil
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +22,7 @@ import pytest
 import odip
 from conftest import SMALL, assert_obs_equal
 
+ROOT = Path(__file__).resolve().parents[2]
 ACTION = np.array([0.01, -0.02, 0.3, 0.06], dtype=np.float32)
 
 
@@ -117,3 +121,67 @@ def test_async_vector_env_with_spawned_workers() -> None:
         np.testing.assert_array_equal(obs["udo_rgb"][0], local.step(ACTION)[0]["udo_rgb"])
     finally:
         envs.close()
+
+
+def test_a_vector_env_pickles_fresh_after_reset_and_mid_run() -> None:
+    envs = odip.envs.GorCellVectorEnv(num_envs=2, max_episode_steps=3, **SMALL)
+    fresh = pickle.loads(pickle.dumps(envs))
+    assert fresh.num_envs == 2 and fresh.single_action_space == envs.single_action_space
+    envs.reset(seed=11)
+    after_reset = pickle.loads(pickle.dumps(envs))
+    acts = np.tile(ACTION, (2, 1))
+    for _ in range(4):  # past the 3-step truncation: one autoreset, seeded from np_random
+        envs.step(acts)
+    mid = pickle.loads(pickle.dumps(envs))
+    for _ in range(4):
+        after_reset.step(acts)
+    for _ in range(2):
+        want = envs.step(acts)
+        for got in (mid.step(acts), after_reset.step(acts)):
+            assert_obs_equal(got[0], want[0])
+            for k in (1, 2, 3):
+                np.testing.assert_array_equal(got[k], want[k])
+    assert_obs_equal(fresh.reset(seed=11)[0], odip.envs.GorCellVectorEnv(num_envs=2, max_episode_steps=3, **SMALL).reset(seed=11)[0])
+
+
+def test_a_vector_env_that_replays_differently_or_too_long_raises() -> None:
+    envs = odip.envs.GorCellVectorEnv(num_envs=1, **SMALL)
+    envs.reset(seed=2)
+    envs.step(ACTION[None])
+    state = envs.__getstate__()
+    state["digest"] = "0" * 64
+    with pytest.raises(odip.StateError, match="observations differ"):
+        odip.envs.GorCellVectorEnv.__new__(odip.envs.GorCellVectorEnv).__setstate__(state)
+    envs._calls = None  # as after MAX_REPLAY_CALLS steps
+    with pytest.raises(odip.StateError, match="too many to replay"):
+        pickle.dumps(envs)
+    envs.reset(seed=3)
+    pickle.dumps(envs)  # a reset makes it picklable again
+
+
+def _boxes_in_child(det, image, supports) -> list:
+    return det.predict(image, supports=supports, category=1)
+
+
+def test_a_detector_pickles_as_its_bytes_and_predicts_the_same_in_a_spawned_process(tmp_path) -> None:
+    import odip.detect
+
+    src = ROOT / "models" / "detect" / "fsod_base"
+    for ext in (".json", ".safetensors"):
+        shutil.copy(str(src) + ext, tmp_path / ("m" + ext))
+    det = odip.detect.load(tmp_path / "m")
+    blob = pickle.dumps(det)
+    for ext in (".json", ".safetensors"):
+        (tmp_path / ("m" + ext)).unlink()  # the copy must not need the files
+    copy = pickle.loads(blob)
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (96, 96, 3), dtype=np.uint8)
+    supports = [rng.integers(0, 255, (40, 40, 3), dtype=np.uint8) for _ in range(2)]
+    want = det.predict(image, supports=supports, category=1)
+    assert copy.predict(image, supports=supports, category=1) == want and copy.config == det.config
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        assert pool.apply(_boxes_in_child, (det, image, supports)) == want
+    state = det.__getstate__()
+    state["files"] = dict(state["files"], **{".json": b"{}"})
+    with pytest.raises(odip.DetectorError, match="sha256"):
+        odip.detect.Detector.__new__(odip.detect.Detector).__setstate__(state)

@@ -121,7 +121,7 @@ mod tests {
         let dev = Device::Cpu;
         let init = Tensor::new(&[[0.3f32, -1.2, 2.0], [0.7, 0.1, -0.4]], &dev).unwrap();
         let target = Tensor::new(&[[1.0f32, 0.5, -0.5], [0.0, 2.0, 1.0]], &dev).unwrap();
-        let loss = |w: &Var| ((w.as_tensor() - &target).unwrap().sqr().unwrap().sum_all().unwrap());
+        let loss = |w: &Var| (w.as_tensor() - &target).unwrap().sqr().unwrap().sum_all().unwrap();
         let (a, b) = (Var::from_tensor(&init).unwrap(), Var::from_tensor(&init).unwrap());
         let params = AdamWParams { lr: 0.05, weight_decay: 1e-4, ..Default::default() };
         let mut ours = AdamW::new(vec![a.clone()], params).unwrap();

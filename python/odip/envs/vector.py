@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -14,10 +15,15 @@ from odip.envs import infos as _infos
 from odip.envs import llvm_guard
 from odip.envs.actions import check_actions
 from odip.envs.config import config_json, make_config
+from odip.envs.gor_cell import _digest
 from odip.envs.spaces import CONTROL_MODES, action_bounds, action_space, observation_space
 from odip.errors import InvalidConfigError, StateError
 
 __all__ = ["GorCellVectorEnv"]
+
+#: Steps since the last ``reset`` up to which a vector env still pickles (each is
+#: replayed on unpickling; an RL loop that never resets explicitly would grow without end).
+MAX_REPLAY_CALLS = 4096
 
 
 class GorCellVectorEnv(VectorEnv):
@@ -37,6 +43,11 @@ class GorCellVectorEnv(VectorEnv):
 
     ``reset(seed=s)`` seeds sub-env ``i`` with ``s + i``; a list seeds each.
     Infos follow gymnasium's layout (``info[k]`` array, ``info["_k"]`` mask).
+
+    Pickles as its constructor's arguments, its random generator and what the cells
+    were given since the last ``reset`` (the reset, each step's actions and the
+    autoresets' seeds); unpickling re-creates the cells and replays that, and raises
+    :class:`odip.StateError` if the replay does not end in the pickled observations.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2, "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -58,6 +69,19 @@ class GorCellVectorEnv(VectorEnv):
             raise InvalidConfigError(f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}")
         if control_mode not in CONTROL_MODES:
             raise InvalidConfigError(f"unknown control_mode {control_mode!r}; known: {', '.join(CONTROL_MODES)}")
+        # what pickling keeps: the arguments and the calls since the last reset, not the cells
+        self._init_args = dict(
+            num_envs=num_envs,
+            render_mode=render_mode,
+            control_mode=control_mode,
+            auto_release=auto_release,
+            num_candidates=num_candidates,
+            normalized_actions=normalized_actions,
+            max_episode_steps=max_episode_steps,
+            **copy.deepcopy(config),
+        )
+        self._calls: list[tuple[list[Any], np.ndarray]] | None = []
+        self._last_digest: str | None = None
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.control_mode = control_mode
@@ -104,9 +128,12 @@ class GorCellVectorEnv(VectorEnv):
         if any(s < 0 for s in seeds):
             raise InvalidConfigError(f"seeds {seeds} must be non-negative")
         zeros = np.zeros((self.num_envs, self._width))
-        obs, _, _, _, infos = cells.run([(s, category, pile) for s in seeds], self.control_mode, zeros)
+        resets = [(s, category, pile) for s in seeds]
+        obs, _, _, _, infos = cells.run(resets, self.control_mode, zeros)
         self._autoreset[:] = False
         self._started = True
+        self._calls = [(resets, zeros)]
+        self._last_digest = _digest(obs)
         return obs, _infos.stack_infos(infos)
 
     def step(self, actions: Any) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -117,6 +144,11 @@ class GorCellVectorEnv(VectorEnv):
         rows = check_actions(actions, self.single_action_space, self.num_envs, self.control_mode, self.auto_release, self._bounds)
         resets = [(self._seed(), None, None) if done else None for done in self._autoreset]
         obs, rewards, terminated, truncated, infos = cells.run(resets, self.control_mode, rows)
+        if self._calls is not None:
+            self._calls.append((resets, np.array(rows, copy=True)))
+            self._last_digest = _digest(obs)
+            if len(self._calls) > MAX_REPLAY_CALLS:
+                self._calls = None  # too long to replay: pickling now raises until the next reset
         infos = [info if resets[i] is not None else _infos.step_info(info) for i, info in enumerate(infos)]
         rewards = rewards.astype(np.float64)
         self._autoreset = terminated | truncated
@@ -131,3 +163,49 @@ class GorCellVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self._cells = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor's arguments, the random generator, and the cells' calls since
+        the last reset with a hash of the observations they ended in."""
+        if self._calls is None:
+            raise StateError(
+                f"this GorCellVectorEnv has stepped more than {MAX_REPLAY_CALLS} times since its last reset, "
+                "too many to replay on unpickling; pickle it before stepping or after a reset"
+            )
+        return {
+            "format": 1,
+            "args": self._init_args,
+            "spec": self.spec,
+            "closed": self._cells is None,
+            "np_random": self._np_random,
+            "np_random_seed": self._np_random_seed,
+            "action_space": self.action_space,
+            "single_action_space": self.single_action_space,
+            "started": self._started,
+            "autoreset": self._autoreset.copy(),
+            "calls": [(list(r), a.copy()) for r, a in self._calls],
+            "digest": self._last_digest,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Re-creates the cells and replays the calls since the last reset."""
+        if state.get("format") != 1:
+            raise StateError(f"cannot unpickle a GorCellVectorEnv of format {state.get('format')!r}; this odip reads format 1")
+        self.__init__(**state["args"])  # type: ignore[misc]
+        self.spec = state["spec"]
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        self.action_space, self.single_action_space = state["action_space"], state["single_action_space"]
+        if state["calls"] and not state["closed"]:
+            cells = self._require()
+            for resets, rows in state["calls"]:
+                obs = cells.run(resets, self.control_mode, rows)[0]
+            if _digest(obs) != state["digest"]:
+                raise StateError(
+                    f"unpickling a GorCellVectorEnv replayed its reset and {len(state['calls']) - 1} steps, but the "
+                    "observations differ from the pickled ones: the cells behave differently here "
+                    "(another odip version or machine?); pickle it right after reset instead"
+                )
+            self._calls, self._last_digest = state["calls"], state["digest"]
+        self._started, self._autoreset = state["started"], state["autoreset"]
+        if state["closed"]:
+            self.close()
