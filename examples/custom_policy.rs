@@ -17,15 +17,8 @@ impl GraspPolicy for CentreFirst {
     }
 
     fn propose(&mut self, obs: &Observation, _envelope: &ReachEnvelope) -> odip_agent::Result<Vec<GraspCandidate>> {
-        let best = obs
-            .cloud
-            .iter()
-            .filter(|p| p[0].hypot(p[1]) < 0.06 && p[2] > 0.01)
-            .max_by(|a, b| a[2].total_cmp(&b[2]));
-        Ok(best
-            .map(|p| GraspCandidate { action: GorAction::top_down(p[0], p[1], (p[2] - 0.02).max(0.014), 0.0, 0.085), score: p[2] })
-            .into_iter()
-            .collect())
+        let best = obs.cloud.iter().filter(|p| p[0].hypot(p[1]) < 0.06 && p[2] > 0.01).max_by(|a, b| a[2].total_cmp(&b[2]));
+        Ok(best.map(|p| GraspCandidate { action: GorAction::top_down(p[0], p[1], (p[2] - 0.02).max(0.014), 0.0, 0.085), score: p[2] }).into_iter().collect())
     }
 }
 

@@ -254,17 +254,36 @@ fn main() -> Res<()> {
     let t0 = std::time::Instant::now();
     let with_udo = a.labels != "none";
     let set = training_set(&gors, &labels, with_udo, true, false);
-    let pool = SupportSet { by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect() };
+    let pool = SupportSet {
+        by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
+    };
     let model = f0.try_clone()?;
     // the training draws (queries, supports, augmentation); `--seed` varies them alone
     let seed = mix(&[p.seed, 0x7a, stage as u64, a.seed]);
     // the schedule's cosine runs over `--horizon` steps (default: `--steps`); training
     // stops after `--steps`, as a round stopped early by its convergence rule does
-    let tc = TrainConfig { model: p.detector.clone(), steps: a.horizon.unwrap_or(a.steps), lr: a.lr, warmup: p.convergence.warmup, shots: p.shots, seed, ..Default::default() };
+    let tc = TrainConfig {
+        model: p.detector.clone(),
+        steps: a.horizon.unwrap_or(a.steps),
+        lr: a.lr,
+        warmup: p.convergence.warmup,
+        shots: p.shots,
+        seed,
+        ..Default::default()
+    };
     let r = fine_tune_fsod(&model, &tc, &set, Some(&pool), &mut |s, _| s + 1 < a.steps)?;
     if p.moa_steps > 0 {
         let moa = training_set(&gors, &[], false, true, false);
-        let tm = TrainConfig { model: p.detector.clone(), steps: p.moa_steps, lr: p.moa_lr, warmup: 0, cosine: false, shots: p.shots, seed: seed ^ 0x30a, ..Default::default() };
+        let tm = TrainConfig {
+            model: p.detector.clone(),
+            steps: p.moa_steps,
+            lr: p.moa_lr,
+            warmup: 0,
+            cosine: false,
+            shots: p.shots,
+            seed: seed ^ 0x30a,
+            ..Default::default()
+        };
         fine_tune_fsod(&model, &tm, &moa, Some(&pool), &mut |_, _| true)?;
     }
     let train_s = t0.elapsed().as_secs_f64();

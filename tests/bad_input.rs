@@ -87,7 +87,10 @@ fn invalid_configs_name_the_field() {
         (CellConfig { pile_size: Some((5, 2)), ..Default::default() }, "config.pile_size"),
         (CellConfig { base_objects: (3, 9), ..Default::default() }, "config.base_objects"),
         (CellConfig { physics: odip_env::physics::PhysicsParameters { dt: f32::NAN, ..Default::default() }, ..Default::default() }, "config.physics.dt"),
-        (CellConfig { gripper: odip_env::physics::GripperParameters { finger_force: -1.0, ..Default::default() }, ..Default::default() }, "config.gripper.finger_force"),
+        (
+            CellConfig { gripper: odip_env::physics::GripperParameters { finger_force: -1.0, ..Default::default() }, ..Default::default() },
+            "config.gripper.finger_force",
+        ),
     ];
     for (cfg, field) in cases {
         match Cell::new(cfg) {

@@ -77,7 +77,13 @@ fn fma_peak_gflops(threads: usize) -> f64 {
             let hs: Vec<_> = (0..threads)
                 .map(|_| {
                     // SAFETY: the features were detected above.
-                    s.spawn(move || unsafe { if lanes == 16 { chains512(iters) } else { chains256(iters) } })
+                    s.spawn(move || unsafe {
+                        if lanes == 16 {
+                            chains512(iters)
+                        } else {
+                            chains256(iters)
+                        }
+                    })
                 })
                 .collect();
             hs.into_iter().map(|h| h.join().unwrap()).sum()
@@ -94,7 +100,11 @@ fn fma_peak_gflops(threads: usize) -> f64 {
 
 fn main() -> odip_agent::Result<()> {
     let a: Vec<String> = std::env::args().collect();
-    let lanes: usize = a.get(5).map(|s| s.parse().map_err(|_| odip_agent::AgentError::Data(format!("LANES = {s:?}: a whole number of jobs, 1 or more")))).transpose()?.unwrap_or(1);
+    let lanes: usize = a
+        .get(5)
+        .map(|s| s.parse().map_err(|_| odip_agent::AgentError::Data(format!("LANES = {s:?}: a whole number of jobs, 1 or more"))))
+        .transpose()?
+        .unwrap_or(1);
     if lanes == 0 {
         return Err(odip_agent::AgentError::Data("LANES = 0: at least one job".into()));
     }
@@ -193,7 +203,9 @@ fn train_flops(cfg: &TrainConfig, train: &ImageSet) -> (f64, f64) {
 fn matmul_gflops(jobs: usize) -> odip_agent::Result<f64> {
     use candle_core::{Device, Tensor};
     let n = 2048;
-    let pairs: Vec<(Tensor, Tensor)> = (0..jobs).map(|_| Ok((Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?, Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?))).collect::<odip_agent::Result<_>>()?;
+    let pairs: Vec<(Tensor, Tensor)> = (0..jobs)
+        .map(|_| Ok((Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?, Tensor::randn(0f32, 1.0, (n, n), &Device::Cpu)?)))
+        .collect::<odip_agent::Result<_>>()?;
     let round = || -> odip_agent::Result<f64> {
         let t = std::time::Instant::now();
         if let [(a, b)] = &pairs[..] {

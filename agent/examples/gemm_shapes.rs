@@ -9,9 +9,24 @@ use std::time::Instant;
 
 /// `dst (m×n, row-major) = lhs (m×k; rs, cs) · rhs (k×n; rs, cs)`, `dst` row stride `drs`.
 #[allow(clippy::too_many_arguments)]
-fn gemm(m: usize, n: usize, k: usize, dst: *mut f32, drs: usize, lhs: *const f32, lrs: usize, lcs: usize, rhs: *const f32, rrs: usize, rcs: usize, par: gemm::Parallelism) {
+fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    drs: usize,
+    lhs: *const f32,
+    lrs: usize,
+    lcs: usize,
+    rhs: *const f32,
+    rrs: usize,
+    rcs: usize,
+    par: gemm::Parallelism,
+) {
     // SAFETY: every caller passes buffers of the sizes and strides it names.
-    unsafe { gemm::gemm(m, n, k, dst, 1, drs as isize, false, lhs, lcs as isize, lrs as isize, rhs, rcs as isize, rrs as isize, 0.0, 1.0, false, false, false, par) }
+    unsafe {
+        gemm::gemm(m, n, k, dst, 1, drs as isize, false, lhs, lcs as isize, lrs as isize, rhs, rcs as isize, rrs as isize, 0.0, 1.0, false, false, false, par)
+    }
 }
 
 fn seconds(reps: usize, f: &mut dyn FnMut()) -> f64 {
@@ -40,7 +55,14 @@ fn main() {
     let one = gemm::Parallelism::None;
     println!("{:<9} {:>4} {:>5} {:>6} | {:>7} {:>9} {:>9} | {:>9} {:>9}", "conv", "O", "C·k·k", "L", "fwd", "dY·colsᵀ", "cols·dYᵀ", "rayon(2)", "2 halves");
     // (name, O, C·k·k, L = Ho·Wo) of the trunk at 256² and of a 64² support at stride 8
-    for (name, o, ckk, l) in [("stem", 32, 27, 16384), ("s4 down", 64, 288, 4096), ("s4 res", 64, 576, 4096), ("s8 down", 128, 576, 1024), ("s8 res", 128, 1152, 1024), ("sup s8", 128, 1152, 64)] {
+    for (name, o, ckk, l) in [
+        ("stem", 32, 27, 16384),
+        ("s4 down", 64, 288, 4096),
+        ("s4 res", 64, 576, 4096),
+        ("s8 down", 128, 576, 1024),
+        ("s8 res", 128, 1152, 1024),
+        ("sup s8", 128, 1152, 64),
+    ] {
         let w: Vec<f32> = (0..o * ckk).map(|i| (i % 7) as f32 * 0.1).collect();
         let cols: Vec<f32> = (0..ckk * l).map(|i| (i % 5) as f32 * 0.1).collect();
         let dy: Vec<f32> = (0..o * l).map(|i| (i % 3) as f32 * 0.1).collect();

@@ -15,6 +15,6 @@ pub mod plot;
 pub mod selftrain;
 
 pub use error::{AgentError, Result};
+pub use grasp::{AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, RetryRule, TopDownPolicy};
 pub use malloc::keep_freed_memory;
 pub use parallel::{drive_global_pool, short_candle_spin, CANDLE_SPIN_LIMIT};
-pub use grasp::{AntipodalPolicy, C2fPolicy, GraspCandidate, GraspPolicy, RandomPolicy, RetryRule, TopDownPolicy};

@@ -41,7 +41,16 @@ fn fused_conv_matches_the_reference_path_bit_for_bit() {
         // enough that the weight gradient's gemm runs its k dimension in several blocks;
         // the last two are large enough for the im2col and col2im passes to run their
         // channels in parallel (with more than one thread).
-        for (batch, c, h, k, s, p) in [(1, 3, 9, 3, 2, 1), (1, 4, 8, 3, 1, 1), (3, 3, 7, 3, 1, 1), (2, 5, 6, 1, 1, 0), (1, 6, 5, 1, 1, 0), (2, 2, 9, 5, 1, 2), (3, 4, 40, 3, 1, 1), (2, 8, 64, 3, 2, 1)] {
+        for (batch, c, h, k, s, p) in [
+            (1, 3, 9, 3, 2, 1),
+            (1, 4, 8, 3, 1, 1),
+            (3, 3, 7, 3, 1, 1),
+            (2, 5, 6, 1, 1, 0),
+            (1, 6, 5, 1, 1, 0),
+            (2, 2, 9, 5, 1, 2),
+            (3, 4, 40, 3, 1, 1),
+            (2, 8, 64, 3, 2, 1),
+        ] {
             let xt = randn(&[batch, c, h, h + 2], 1, dtype);
             let w = Var::from_tensor(&randn(&[4, c, k, k], 2, dtype)).unwrap();
             let b = Var::from_tensor(&randn(&[4], 3, dtype)).unwrap();

@@ -3,8 +3,7 @@
 mod common;
 
 use odip_agent::detect::{
-    evaluate, evaluate_on, train_conventional_on, train_fsod_on, BoxPredictor, ConventionalModel, FewShotModel,
-    ImageSet, SupportSet, TrainConfig,
+    evaluate, evaluate_on, train_conventional_on, train_fsod_on, BoxPredictor, ConventionalModel, FewShotModel, ImageSet, SupportSet, TrainConfig,
 };
 
 #[test]
@@ -93,12 +92,15 @@ fn prototype_logit_trains_saves_and_loads() {
 #[test]
 fn several_positive_episodes_a_step_train_deterministically() {
     let set = common::squares(6, 64, 3, 2, false);
-    assert!((0..set.images.len()).any(|i| {
-        let mut c: Vec<u32> = set.annotations(i).iter().map(|a| a.category_id).collect();
-        c.sort();
-        c.dedup();
-        c.len() > 1
-    }), "the set needs an image with two categories");
+    assert!(
+        (0..set.images.len()).any(|i| {
+            let mut c: Vec<u32> = set.annotations(i).iter().map(|a| a.category_id).collect();
+            c.sort();
+            c.dedup();
+            c.len() > 1
+        }),
+        "the set needs an image with two categories"
+    );
     let one = TrainConfig { steps: 4, ..TrainConfig::smoke() };
     let many = TrainConfig { positive_episodes: 3, ..one.clone() };
     let a = train_fsod_on(&many, &set).unwrap().1.losses;
@@ -229,7 +231,9 @@ fn many_way_training_resumes_bit_identically() {
     let other = TrainConfig { steps: 8, ..cfg.clone() };
     let e = fine_tune_fsod_resumable(&second, &other, &set, None, Some(&state), &mut Checkpoints::none(), &mut |_, _| true).unwrap_err().to_string();
     assert!(e.contains("another schedule") && e.contains("\"steps\":6"), "{e}");
-    let e = fine_tune_fsod_resumable(&second, &TrainConfig { hue: 0.7, ..cfg.clone() }, &set, None, None, &mut Checkpoints::none(), &mut |_, _| true).unwrap_err().to_string();
+    let e = fine_tune_fsod_resumable(&second, &TrainConfig { hue: 0.7, ..cfg.clone() }, &set, None, None, &mut Checkpoints::none(), &mut |_, _| true)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("hue = 0.7"), "{e}");
     std::fs::remove_dir_all(dir).unwrap();
 }

@@ -4,7 +4,9 @@
 
 use nalgebra::{Point3, Vector3};
 use odip_agent::grasp::c2f_testing::{axis_neighbours, decode, encode, AXIS_BINS, BINS};
-use odip_agent::grasp::{action_from, action_pose, rotation_from_axes, train_c2f, train_c2f_from, C2fConfig, C2fModel, CloudIndex, GraspSample, TrainGraspConfig};
+use odip_agent::grasp::{
+    action_from, action_pose, rotation_from_axes, train_c2f, train_c2f_from, C2fConfig, C2fModel, CloudIndex, GraspSample, TrainGraspConfig,
+};
 
 /// A tray floor of 1,600 points with a 3 × 3 × 3 cm block at (0.05, 0.02).
 fn toy_cloud(shift: f32) -> Vec<[f32; 3]> {
@@ -115,7 +117,16 @@ fn training_lowers_the_loss_on_a_toy_set() {
             GraspSample { cloud: toy_cloud(0.0), action: action_from(pos, &rot, 0.06), success: good, category: 0 }
         })
         .collect();
-    let cfg = TrainGraspConfig { model: C2fConfig { edge: [8, 16], point: 16, head: 16, ..Default::default() }, steps: 100, batch: 1, val_fraction: 0.0, lr: 3e-3, quality_steps: 1000, quality_batch: 32, ..Default::default() };
+    let cfg = TrainGraspConfig {
+        model: C2fConfig { edge: [8, 16], point: 16, head: 16, ..Default::default() },
+        steps: 100,
+        batch: 1,
+        val_fraction: 0.0,
+        lr: 3e-3,
+        quality_steps: 1000,
+        quality_batch: 32,
+        ..Default::default()
+    };
     let (model, report) = train_c2f(&cfg, &samples, |_| {}).unwrap();
     assert_eq!(report.steps, 100);
     let (first, last) = (report.losses[0].1, report.losses[1].1);

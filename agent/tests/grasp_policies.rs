@@ -105,7 +105,8 @@ fn the_hands_bounding_ball_and_box_lose_no_collision() {
     let (c, r) = shape.bounding_ball(2.0 * shape.margin);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     // sparse enough that about half the poses are free
-    let cloud: Vec<Point3<f32>> = (0..100).map(|_| Point3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.05..0.3))).collect();
+    let cloud: Vec<Point3<f32>> =
+        (0..100).map(|_| Point3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.05..0.3))).collect();
     let (mut hits, mut trials) = (0, 0);
     for _ in 0..200 {
         let axis = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0f32));
@@ -125,7 +126,8 @@ fn the_hands_bounding_ball_and_box_lose_no_collision() {
             for (pose, cuboid) in shape.boxes(o) {
                 let h = cuboid.half_extents + Vector3::repeat(shape.margin);
                 for i in 0..8 {
-                    let corner = tcp * (pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
+                    let corner = tcp
+                        * (pose * Point3::new(if i & 1 == 0 { -h.x } else { h.x }, if i & 2 == 0 { -h.y } else { h.y }, if i & 4 == 0 { -h.z } else { h.z }));
                     assert!(in_box(&&corner), "a corner of the hand at opening {o} lies outside its box");
                 }
             }
@@ -268,10 +270,12 @@ fn a_finger_over_a_wall_is_only_allowed_above_its_top() {
         Isometry3::from_parts(Translation3::new(lim - 0.03, 0.0, 0.02), rotation_from_axes(&approach, &Vector3::y()))
     };
     let pose = tilted(1.0);
-    let beyond_low = shape.boxes(0.03)[..2].iter().any(|(b, c)| box_corners(b, &c.half_extents).iter().any(|q| {
-        let q = pose * q;
-        q.x > lim && q.z < top
-    }));
+    let beyond_low = shape.boxes(0.03)[..2].iter().any(|(b, c)| {
+        box_corners(b, &c.half_extents).iter().any(|q| {
+            let q = pose * q;
+            q.x > lim && q.z < top
+        })
+    });
     assert!(!beyond_low, "the case is meant for the edge crossings: no corner beyond the wall is low");
     assert!(!shape.clear_of_walls(&pose, 0.03, lim, top));
     // the same hand coming in from the tray's side, away from the wall: clear
@@ -349,7 +353,10 @@ fn proposals_are_the_same_on_any_number_of_threads() {
     let gripper = CellConfig::default().gripper;
     let (obs, _) = cell.reset(4, &ResetOptions { category: Some(Category::Bottle), pile_size: None }).unwrap();
     let bits = |cands: Vec<GraspCandidate>| -> Vec<u32> {
-        cands.iter().flat_map(|c| c.action.position.iter().chain(&c.action.orientation).chain([&c.action.width, &c.score]).map(|v| v.to_bits()).collect::<Vec<_>>()).collect()
+        cands
+            .iter()
+            .flat_map(|c| c.action.position.iter().chain(&c.action.orientation).chain([&c.action.width, &c.score]).map(|v| v.to_bits()).collect::<Vec<_>>())
+            .collect()
     };
     let envelope = *cell.envelope();
     let on = |threads: usize, policy: &mut (dyn GraspPolicy + Send)| {

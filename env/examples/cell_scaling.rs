@@ -12,19 +12,27 @@ use std::time::Instant;
 fn episodes(cell: &mut Cell, eps: usize, spread: f32) -> (f64, f64, usize) {
     let (mut tr, mut ts, mut n) = (0.0, 0.0, 0);
     let mut s: u64 = 12345;
-    let mut rnd = || { s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407); ((s >> 33) as f32) / (1u64 << 31) as f32 };
+    let mut rnd = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((s >> 33) as f32) / (1u64 << 31) as f32
+    };
     for ep in 0..eps {
         let t = Instant::now();
         cell.reset(ep as u64 * 7 + 1, &ResetOptions::default()).unwrap();
         tr += t.elapsed().as_secs_f64();
         for _ in 0..5 {
             let h = cell.envelope().xy_half;
-            let a = match cell.top_down_action((rnd() * 2.0 - 1.0) * h * spread, (rnd() * 2.0 - 1.0) * h * spread, rnd() * 3.0, 0.06) { Ok(a) => a, Err(_) => continue };
+            let a = match cell.top_down_action((rnd() * 2.0 - 1.0) * h * spread, (rnd() * 2.0 - 1.0) * h * spread, rnd() * 3.0, 0.06) {
+                Ok(a) => a,
+                Err(_) => continue,
+            };
             let t = Instant::now();
             let out = cell.step(&a).unwrap();
             ts += t.elapsed().as_secs_f64();
             n += 1;
-            if out.terminated { break; }
+            if out.terminated {
+                break;
+            }
         }
     }
     (tr, ts, n)
@@ -44,8 +52,12 @@ fn main() {
             });
             let w = t.elapsed().as_secs_f64();
             let steps: usize = r.iter().map(|x| x.2).sum();
-            println!("rep {rep} cells {n}: wall {w:.2} s, {:.2} steps/s; per cell reset {:?} step {:?}", steps as f64 / w,
-                r.iter().map(|x| (x.0 * 100.0).round() / 100.0).collect::<Vec<_>>(), r.iter().map(|x| (x.1 * 100.0).round() / 100.0).collect::<Vec<_>>());
+            println!(
+                "rep {rep} cells {n}: wall {w:.2} s, {:.2} steps/s; per cell reset {:?} step {:?}",
+                steps as f64 / w,
+                r.iter().map(|x| (x.0 * 100.0).round() / 100.0).collect::<Vec<_>>(),
+                r.iter().map(|x| (x.1 * 100.0).round() / 100.0).collect::<Vec<_>>()
+            );
         }
     }
 }

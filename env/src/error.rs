@@ -37,7 +37,11 @@ pub enum EnvError {
 
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
-    Io { path: String, #[source] source: std::io::Error },
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// `Result` with [`EnvError`].

@@ -148,7 +148,11 @@ impl PixelBox {
         let ih = (self.y1.min(other.y1) - self.y0.max(other.y0)).max(0.0);
         let inter = iw * ih;
         let union = self.area() + other.area() - inter;
-        if union <= 0.0 { 0.0 } else { inter / union }
+        if union <= 0.0 {
+            0.0
+        } else {
+            inter / union
+        }
     }
     /// Clipped to a `width`×`height` image.
     pub fn clipped(&self, width: u32, height: u32) -> PixelBox {

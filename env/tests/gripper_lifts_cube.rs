@@ -21,9 +21,7 @@ fn cube_points(h: f32) -> Vec<Point3<f32>> {
 fn gripper_lifts_isolated_cube() {
     let mut world = PhysicsWorld::new(PhysicsParameters::default());
     world.add_fixed_box(Point3::new(0.0, 0.0, -0.05), Vector3::new(0.3, 0.3, 0.05));
-    let cube = world
-        .add_object(&[cube_points(0.0145)], &Vector3::new(1.0, 1.0, 1.0), 600.0, Isometry3::translation(0.0, 0.0, 0.0145))
-        .unwrap();
+    let cube = world.add_object(&[cube_points(0.0145)], &Vector3::new(1.0, 1.0, 1.0), 600.0, Isometry3::translation(0.0, 0.0, 0.0145)).unwrap();
     let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f32::consts::PI);
     let grasp = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.0145), down);
     let pre = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.12), down);

@@ -59,7 +59,13 @@ fn table(name: &str) -> Result<Table, BindError> {
 
 fn truth_to_py<'py>(py: Python<'py>, t: &odip_env::cell::GroundTruth) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("table", match t.table { Table::N => "n", Table::B => "b" })?;
+    d.set_item(
+        "table",
+        match t.table {
+            Table::N => "n",
+            Table::B => "b",
+        },
+    )?;
     d.set_item("width", t.width)?;
     d.set_item("height", t.height)?;
     d.set_item("instances", convert::to_py(py, &t.instances)?)?;
@@ -111,7 +117,8 @@ impl PyCell {
     /// `(actions (m, 8) float32 [x y z qw qx qy qz width], scores (m,) float32)`.
     fn candidates<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         let c = self.slot.candidates();
-        let flat: Vec<f32> = c.iter().flat_map(|c| c.action.position.iter().chain(&c.action.orientation).chain([&c.action.width]).copied().collect::<Vec<_>>()).collect();
+        let flat: Vec<f32> =
+            c.iter().flat_map(|c| c.action.position.iter().chain(&c.action.orientation).chain([&c.action.width]).copied().collect::<Vec<_>>()).collect();
         let actions = PyArray1::from_vec(py, flat).reshape([c.len(), 8])?.into_any();
         let scores = PyArray1::from_vec(py, c.iter().map(|c| c.score).collect()).into_any();
         Ok((actions, scores))

@@ -73,7 +73,9 @@ fn to_pyerr(py: Python<'_>, e: BindError, env_index: Option<usize>) -> PyErr {
             let err = if field.starts_with("action") { InvalidActionError::new_err(msg) } else { InvalidConfigError::new_err(msg) };
             with_field(py, err, Some(&field), env_index)
         }
-        BindError::Env(e @ EnvError::UnknownCategory { .. }) => with_field(py, InvalidConfigError::new_err(format!("{prefix}{e}")), Some("categories"), env_index),
+        BindError::Env(e @ EnvError::UnknownCategory { .. }) => {
+            with_field(py, InvalidConfigError::new_err(format!("{prefix}{e}")), Some("categories"), env_index)
+        }
         BindError::Env(e @ EnvError::State(_)) => with_field(py, StateError::new_err(format!("{prefix}{e}")), None, env_index),
         BindError::Env(e @ EnvError::Render(_)) => with_field(py, RenderError::new_err(format!("{prefix}{e}")), None, env_index),
         BindError::Env(e) => with_field(py, OdipError::new_err(format!("{prefix}{e}")), None, env_index),
@@ -82,8 +84,18 @@ fn to_pyerr(py: Python<'_>, e: BindError, env_index: Option<usize>) -> PyErr {
         BindError::Argument(field, msg) => with_field(py, InvalidConfigError::new_err(format!("{prefix}{msg}")), Some(field), env_index),
         BindError::Run(msg) => with_field(py, OdipError::new_err(format!("{prefix}{msg}")), None, env_index),
         BindError::Config(msg) => with_field(py, InvalidConfigError::new_err(format!("{prefix}invalid config: {msg}")), Some("config"), env_index),
-        BindError::Panic(msg) => with_field(py, OdipError::new_err(format!("{prefix}internal error (Rust panic): {msg}; this cell is now unusable, create a new environment")), None, env_index),
-        BindError::Poisoned => with_field(py, OdipError::new_err(format!("{prefix}this cell hit an internal error earlier and is unusable; create a new environment")), None, env_index),
+        BindError::Panic(msg) => with_field(
+            py,
+            OdipError::new_err(format!("{prefix}internal error (Rust panic): {msg}; this cell is now unusable, create a new environment")),
+            None,
+            env_index,
+        ),
+        BindError::Poisoned => with_field(
+            py,
+            OdipError::new_err(format!("{prefix}this cell hit an internal error earlier and is unusable; create a new environment")),
+            None,
+            env_index,
+        ),
     }
 }
 

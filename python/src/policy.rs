@@ -93,7 +93,9 @@ impl PyGraspPolicy {
                     .iter()
                     .map(|item| {
                         let a = as_f64(item).map_err(|e| format!("a sequence holding {} ({e})", type_name(item)))?;
-                        a.call_method0("tolist").and_then(|l| l.extract::<Vec<f64>>()).map_err(|_| format!("a sequence holding an array of shape {}", shape(&a)))
+                        a.call_method0("tolist")
+                            .and_then(|l| l.extract::<Vec<f64>>())
+                            .map_err(|_| format!("a sequence holding an array of shape {}", shape(&a)))
                     })
                     .collect()
             }
@@ -150,24 +152,21 @@ impl GraspPolicy for PyGraspPolicy {
             let dict = ObsParts::new(obs.clone(), None, &self.cfg).into_dict(py, &self.cfg, None).map_err(|e| self.fail(py, e))?;
             let answer = self.callable.bind(py).call1((dict,)).map_err(|e| self.fail(py, e))?;
             Self::rows(&answer).map_err(|what| {
-                let reason = format!("the policy must return None, one action, or a sequence / 2-D array of actions (grasp policy {:?}, call {})", self.name, self.calls);
+                let reason = format!(
+                    "the policy must return None, one action, or a sequence / 2-D array of actions (grasp policy {:?}, call {})",
+                    self.name, self.calls
+                );
                 AgentError::Env(EnvError::invalid("action", format!("<{what}>"), reason))
             })
         })?;
         let n = rows.len();
-        rows.iter()
-            .enumerate()
-            .map(|(i, row)| Ok(GraspCandidate { action: self.action(row, i, obs, envelope)?, score: (n - i) as f32 }))
-            .collect()
+        rows.iter().enumerate().map(|(i, row)| Ok(GraspCandidate { action: self.action(row, i, obs, envelope)?, score: (n - i) as f32 })).collect()
     }
 }
 
 /// The name of a policy callable: its `__name__` or, failing that, its class name.
 pub fn callable_name(callable: &Bound<'_, PyAny>) -> String {
-    callable
-        .getattr("__name__")
-        .and_then(|n| n.extract::<String>())
-        .unwrap_or_else(|_| type_name(callable))
+    callable.getattr("__name__").and_then(|n| n.extract::<String>()).unwrap_or_else(|_| type_name(callable))
 }
 
 /// `Type: message` of a Python exception.

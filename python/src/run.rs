@@ -78,7 +78,9 @@ pub fn run(
     match result {
         Ok(json) => Ok(json),
         Err(Failure::Bind(e)) => Err(e.into()),
-        Err(Failure::Panic(msg)) => Err(OdipError::new_err(format!("odip.run: internal error (Rust panic): {msg}; the run database keeps what was committed before"))),
+        Err(Failure::Panic(msg)) => {
+            Err(OdipError::new_err(format!("odip.run: internal error (Rust panic): {msg}; the run database keeps what was committed before")))
+        }
         Err(Failure::Python(err)) if !err.is_instance_of::<PyException>(py) => Err(err), // KeyboardInterrupt, SystemExit
         Err(Failure::Python(err)) => {
             let e = OdipError::new_err(format!(
@@ -130,7 +132,11 @@ fn guarded(preset: Preset, out: &Path, spec: PolicySpec, opts: Options) -> Resul
         Ok(r) => r.map_err(Failure::Bind),
         Err(payload) if payload.is::<Interrupted>() => Err(Failure::Panic("interrupted without an exception".into())),
         Err(payload) => Err(Failure::Panic(
-            payload.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| payload.downcast_ref::<String>().cloned()).unwrap_or_else(|| "unknown panic".into()),
+            payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into()),
         )),
     }
 }

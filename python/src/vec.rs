@@ -5,8 +5,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use crate::convert::{self, ObsParts};
-use crate::slot::Slot;
 use crate::errors::BindError;
+use crate::slot::Slot;
 use crate::slot::{Job, Output};
 
 type ResetRequest = (u64, Option<String>, Option<usize>);
@@ -43,13 +43,7 @@ impl PyCellVec {
     /// in parallel. Returns batched `(obs, rewards, terminated, truncated,
     /// infos)`, `infos` a list of per-cell dicts. Every action is validated
     /// before any cell moves: an invalid one changes nothing.
-    fn run<'py>(
-        &mut self,
-        py: Python<'py>,
-        resets: Vec<Option<ResetRequest>>,
-        mode: &str,
-        actions: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<BatchTuple<'py>> {
+    fn run<'py>(&mut self, py: Python<'py>, resets: Vec<Option<ResetRequest>>, mode: &str, actions: PyReadonlyArray2<'py, f64>) -> PyResult<BatchTuple<'py>> {
         let n = self.slots.len();
         let a = actions.as_array();
         if resets.len() != n || a.nrows() != n {

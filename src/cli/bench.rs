@@ -53,7 +53,11 @@ struct Figures {
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
-    if v.is_empty() { 0.0 } else { v[v.len() / 2] }
+    if v.is_empty() {
+        0.0
+    } else {
+        v[v.len() / 2]
+    }
 }
 
 /// The peers' pile: 20 objects ~5 cm (here the cell's own four novel categories, 5 each).
@@ -225,7 +229,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             let t = Instant::now();
             generate(DatasetKind::DenseYcb2d, n, 7, 256, threads, &dir, &|_| {})?;
             let ips = n as f64 / t.elapsed().as_secs_f64();
-            if slot == 0 { f.dense_ycb2d_images_per_s_1_thread = ips } else { f.dense_ycb2d_images_per_s_all_threads = ips }
+            if slot == 0 {
+                f.dense_ycb2d_images_per_s_1_thread = ips
+            } else {
+                f.dense_ycb2d_images_per_s_all_threads = ips
+            }
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -234,11 +242,31 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&f)?);
     } else {
         println!("adapter: {}", f.adapter);
-        println!("physics  pile of 20 drop+settle: wall {:.3} s, sim {:.2} s, {:.1} us/step (dt {:.4} s); resting {:.1} us/step", f.settle_wall_s_median, f.settle_sim_s_median, f.settle_us_per_step, f.physics_dt, f.rest_us_per_step);
-        println!("render   RGB+depth+ids one pass + readback: 640x480 {:.2} ms, 256x256 {:.2} ms, 128x128 {:.2} ms", f.render_640x480_ms_median, f.render_256x256_ms_median, f.render_128x128_ms_median);
-        println!("pick env reset {:.3} s, step {:.4} s -> {:.1} env-steps/s incl. resets (random picks succeed {:.0}%)", f.pick_reset_s_median, f.pick_step_s_median, f.pick_env_steps_per_s, f.pick_success * 100.0);
-        println!("GOR      {:.1} steps/s (median {:.3} s; {:.0}% produced a label) at 256x256, 5 views", f.gor_steps_per_s, f.gor_step_s_median, f.gor_label_rate * 100.0);
-        println!("dataset  dense-ycb2d {:.1} images/s on 1 thread, {:.1} on {} threads", f.dense_ycb2d_images_per_s_1_thread, f.dense_ycb2d_images_per_s_all_threads, f.threads);
+        println!(
+            "physics  pile of 20 drop+settle: wall {:.3} s, sim {:.2} s, {:.1} us/step (dt {:.4} s); resting {:.1} us/step",
+            f.settle_wall_s_median, f.settle_sim_s_median, f.settle_us_per_step, f.physics_dt, f.rest_us_per_step
+        );
+        println!(
+            "render   RGB+depth+ids one pass + readback: 640x480 {:.2} ms, 256x256 {:.2} ms, 128x128 {:.2} ms",
+            f.render_640x480_ms_median, f.render_256x256_ms_median, f.render_128x128_ms_median
+        );
+        println!(
+            "pick env reset {:.3} s, step {:.4} s -> {:.1} env-steps/s incl. resets (random picks succeed {:.0}%)",
+            f.pick_reset_s_median,
+            f.pick_step_s_median,
+            f.pick_env_steps_per_s,
+            f.pick_success * 100.0
+        );
+        println!(
+            "GOR      {:.1} steps/s (median {:.3} s; {:.0}% produced a label) at 256x256, 5 views",
+            f.gor_steps_per_s,
+            f.gor_step_s_median,
+            f.gor_label_rate * 100.0
+        );
+        println!(
+            "dataset  dense-ycb2d {:.1} images/s on 1 thread, {:.1} on {} threads",
+            f.dense_ycb2d_images_per_s_1_thread, f.dense_ycb2d_images_per_s_all_threads, f.threads
+        );
         println!("memory   one cell after an episode: {:.0} MB resident", f.cell_rss_mb);
     }
     Ok(())

@@ -39,7 +39,8 @@ pub struct DatasetArgs {
 }
 
 pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
-    let kind = if a.kind == "universe" { DatasetKind::universe(a.first, a.categories)?.with_owned_looks(a.owned_looks)? } else { DatasetKind::from_name(&a.kind)? };
+    let kind =
+        if a.kind == "universe" { DatasetKind::universe(a.first, a.categories)?.with_owned_looks(a.owned_looks)? } else { DatasetKind::from_name(&a.kind)? };
     if a.kind == "universe" && a.out.join("annotations.json").exists() {
         anyhow::bail!("{} already holds a dataset (annotations.json); choose another --out or remove it", a.out.display());
     }

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use odip_agent::detect::{
-    draw_report, evaluate_on, fine_tune_conventional, fine_tune_fsod_resumable, train_conventional_with, AnyModel, Checkpoints, ConventionalModel, DetectorConfig, FewShotModel, ImageSet,
-    SupportSet, TrainConfig, TrainReport, TrainState,
+    draw_report, evaluate_on, fine_tune_conventional, fine_tune_fsod_resumable, train_conventional_with, AnyModel, Checkpoints, ConventionalModel,
+    DetectorConfig, FewShotModel, ImageSet, SupportSet, TrainConfig, TrainReport, TrainState,
 };
 
 /// Which detector `odip train-detector` trains.
@@ -131,7 +131,15 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
         support_scale: a.support_scale,
         ..Default::default()
     };
-    let fsod_only = a.negatives != 1 || a.hard_negatives != 0.0 || a.compete != 0.0 || a.hue != 0.0 || a.grey != 0.0 || a.support_scale != 0.0 || a.checkpoint_every != 0 || a.resume || a.resolve_categories;
+    let fsod_only = a.negatives != 1
+        || a.hard_negatives != 0.0
+        || a.compete != 0.0
+        || a.hue != 0.0
+        || a.grey != 0.0
+        || a.support_scale != 0.0
+        || a.checkpoint_every != 0
+        || a.resume
+        || a.resolve_categories;
     if a.kind == Kind::Conventional && fsod_only {
         bail!("--negatives, --hard-negatives, --compete, --hue, --grey, --support-scale, --checkpoint-every, --resume and --resolve-categories are few-shot (fsod) options");
     }
@@ -161,7 +169,8 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                 None => FewShotModel::new(&cfg.model, cfg.seed)?,
             };
             // the saved weights replace the start's; the state must be of this very schedule
-            let resume = if a.resume { Some(TrainState::load(&a.out, &m).with_context(|| format!("loading the training state of {}", a.out.display()))?) } else { None };
+            let resume =
+                if a.resume { Some(TrainState::load(&a.out, &m).with_context(|| format!("loading the training state of {}", a.out.display()))?) } else { None };
             if let Some(r) = &resume {
                 bar.set_position(r.step as u64);
             }
@@ -177,7 +186,10 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                 m.save(&out)?;
                 s.save(&out, &m)
             };
-            let mut ck = Checkpoints { every: a.checkpoint_every, save: (a.checkpoint_every > 0).then_some(&mut save as &mut dyn FnMut(&TrainState) -> odip_agent::Result<()>) };
+            let mut ck = Checkpoints {
+                every: a.checkpoint_every,
+                save: (a.checkpoint_every > 0).then_some(&mut save as &mut dyn FnMut(&TrainState) -> odip_agent::Result<()>),
+            };
             let r = fine_tune_fsod_resumable(&m, &cfg, &set, None, resume.as_ref(), &mut ck, &mut |s, l| {
                 progress(s, l);
                 true
@@ -196,7 +208,10 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                 bail!("--prototype-logit is a few-shot detector option; the conventional detector has no supports");
             }
             if a.positive_episodes != 1 {
-                bail!("--positive-episodes {} is a few-shot detector option; the conventional detector sees every category of an image at once", a.positive_episodes);
+                bail!(
+                    "--positive-episodes {} is a few-shot detector option; the conventional detector sees every category of an image at once",
+                    a.positive_episodes
+                );
             }
             let (m, r) = match &a.init {
                 Some(p) => {

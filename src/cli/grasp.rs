@@ -7,8 +7,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use nalgebra::Vector3;
-use odip_agent::grasp::{action_pose, load_samples, save_samples, train_c2f, train_c2f_from, C2fModel, C2fPolicy, GraspCandidate, GraspSample, TrainGraspConfig};
 use odip_agent::eval::{bootstrap_difference, bootstrap_mean_rate, PileCounts};
+use odip_agent::grasp::{
+    action_pose, load_samples, save_samples, train_c2f, train_c2f_from, C2fModel, C2fPolicy, GraspCandidate, GraspSample, TrainGraspConfig,
+};
 use odip_agent::{AntipodalPolicy, GraspPolicy, RandomPolicy, RetryRule, TopDownPolicy};
 use odip_env::image::RgbImage;
 use odip_env::{Category, Cell, CellConfig, Observation, ResetOptions};

@@ -2,6 +2,6 @@ pub mod bench;
 pub mod dataset;
 pub mod demo;
 pub mod detector;
-pub mod sheet;
 pub mod grasp;
 pub mod run;
+pub mod sheet;

@@ -144,11 +144,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     trainer.record_truth = !a.no_truth;
     let t0 = std::time::Instant::now();
     if !a.report_only {
-        eprintln!(
-            "odip run --preset {} --out {} (grasp policy {policy_name}); stop any time, the same command resumes",
-            a.preset,
-            a.out.display()
-        );
+        eprintln!("odip run --preset {} --out {} (grasp policy {policy_name}); stop any time, the same command resumes", a.preset, a.out.display());
         trainer.run()?;
     }
     let meta = report::RunMeta::here(&format!("odip run --preset {} --grasp-policy {}", a.preset, a.grasp_policy), t0.elapsed().as_secs_f64());

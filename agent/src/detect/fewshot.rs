@@ -55,7 +55,10 @@ impl FewShotDetector {
             fuse: ConvNorm::new(3 * c, c, 1, 1, cfg.groups, vb.pp("fuse"))?,
             head: CenterHead::new(c, 1, cfg.groups, vb.pp("head"))?,
             proto: if cfg.prototype_logit {
-                Some((vb.get_with_hints(1, "proto.scale", candle_nn::init::Init::Const(4.0))?, vb.get_with_hints(1, "proto.offset", candle_nn::init::Init::Const(1.0))?))
+                Some((
+                    vb.get_with_hints(1, "proto.scale", candle_nn::init::Init::Const(4.0))?,
+                    vb.get_with_hints(1, "proto.offset", candle_nn::init::Init::Const(1.0))?,
+                ))
             } else {
                 None
             },

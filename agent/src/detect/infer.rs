@@ -8,8 +8,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use super::boxes::{xyxy_to_xywh, Detection};
-use super::data::{crop_support, images_to_tensor, ImageSet};
 use super::data::read_png;
+use super::data::{crop_support, images_to_tensor, ImageSet};
 use super::model::{AnyModel, ConventionalModel, FewShotModel};
 use crate::error::{AgentError, Result};
 use crate::eval::{evaluate_detections, CocoDetection, CocoSummary};
@@ -188,11 +188,7 @@ pub fn evaluate_on(model: &dyn BoxPredictor, set: &ImageSet, supports: Option<&S
         }
     }
     let secs = t0.elapsed().as_secs_f64();
-    Ok(EvalReport {
-        summary: evaluate_detections(&set.coco, &detections),
-        detections,
-        images_per_second: set.images.len() as f64 / secs.max(1e-9),
-    })
+    Ok(EvalReport { summary: evaluate_detections(&set.coco, &detections), detections, images_per_second: set.images.len() as f64 / secs.max(1e-9) })
 }
 
 /// [`evaluate_on`] for a dataset directory.
@@ -203,10 +199,26 @@ pub fn evaluate(model: &dyn BoxPredictor, data_dir: impl AsRef<Path>, supports: 
 /// A fixed colour per category id, distinct for all twenty (cell and pretraining-only).
 fn colour(c: u32) -> [u8; 3] {
     const P: [[u8; 3]; 20] = [
-        [230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180],
-        [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212], [0, 128, 128], [170, 110, 40],
-        [230, 190, 255], [255, 250, 200], [128, 0, 0], [170, 255, 195], [128, 128, 0], [255, 215, 180],
-        [0, 0, 128], [128, 128, 128],
+        [230, 25, 75],
+        [60, 180, 75],
+        [255, 225, 25],
+        [0, 130, 200],
+        [245, 130, 48],
+        [145, 30, 180],
+        [70, 240, 240],
+        [240, 50, 230],
+        [210, 245, 60],
+        [250, 190, 212],
+        [0, 128, 128],
+        [170, 110, 40],
+        [230, 190, 255],
+        [255, 250, 200],
+        [128, 0, 0],
+        [170, 255, 195],
+        [128, 128, 0],
+        [255, 215, 180],
+        [0, 0, 128],
+        [128, 128, 128],
     ];
     P[(c as usize + P.len() - 1) % P.len()]
 }
@@ -231,11 +243,7 @@ pub fn draw_report(set: &ImageSet, report: &EvalReport, min_score: f32, out_dir:
             .detections
             .iter()
             .filter(|d| d.image_id == im.id)
-            .map(|d| Detection {
-                bbox: super::boxes::xywh_to_xyxy(d.bbox.map(|v| v as f32)),
-                score: d.score as f32,
-                category_id: d.category_id,
-            })
+            .map(|d| Detection { bbox: super::boxes::xywh_to_xyxy(d.bbox.map(|v| v as f32)), score: d.score as f32, category_id: d.category_id })
             .collect();
         let name = Path::new(&im.file_name).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or(format!("{}.png", im.id));
         draw_detections(px, &dets, min_score).save_png(out_dir.join(name))?;

@@ -119,8 +119,8 @@ mod head;
 mod infer;
 pub mod init;
 mod layers;
-pub mod norm;
 pub mod model;
+pub mod norm;
 pub mod ops;
 mod optim;
 mod train;
@@ -135,9 +135,8 @@ pub use infer::{draw_detections, draw_report, evaluate, evaluate_on, resolve_cat
 pub use model::{AnyModel, CheckpointMeta, ConventionalModel, FewShotModel};
 pub use optim::{AdamW, AdamWParams, AdamWState};
 pub use train::{
-    fine_tune_fsod_resumable, Checkpoints, TrainState,
-    continue_fsod, continue_fsod_with, fine_tune_conventional, fine_tune_fsod, train_conventional, train_conventional_on, train_conventional_with, train_fsod, train_fsod_on, LossPartsSer, Progress,
-    TrainConfig, TrainReport,
+    continue_fsod, continue_fsod_with, fine_tune_conventional, fine_tune_fsod, fine_tune_fsod_resumable, train_conventional, train_conventional_on,
+    train_conventional_with, train_fsod, train_fsod_on, Checkpoints, LossPartsSer, Progress, TrainConfig, TrainReport, TrainState,
 };
 
 /// Attention blocks exposed for gradient checks and benchmarks only.

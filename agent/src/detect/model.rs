@@ -171,11 +171,7 @@ impl ConventionalModel {
         Ok(ConventionalModel { varmap, net })
     }
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
-        let meta = CheckpointMeta {
-            kind: "conventional".into(),
-            config: self.net.config().clone(),
-            category_ids: self.net.category_ids().to_vec(),
-        };
+        let meta = CheckpointMeta { kind: "conventional".into(), config: self.net.config().clone(), category_ids: self.net.category_ids().to_vec() };
         save(&self.varmap, &meta, path.as_ref())
     }
     /// Copies the shared trunk (`trunk.*`) from a few-shot model of the same widths, so

@@ -328,7 +328,18 @@ impl ConvScalar for f64 {
 /// product runs as one call where it would not), so the bits do not depend on the thread
 /// count (tested).
 #[allow(clippy::too_many_arguments)]
-fn gemm_into<T: ConvScalar>(m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<T>], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+fn gemm_into<T: ConvScalar>(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [MaybeUninit<T>],
+    lhs: &[T],
+    lhs_rs: usize,
+    lhs_cs: usize,
+    rhs: &[T],
+    rhs_rs: usize,
+    rhs_cs: usize,
+) {
     let threads = gemm_threads();
     let parts = if threads > 1 && m * n * k >= SPLIT_MIN_MACS { threads } else { 1 };
     gemm_parts(parts, m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
@@ -360,7 +371,19 @@ fn for_images<T: Send>(out: &mut [T], per: usize, f: impl Fn(usize, &mut [T], bo
 
 /// [`gemm_into`] where `split`, else one single-threaded call: the same bits.
 #[allow(clippy::too_many_arguments)]
-fn product<T: ConvScalar>(split: bool, m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<T>], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+fn product<T: ConvScalar>(
+    split: bool,
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [MaybeUninit<T>],
+    lhs: &[T],
+    lhs_rs: usize,
+    lhs_cs: usize,
+    rhs: &[T],
+    rhs_rs: usize,
+    rhs_cs: usize,
+) {
     if split {
         gemm_into(m, n, k, dst, lhs, lhs_rs, lhs_cs, rhs, rhs_rs, rhs_cs)
     } else {
@@ -394,7 +417,19 @@ impl<T> SharedMut<T> {
 /// gemm 0.19's x86 kernels and its gemv and gevv paths then store without loading the
 /// old values, also where `k` is 0).
 #[allow(clippy::too_many_arguments)]
-fn gemm_parts<T: ConvScalar>(parts: usize, m: usize, n: usize, k: usize, dst: &mut [MaybeUninit<T>], lhs: &[T], lhs_rs: usize, lhs_cs: usize, rhs: &[T], rhs_rs: usize, rhs_cs: usize) {
+fn gemm_parts<T: ConvScalar>(
+    parts: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [MaybeUninit<T>],
+    lhs: &[T],
+    lhs_rs: usize,
+    lhs_cs: usize,
+    rhs: &[T],
+    rhs_rs: usize,
+    rhs_cs: usize,
+) {
     use rayon::prelude::*;
     let last = |rows: usize, cols: usize, rs: usize, cs: usize| (rows.max(1) - 1) * rs + (cols.max(1) - 1) * cs;
     assert!(dst.len() >= m * n, "gemm: destination of {} for {m}×{n}", dst.len());
@@ -439,7 +474,19 @@ fn same_gemm_path((m, n): (usize, usize), (mb, nb): (usize, usize)) -> bool {
 /// Every index the sizes and strides reach must be inside the allocations, and `dst`'s
 /// entries must overlap neither input nor another thread's writes.
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_raw<T: ConvScalar>(m: usize, n: usize, k: usize, dst: *mut T, dst_rs: usize, lhs: *const T, lhs_rs: usize, lhs_cs: usize, rhs: *const T, rhs_rs: usize, rhs_cs: usize) {
+unsafe fn gemm_raw<T: ConvScalar>(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut T,
+    dst_rs: usize,
+    lhs: *const T,
+    lhs_rs: usize,
+    lhs_cs: usize,
+    rhs: *const T,
+    rhs_rs: usize,
+    rhs_cs: usize,
+) {
     gemm::gemm(
         m,
         n,
@@ -499,7 +546,9 @@ impl Conv2d {
         let cols = (!g.pointwise()).then(|| im2col_fast(x, g, b));
         let src = cols.as_deref().unwrap_or(x);
         // SAFETY: `for_images` hands out every image's `o·l` values, and each product writes all of them.
-        let y = unsafe { written_by(b * o * l, |y| for_images(y, o * l, |i, yi, split| product(split, o, l, ckk, yi, w, ckk, 1, &src[i * ckk * l..(i + 1) * ckk * l], l, 1))) };
+        let y = unsafe {
+            written_by(b * o * l, |y| for_images(y, o * l, |i, yi, split| product(split, o, l, ckk, yi, w, ckk, 1, &src[i * ckk * l..(i + 1) * ckk * l], l, 1)))
+        };
         (y, cols)
     }
     /// `(dX, dW)`; `dX` only when `want_dx`.
@@ -516,7 +565,13 @@ impl Conv2d {
         let mut dw = vec![T::default(); o * ckk];
         if b > 0 && o * ckk > 0 {
             // SAFETY: as in `fwd`, every image's `ckk·o` values are written by its product.
-            let mut parts = unsafe { written_by(b * ckk * o, |p| for_images(p, ckk * o, |i, d, split| product(split, ckk, o, l, d, &src[i * ckk * l..(i + 1) * ckk * l], l, 1, &dy[i * o * l..(i + 1) * o * l], 1, l))) };
+            let mut parts = unsafe {
+                written_by(b * ckk * o, |p| {
+                    for_images(p, ckk * o, |i, d, split| {
+                        product(split, ckk, o, l, d, &src[i * ckk * l..(i + 1) * ckk * l], l, 1, &dy[i * o * l..(i + 1) * o * l], 1, l)
+                    })
+                })
+            };
             let (dwt, rest) = parts.split_at_mut(ckk * o);
             for part in rest.chunks_exact(ckk * o) {
                 dwt.iter_mut().zip(part).for_each(|(d, &p)| *d += p);
@@ -556,7 +611,15 @@ impl Conv2d {
         Ok((T::storage(y), cols.map(T::storage)))
     }
     /// [`Self::bwd_cpu`] on storage of type `T`: `(dX, dW)`.
-    fn grads<T: ConvScalar>(&self, x: Input<'_>, w: Input<'_>, dy: Input<'_>, cols: Option<&CpuStorage>, bo: (usize, usize), want_dx: bool) -> candle_core::Result<(Option<CpuStorage>, CpuStorage)> {
+    fn grads<T: ConvScalar>(
+        &self,
+        x: Input<'_>,
+        w: Input<'_>,
+        dy: Input<'_>,
+        cols: Option<&CpuStorage>,
+        bo: (usize, usize),
+        want_dx: bool,
+    ) -> candle_core::Result<(Option<CpuStorage>, CpuStorage)> {
         let (Some(xv), Some(wv), Some(gv)) = (T::of(x.0), T::of(w.0), T::of(dy.0)) else { candle_core::bail!("conv backward on inputs of different dtypes") };
         let cols = match cols {
             None => None,
@@ -592,9 +655,7 @@ impl CustomOp2 for Conv2d {
         let (gs, gl) = grad.storage_and_layout();
         let (b, o) = self.batch_out(xl, wl)?;
         let want_dx = x.track_op();
-        let (Storage::Cpu(xs), Storage::Cpu(ws), Storage::Cpu(gs)) = (&*xs, &*ws, &*gs) else {
-            candle_core::bail!("conv backward runs on the CPU")
-        };
+        let (Storage::Cpu(xs), Storage::Cpu(ws), Storage::Cpu(gs)) = (&*xs, &*ws, &*gs) else { candle_core::bail!("conv backward runs on the CPU") };
         let (dx, dw) = match xs {
             CpuStorage::F32(_) => self.grads::<f32>((xs, xl), (ws, wl), (gs, gl), cols.as_ref(), (b, o), want_dx)?,
             CpuStorage::F64(_) => self.grads::<f64>((xs, xl), (ws, wl), (gs, gl), cols.as_ref(), (b, o), want_dx)?,
@@ -693,7 +754,14 @@ mod tests {
         // enough for several of gemm's k-blocks, and sides that are no multiple of 16.
         // 128×64 and 60×100 would cut into blocks of at most 64×64, which gemm sums in
         // other k-blocks: they must stay whole.
-        for (m, n, k, lt, rt) in [(64, 300, 77, false, false), (300, 40, 50, false, true), (37, 1030, 700, true, false), (200, 201, 9, true, true), (128, 64, 1152, false, false), (60, 100, 1500, true, true)] {
+        for (m, n, k, lt, rt) in [
+            (64, 300, 77, false, false),
+            (300, 40, 50, false, true),
+            (37, 1030, 700, true, false),
+            (200, 201, 9, true, true),
+            (128, 64, 1152, false, false),
+            (60, 100, 1500, true, true),
+        ] {
             let (lhs, rhs) = (values::<T>(m * k, 1), values::<T>(k * n, 2));
             let (lrs, lcs) = if lt { (1, m) } else { (k, 1) };
             let (rrs, rcs) = if rt { (1, k) } else { (n, 1) };

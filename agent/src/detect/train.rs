@@ -12,9 +12,9 @@ use std::time::Instant;
 use super::config::DetectorConfig;
 use super::data::{color_jitter, crop_support, crop_support_margin, flip_horizontal, greyscale, hue_rotate, images_to_tensor, ImageSet};
 use super::head::{build_targets, center_loss, compete_loss, LossParts, TargetBox};
-use super::optim::{AdamW, AdamWParams, AdamWState};
 use super::infer::SupportSet;
 use super::model::{ConventionalModel, FewShotModel};
+use super::optim::{AdamW, AdamWParams, AdamWState};
 use crate::error::{AgentError, Result};
 
 /// Training settings shared by both detectors.
@@ -268,7 +268,12 @@ impl TrainState {
         let get = |name: &str| file.get(name).cloned().ok_or_else(|| AgentError::Data(format!("{} lacks {name}", st.display())));
         let step = get("meta.step")?.to_vec1::<u32>()?.first().copied().unwrap_or(u32::MAX) as usize;
         if step != meta.step {
-            return Err(AgentError::Data(format!("{} is at step {step} but {} at step {}: a checkpoint was cut short; the pair cannot be resumed", st.display(), js.display(), meta.step)));
+            return Err(AgentError::Data(format!(
+                "{} is at step {step} but {} at step {}: a checkpoint was cut short; the pair cannot be resumed",
+                st.display(),
+                js.display(),
+                meta.step
+            )));
         }
         let group = |name: &str, n: usize, step_t: usize| -> Result<AdamWState> {
             Ok(AdamWState {
@@ -279,7 +284,10 @@ impl TrainState {
         };
         let state = TrainState {
             step: meta.step,
-            rng_word_pos: meta.rng_word_pos.parse().map_err(|_| AgentError::Data(format!("{}: rng_word_pos {:?} is not a number", js.display(), meta.rng_word_pos)))?,
+            rng_word_pos: meta
+                .rng_word_pos
+                .parse()
+                .map_err(|_| AgentError::Data(format!("{}: rng_word_pos {:?} is not a number", js.display(), meta.rng_word_pos)))?,
             losses: meta.losses,
             decay: group("decay", meta.moments[0], meta.decay_step)?,
             plain: group("plain", meta.moments[1], meta.plain_step)?,
@@ -288,7 +296,12 @@ impl TrainState {
         for (name, var) in model.varmap.data().lock().map_err(|_| AgentError::Detector("poisoned variable map".into()))?.iter() {
             let t = get(&format!("model.{name}"))?;
             if t.dims() != var.dims() {
-                return Err(AgentError::Data(format!("{}: model.{name} has shape {:?}, the model {:?} (another architecture)", st.display(), t.dims(), var.dims())));
+                return Err(AgentError::Data(format!(
+                    "{}: model.{name} has shape {:?}, the model {:?} (another architecture)",
+                    st.display(),
+                    t.dims(),
+                    var.dims()
+                )));
             }
             var.set(&t)?;
         }
@@ -505,7 +518,12 @@ pub fn fine_tune_fsod_resumable(
             return Err(AgentError::Data(format!("cannot resume: the saved state is of another schedule ({a}), this run is {b}")));
         }
         if r.step > cfg.steps || r.losses.len() != r.step {
-            return Err(AgentError::Data(format!("cannot resume: the saved state is at step {} ({} losses) of a {}-step schedule", r.step, r.losses.len(), cfg.steps)));
+            return Err(AgentError::Data(format!(
+                "cannot resume: the saved state is at step {} ({} losses) of a {}-step schedule",
+                r.step,
+                r.losses.len(),
+                cfg.steps
+            )));
         }
     }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_f50d);
@@ -592,7 +610,11 @@ pub fn fine_tune_fsod_resumable(
                 let (negs, absent) = if cfg.hard_negatives > 0.0 && rng.random::<f32>() < cfg.hard_negatives {
                     let kin = |n: &u32| positives.iter().any(|p| family.get(p).is_some_and(|f| !f.is_empty() && family.get(n) == Some(f)));
                     let (hn, ha): (Vec<u32>, Vec<u32>) = (negs.iter().copied().filter(kin).collect(), absent.iter().copied().filter(kin).collect());
-                    if hn.is_empty() { (negs, absent) } else { (hn, ha) }
+                    if hn.is_empty() {
+                        (negs, absent)
+                    } else {
+                        (hn, ha)
+                    }
                 } else {
                     (negs, absent)
                 };
@@ -680,12 +702,7 @@ pub fn fine_tune_conventional(model: &ConventionalModel, cfg: &TrainConfig, set:
         let (_, _, h, w) = out.dims4()?;
         let targets: Vec<Vec<TargetBox>> = qs
             .iter()
-            .map(|q| {
-                q.boxes
-                    .iter()
-                    .filter_map(|b| cats.iter().position(|&c| c == b.0).map(|class| TargetBox { bbox: b.1, class, ignore: b.2 }))
-                    .collect()
-            })
+            .map(|q| q.boxes.iter().filter_map(|b| cats.iter().position(|&c| c == b.0).map(|class| TargetBox { bbox: b.1, class, ignore: b.2 })).collect())
             .collect();
         let t = build_targets(&targets, cats.len(), h, w, DetectorConfig::STRIDE)?;
         let (loss, parts) = center_loss(&out, &t, cats.len())?;
@@ -716,7 +733,10 @@ mod tests {
     #[test]
     fn mix_halves_takes_each_half_and_clips_boxes_at_the_seam() {
         // 8 px wide images scaled to a 16 px query: the seam is at x = 8 in query pixels.
-        let left = query(10, vec![(1, [0.0, 0.0, 6.0, 4.0], false), (1, [4.0, 0.0, 12.0, 4.0], false), (1, [6.0, 0.0, 16.0, 4.0], false), (1, [9.0, 0.0, 12.0, 4.0], false)]);
+        let left = query(
+            10,
+            vec![(1, [0.0, 0.0, 6.0, 4.0], false), (1, [4.0, 0.0, 12.0, 4.0], false), (1, [6.0, 0.0, 16.0, 4.0], false), (1, [9.0, 0.0, 12.0, 4.0], false)],
+        );
         let right = query(200, vec![(2, [10.0, 1.0, 14.0, 3.0], false), (2, [6.0, 0.0, 10.0, 4.0], true), (2, [0.0, 0.0, 7.0, 4.0], false)]);
         let m = mix_halves(&left, &right, 16);
         for y in 0..4 {
@@ -733,7 +753,7 @@ mod tests {
                 // wholly right of the seam: dropped
                 (2, [10.0, 1.0, 14.0, 3.0], false),
                 (2, [8.0, 0.0, 10.0, 4.0], true), // ignored stays ignored
-                // wholly left of the seam: dropped
+                                                  // wholly left of the seam: dropped
             ]
         );
         let keep = mix_halves(&query(0, vec![(1, [1.0, 0.0, 9.0, 4.0], false)]), &query(0, vec![]), 16);

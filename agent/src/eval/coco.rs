@@ -87,8 +87,18 @@ impl CocoSummary {
     /// pycocotools' `stats` array.
     pub fn stats(&self) -> [f64; 12] {
         [
-            self.ap, self.ap50, self.ap75, self.ap_small, self.ap_medium, self.ap_large, self.ar1, self.ar10,
-            self.ar100, self.ar_small, self.ar_medium, self.ar_large,
+            self.ap,
+            self.ap50,
+            self.ap75,
+            self.ap_small,
+            self.ap_medium,
+            self.ap_large,
+            self.ar1,
+            self.ar10,
+            self.ar100,
+            self.ar_small,
+            self.ar_medium,
+            self.ar_large,
         ]
     }
     /// A plain-text table (AP in percent) of the overall and per-category numbers; categories

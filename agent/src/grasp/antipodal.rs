@@ -172,66 +172,71 @@ impl AntipodalPolicy {
         let max_w = p.max_opening;
         let (lim, wall_top) = (envelope.xy_half, self.table_z + envelope.wall_height);
         // each pair on its own: on both cores where rayon has them, the same candidates
-        let posed = map_indexed(pairs.len(), 4, || (), |_, i| {
-            let pair = &pairs[i];
-            let (pa, pb) = (index.points[pair.a], index.points[pair.b]);
-            let closing = pb - pa;
-            let len = closing.norm();
-            let x = closing / len;
-            let down = -Vector3::z();
-            let a0 = down - x * down.dot(&x);
-            if a0.norm() < 0.2 {
-                return None; // a nearly vertical closing line: no approach within reach
-            }
-            let mid = Point3::from((pa.coords + pb.coords) / 2.0);
-            let mut best: Option<GraspCandidate> = None;
-            for tilt_deg in [0.0f32, 25.0, -25.0, 50.0, -50.0] {
-                let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(x), tilt_deg.to_radians());
-                let approach = tilt * a0.normalize();
-                let vert = approach.dot(&down).clamp(-1.0, 1.0);
-                if vert.acos().to_degrees() > envelope.max_tilt_deg - 5.0 {
-                    continue;
+        let posed = map_indexed(
+            pairs.len(),
+            4,
+            || (),
+            |_, i| {
+                let pair = &pairs[i];
+                let (pa, pb) = (index.points[pair.a], index.points[pair.b]);
+                let closing = pb - pa;
+                let len = closing.norm();
+                let x = closing / len;
+                let down = -Vector3::z();
+                let a0 = down - x * down.dot(&x);
+                if a0.norm() < 0.2 {
+                    return None; // a nearly vertical closing line: no approach within reach
                 }
-                let rot = rotation_from_axes(&approach, &x);
-                let mut tcp = mid + approach * self.grasp_depth;
-                // keep the fingertips 3 mm above the table
-                let min_z = self.table_z + 0.003 + p.tip_beyond_tcp * vert;
-                tcp.z = tcp.z.max(min_z);
-                if tcp.x.abs() > lim || tcp.y.abs() > lim || tcp.z > self.table_z + envelope.z_max {
-                    continue;
-                }
-                let pose = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(tcp.coords), rot);
-                for width in [len + 0.02, len + 0.035, max_w] {
-                    if width > max_w + 1e-6 || !self.shape.clear_of_walls(&pose, width, lim, wall_top) {
+                let mid = Point3::from((pa.coords + pb.coords) / 2.0);
+                let mut best: Option<GraspCandidate> = None;
+                for tilt_deg in [0.0f32, 25.0, -25.0, 50.0, -50.0] {
+                    let tilt = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(x), tilt_deg.to_radians());
+                    let approach = tilt * a0.normalize();
+                    let vert = approach.dot(&down).clamp(-1.0, 1.0);
+                    if vert.acos().to_degrees() > envelope.max_tilt_deg - 5.0 {
                         continue;
                     }
-                    if first_clear {
-                        let (lo, hi) = self.shape.world_aabb(&pose, &[width], 2.0 * self.shape.margin);
-                        if self.shape.collides(&pose, width, index.aabb_points(lo, hi)) {
+                    let rot = rotation_from_axes(&approach, &x);
+                    let mut tcp = mid + approach * self.grasp_depth;
+                    // keep the fingertips 3 mm above the table
+                    let min_z = self.table_z + 0.003 + p.tip_beyond_tcp * vert;
+                    tcp.z = tcp.z.max(min_z);
+                    if tcp.x.abs() > lim || tcp.y.abs() > lim || tcp.z > self.table_z + envelope.z_max {
+                        continue;
+                    }
+                    let pose = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(tcp.coords), rot);
+                    for width in [len + 0.02, len + 0.035, max_w] {
+                        if width > max_w + 1e-6 || !self.shape.clear_of_walls(&pose, width, lim, wall_top) {
                             continue;
                         }
-                        best = Some(GraspCandidate { action: action_from(tcp, &rot, width), score: pair.anti });
+                        if first_clear {
+                            let (lo, hi) = self.shape.world_aabb(&pose, &[width], 2.0 * self.shape.margin);
+                            if self.shape.collides(&pose, width, index.aabb_points(lo, hi)) {
+                                continue;
+                            }
+                            best = Some(GraspCandidate { action: action_from(tcp, &rot, width), score: pair.anti });
+                            break;
+                        }
+                        // the points within 20 cm of the pair's middle that can be within the
+                        // 1 cm cap of the hand: those of its box grown by the cap (and 0.1 mm
+                        // for rounding); the clearance is a minimum, the same in any order
+                        let (lo, hi) = self.shape.world_aabb(&pose, &[width], 0.01 + 1e-4);
+                        let near = index.aabb_points(lo, hi).filter(|q| (*q - mid).norm_squared() <= NEAR * NEAR);
+                        let Some(clear) = self.shape.clearance(&pose, width, near, 0.01) else { continue };
+                        let height = ((mid.z - self.table_z) / 0.1).min(1.0);
+                        let score = pair.anti + 0.6 * vert + 0.4 * (clear / 0.01) + 0.5 * height;
+                        if best.as_ref().is_none_or(|b| score > b.score) {
+                            best = Some(GraspCandidate { action: action_from(tcp, &rot, width), score });
+                        }
                         break;
                     }
-                    // the points within 20 cm of the pair's middle that can be within the
-                    // 1 cm cap of the hand: those of its box grown by the cap (and 0.1 mm
-                    // for rounding); the clearance is a minimum, the same in any order
-                    let (lo, hi) = self.shape.world_aabb(&pose, &[width], 0.01 + 1e-4);
-                    let near = index.aabb_points(lo, hi).filter(|q| (*q - mid).norm_squared() <= NEAR * NEAR);
-                    let Some(clear) = self.shape.clearance(&pose, width, near, 0.01) else { continue };
-                    let height = ((mid.z - self.table_z) / 0.1).min(1.0);
-                    let score = pair.anti + 0.6 * vert + 0.4 * (clear / 0.01) + 0.5 * height;
-                    if best.as_ref().is_none_or(|b| score > b.score) {
-                        best = Some(GraspCandidate { action: action_from(tcp, &rot, width), score });
+                    if first_clear && best.is_some() {
+                        break;
                     }
-                    break;
                 }
-                if first_clear && best.is_some() {
-                    break;
-                }
-            }
-            best
-        });
+                best
+            },
+        );
         posed.into_iter().flatten().collect()
     }
 

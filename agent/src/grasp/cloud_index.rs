@@ -14,8 +14,8 @@
 //! normals are computed in parallel where rayon has more than one thread, the same
 //! values on any count.
 
-use nalgebra::{Matrix3, Point3, Vector3};
 use crate::parallel::map_indexed;
+use nalgebra::{Matrix3, Point3, Vector3};
 
 /// Grid cell side, metres: about the spacing of a 2,048-point sample of the tray.
 const CELL: f32 = 0.01;
@@ -194,7 +194,8 @@ impl CloudIndex {
             let (n, c) = pca_normal(&index.points, nb, index.points[i], viewpoint);
             (n, c, nb.clone())
         });
-        let (mut normals, mut curv, mut neighbours) = (Vec::with_capacity(per_point.len()), Vec::with_capacity(per_point.len()), Vec::with_capacity(per_point.len()));
+        let (mut normals, mut curv, mut neighbours) =
+            (Vec::with_capacity(per_point.len()), Vec::with_capacity(per_point.len()), Vec::with_capacity(per_point.len()));
         for (n, c, nb) in per_point {
             normals.push(n);
             curv.push(c);

@@ -41,11 +41,7 @@ impl GripperShape {
         let swept = |c: Point3<f32>, h: Vector3<f32>| {
             (Isometry3::from_parts(Translation3::new(c.x, c.y, c.z - s), UnitQuaternion::identity()), Cuboid::new(Vector3::new(h.x, h.y, h.z + s)))
         };
-        [
-            swept(p.finger_center(0, opening), fh),
-            swept(p.finger_center(1, opening), fh),
-            swept(p.palm_center(), Vector3::new(ph[0], ph[1], ph[2])),
-        ]
+        [swept(p.finger_center(0, opening), fh), swept(p.finger_center(1, opening), fh), swept(p.palm_center(), Vector3::new(ph[0], ph[1], ph[2]))]
     }
 
     /// A ball (centre in the TCP frame, radius) holding the swept hand at every
@@ -53,11 +49,8 @@ impl GripperShape {
     /// `pad` of the hand, so a collision check needs only the points inside.
     pub fn bounding_ball(&self, pad: f32) -> (Point3<f32>, f32) {
         // the corners are affine in the opening, so its two ends bound every opening
-        let corners: Vec<Point3<f32>> = [0.0, self.params.max_opening]
-            .into_iter()
-            .flat_map(|o| self.boxes(o))
-            .flat_map(|(pose, c)| box_corners(&pose, &c.half_extents))
-            .collect();
+        let corners: Vec<Point3<f32>> =
+            [0.0, self.params.max_opening].into_iter().flat_map(|o| self.boxes(o)).flat_map(|(pose, c)| box_corners(&pose, &c.half_extents)).collect();
         let (lo, hi) = corners.iter().fold((Vector3::repeat(f32::MAX), Vector3::repeat(f32::MIN)), |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)));
         let centre = Point3::from((lo + hi) / 2.0);
         let r = corners.iter().map(|p| (p - centre).norm()).fold(0.0f32, f32::max);

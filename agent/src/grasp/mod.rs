@@ -14,7 +14,10 @@ mod top_down;
 pub use antipodal::AntipodalPolicy;
 pub use builtin::{builtin, BUILTIN};
 pub use c2f::quality;
-pub use c2f::{load_samples, save_samples, train_c2f, train_c2f_from, C2fConfig, C2fHidden, C2fModel, C2fPolicy, GraspSample, TrainGraspConfig, TrainGraspReport, ANALYTIC_PAIRS, ANALYTIC_SEEDS, INDEX_K, PAIR_BONUS};
+pub use c2f::{
+    load_samples, save_samples, train_c2f, train_c2f_from, C2fConfig, C2fHidden, C2fModel, C2fPolicy, GraspSample, TrainGraspConfig, TrainGraspReport,
+    ANALYTIC_PAIRS, ANALYTIC_SEEDS, INDEX_K, PAIR_BONUS,
+};
 pub use cloud_index::CloudIndex;
 pub use gripper_shape::{box_corners, GripperShape};
 pub use policy::{GraspCandidate, GraspPolicy};

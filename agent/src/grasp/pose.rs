@@ -70,9 +70,9 @@ impl GraspNms {
     }
     /// A kept candidate lies within `dist` and `angle` of `pose`.
     pub fn suppresses(&self, pose: &Isometry3<f32>) -> bool {
-        self.kept.iter().any(|(_, k)| {
-            (k.translation.vector - pose.translation.vector).norm() < self.dist && grasp_angle(&k.rotation, &pose.rotation) < self.angle
-        })
+        self.kept
+            .iter()
+            .any(|(_, k)| (k.translation.vector - pose.translation.vector).norm() < self.dist && grasp_angle(&k.rotation, &pose.rotation) < self.angle)
     }
     /// Keeps `c` (the caller checked [`Self::suppresses`] and [`Self::is_full`]).
     pub fn keep(&mut self, c: GraspCandidate) {

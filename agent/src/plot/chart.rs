@@ -394,11 +394,8 @@ fn axis(lo: f64, hi: f64, target: usize, round_ends: bool) -> Axis {
         (lo, hi) = ((lo / step + 1e-9).floor() * step, (hi / step - 1e-9).ceil() * step);
     }
     let first = (lo / step - 1e-9).ceil();
-    let ticks = (0..=100)
-        .map(|k| (first + k as f64) * step)
-        .take_while(|&v| v <= hi + step * 1e-9)
-        .map(|v| if v.abs() < step * 1e-9 { 0.0 } else { v })
-        .collect();
+    let ticks =
+        (0..=100).map(|k| (first + k as f64) * step).take_while(|&v| v <= hi + step * 1e-9).map(|v| if v.abs() < step * 1e-9 { 0.0 } else { v }).collect();
     Axis { lo, hi, ticks, step }
 }
 
@@ -687,7 +684,8 @@ mod tests {
         chart.add_ref("baseline (pretrained)", 0.30, [110, 110, 110]);
         chart.add_ref("oracle", 0.61, [200, 40, 40]);
         let img = chart.render();
-        let count = |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
+        let count =
+            |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
         for i in 0..3 {
             assert!(count(&img, palette(i)) > 20, "series {i} is drawn in its colour");
         }

@@ -309,7 +309,8 @@ mod tests {
         draw_text(&mut img, 6, y, "AP50 = 0.734 (stage 3/5) [few-shot] +12.5% <ok?> #7 & 'x' \"y\"!", [30, 60, 160], 1);
         draw_text(&mut img, 6, y + 12, "The quick brown fox jumps over the lazy dog; unknown: \u{e9}\u{3bb}", [0, 0, 0], 1);
         draw_text_up(&mut img, 404, 6, "rotated AP", [160, 30, 30], 1);
-        let count = |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
+        let count =
+            |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
         assert!(count(&img, [0, 0, 0]) > 2000, "the specimen's black lines are inked");
         assert!(count(&img, [30, 60, 160]) > 100 && count(&img, [160, 30, 30]) > 30, "the coloured and the rotated line are inked");
         if std::env::var("ODIP_PLOT_PNG").as_deref() == Ok("1") {

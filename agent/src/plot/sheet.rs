@@ -79,8 +79,7 @@ mod tests {
     #[test]
     fn grid_has_the_expected_size_and_tiles_in_place() {
         let colors = [[200, 0, 0], [0, 200, 0], [0, 0, 200], [200, 200, 0], [0, 200, 200]];
-        let tiles: Vec<(RgbImage, String)> =
-            colors.iter().enumerate().map(|(i, &c)| (tile(c, 40 + 10 * i as u32, 30), format!("tile {i}"))).collect();
+        let tiles: Vec<(RgbImage, String)> = colors.iter().enumerate().map(|(i, &c)| (tile(c, 40 + 10 * i as u32, 30), format!("tile {i}"))).collect();
         let sheet = grid(&tiles, 3, 32);
         assert_eq!(sheet.width, 3 * 32 + 4 * GAP);
         assert_eq!(sheet.height, 2 * (32 + CAPTION_HEIGHT) + 3 * GAP);
@@ -164,7 +163,8 @@ mod tests {
             })
             .collect();
         let sheet = titled(&grid(&tiles, 4, 96), "Stage 2: support crops");
-        let count = |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
+        let count =
+            |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
         for i in 0..7 {
             assert!(count(&sheet, super::super::chart::palette(i)) > 500, "tile {i}'s colour is on the sheet");
         }

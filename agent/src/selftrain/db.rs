@@ -133,15 +133,16 @@ impl Database {
             if version != SCHEMA_VERSION {
                 return Err(AgentError::Data(format!("{}: schema version {version}, this odip reads {SCHEMA_VERSION}", path.display())));
             }
-            let stored: Option<String> =
-                conn.query_row("SELECT value FROM meta WHERE key = 'preset'", [], |r| r.get(0)).optional().map_err(&e)?;
+            let stored: Option<String> = conn.query_row("SELECT value FROM meta WHERE key = 'preset'", [], |r| r.get(0)).optional().map_err(&e)?;
             match stored {
                 Some(s) if s == preset_json => {}
                 Some(s) => {
                     let old = serde_json::from_str::<serde_json::Value>(&s).unwrap_or_default();
                     let new = serde_json::from_str::<serde_json::Value>(preset_json).unwrap_or_default();
                     let differ: Vec<&str> = match (old.as_object(), new.as_object()) {
-                        (Some(o), Some(n)) => n.keys().chain(o.keys().filter(|k| !n.contains_key(*k))).filter(|k| o.get(*k) != n.get(*k)).map(String::as_str).collect(),
+                        (Some(o), Some(n)) => {
+                            n.keys().chain(o.keys().filter(|k| !n.contains_key(*k))).filter(|k| o.get(*k) != n.get(*k)).map(String::as_str).collect()
+                        }
                         _ => Vec::new(),
                     };
                     return Err(AgentError::Data(format!(
@@ -261,7 +262,7 @@ impl Database {
                 "INSERT INTO truth (gor_id, udo_json, one_shot_iou, pick_iou) VALUES (?1, ?2, ?3, ?4)",
                 params![id, t, g.one_shot_iou.map(|v| v as f64), g.pick_iou.map(|v| v as f64)],
             )
-                .map_err(&e)?;
+            .map_err(&e)?;
         }
         tx.commit().map_err(&e)?;
         Ok(id)
@@ -387,8 +388,7 @@ impl Database {
 
     /// A finished result (round or baseline) stored under `name`.
     pub fn result<T: DeserializeOwned>(&self, name: &str) -> Result<Option<T>> {
-        let s: Option<String> =
-            self.conn.query_row("SELECT json FROM result WHERE name = ?1", [name], |r| r.get(0)).optional().map_err(self.err())?;
+        let s: Option<String> = self.conn.query_row("SELECT json FROM result WHERE name = ?1", [name], |r| r.get(0)).optional().map_err(self.err())?;
         s.map(|s| serde_json::from_str(&s).map_err(|e| AgentError::Data(format!("{}: result {name}: {e}", self.path.display())))).transpose()
     }
 
@@ -400,9 +400,7 @@ impl Database {
             .map_err(self.err())?
             .collect::<std::result::Result<_, _>>()
             .map_err(self.err())?;
-        rows.into_iter()
-            .map(|(n, j)| serde_json::from_str(&j).map(|v| (n.clone(), v)).map_err(|e| AgentError::Data(format!("result {n}: {e}"))))
-            .collect()
+        rows.into_iter().map(|(n, j)| serde_json::from_str(&j).map(|v| (n.clone(), v)).map_err(|e| AgentError::Data(format!("result {n}: {e}")))).collect()
     }
 
     /// Stores a finished round in one transaction: its model, its pseudo-labels

@@ -79,9 +79,5 @@ pub fn collect_gor(
             }
         }
     }
-    Err(AgentError::Data(format!(
-        "the {} policy completed no GOR on {max_resets} piles of {} ({total_attempts} grasps)",
-        policy.name(),
-        category.name()
-    )))
+    Err(AgentError::Data(format!("the {} policy completed no GOR on {max_resets} piles of {} ({total_attempts} grasps)", policy.name(), category.name())))
 }

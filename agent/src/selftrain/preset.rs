@@ -297,7 +297,12 @@ impl Preset {
             categories: Category::NOVEL.to_vec(),
             sequential_first_stage: true,
             convergence: Convergence { lr: ROUND_LR, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
-            pseudo: PseudoLabelConfig { nms_iou: 0.3, cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 }, max_per_image: 30, pick_boxes: PickBoxes::Off },
+            pseudo: PseudoLabelConfig {
+                nms_iou: 0.3,
+                cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 },
+                max_per_image: 30,
+                pick_boxes: PickBoxes::Off,
+            },
             detector: DetectorConfig::default(),
             pretrained: Pretrained::Shipped,
             test: TestSets { ycb2d: 200, dense_ycb2d: 200, seed: 900_000 },

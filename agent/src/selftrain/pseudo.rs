@@ -17,7 +17,14 @@ use crate::error::Result;
 /// Pseudo-labels of one UDO image: [`candidates`] (NMS at `cfg.nms_iou`), then the
 /// boxes scoring at least `cutoff`, best first, at most `cfg.max_per_image`. `cutoff` is
 /// the round's score, already resolved from `cfg.cutoff` (which this does not read).
-pub fn pseudo_label(model: &FewShotModel, udo: &RgbImage, shots: &[RgbImage], category_id: u32, cfg: &PseudoLabelConfig, cutoff: f32) -> Result<Vec<Detection>> {
+pub fn pseudo_label(
+    model: &FewShotModel,
+    udo: &RgbImage,
+    shots: &[RgbImage],
+    category_id: u32,
+    cfg: &PseudoLabelConfig,
+    cutoff: f32,
+) -> Result<Vec<Detection>> {
     let mut kept: Vec<Detection> = candidates(model, udo, shots, category_id, cfg.nms_iou)?.into_iter().filter(|d| d.score >= cutoff).collect();
     kept.sort_by(|a, b| b.score.total_cmp(&a.score));
     kept.truncate(cfg.max_per_image);
@@ -79,11 +86,8 @@ pub struct PseudoQuality {
 impl PseudoQuality {
     /// Scores `labels` of an image against its truth (instances of `category` only).
     pub fn of(labels: &[Detection], truth: &[InstanceTruth], category: Category) -> PseudoQuality {
-        let gts: Vec<[f32; 4]> = truth
-            .iter()
-            .filter(|t| t.category == category && !t.heavily_occluded)
-            .filter_map(|t| t.tight_box.map(|b| b.to_xyxy()))
-            .collect();
+        let gts: Vec<[f32; 4]> =
+            truth.iter().filter(|t| t.category == category && !t.heavily_occluded).filter_map(|t| t.tight_box.map(|b| b.to_xyxy())).collect();
         let mut used = vec![false; gts.len()];
         let mut matched = 0;
         let mut order: Vec<&Detection> = labels.iter().collect();

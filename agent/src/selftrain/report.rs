@@ -187,7 +187,11 @@ pub fn claims(res: &Results) -> Vec<Claim> {
         let (ds, di) = fit(stages.iter().map(|r| r.dense.summary.ap).collect());
         let per = |v: f64| format!("{:+.2}", 100.0 * v);
         out.push(Claim {
-            claim: format!("AP rises with stages (slope over stages {} to {}, 95 % bootstrap interval above 0 on both test sets)", stages[0].stage, stages[stages.len() - 1].stage),
+            claim: format!(
+                "AP rises with stages (slope over stages {} to {}, 95 % bootstrap interval above 0 on both test sets)",
+                stages[0].stage,
+                stages[stages.len() - 1].stage
+            ),
             holds: Some(yi.0 > 0.0 && di.0 > 0.0),
             evidence: format!(
                 "AP points a stage: YCB2D {} ({} to {}), Dense {} ({} to {}); by stage (Dense): {}",
@@ -289,10 +293,26 @@ pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFile
     let sheets = contact_sheets(trainer, &res)?;
     let mut summary = String::new();
     for r in res.odip.iter().filter(|r| full_stage(r, &p)) {
-        summary += &format!("ODIP stage {:>2}: YCB2D AP {:>5} AP50 {:>5} | Dense AP {:>5} AP50 {:>5}\n", r.label, pct(r.ycb2d.summary.ap), pct(r.ycb2d.summary.ap50), pct(r.dense.summary.ap), pct(r.dense.summary.ap50));
+        summary += &format!(
+            "ODIP stage {:>2}: YCB2D AP {:>5} AP50 {:>5} | Dense AP {:>5} AP50 {:>5}\n",
+            r.label,
+            pct(r.ycb2d.summary.ap),
+            pct(r.ycb2d.summary.ap50),
+            pct(r.dense.summary.ap),
+            pct(r.dense.summary.ap50)
+        );
     }
     for c in &res.claims {
-        summary += &format!("[{}] {} ({})\n", match c.holds { Some(true) => "holds", Some(false) => "fails", None => "n/a" }, c.claim, c.evidence);
+        summary += &format!(
+            "[{}] {} ({})\n",
+            match c.holds {
+                Some(true) => "holds",
+                Some(false) => "fails",
+                None => "n/a",
+            },
+            c.claim,
+            c.evidence
+        );
     }
     Ok(ReportFiles { markdown: markdown_path, json, plot, sheets, summary })
 }
@@ -339,7 +359,14 @@ fn markdown(res: &Results) -> String {
     bs.sort_by(|a, b| (a.kind.clone(), a.images).cmp(&(b.kind.clone(), b.images)));
     for b in &bs {
         let name = if b.kind == "conventional" { "Conventional detector" } else { "Few-shot detector, fine-tuned conventionally" };
-        s += &format!("| {name}, {} annotated | {} | {} | {} | {} |\n", b.images, pct(b.ycb2d.summary.ap), pct(b.ycb2d.summary.ap50), pct(b.dense.summary.ap), pct(b.dense.summary.ap50));
+        s += &format!(
+            "| {name}, {} annotated | {} | {} | {} | {} |\n",
+            b.images,
+            pct(b.ycb2d.summary.ap),
+            pct(b.ycb2d.summary.ap50),
+            pct(b.dense.summary.ap),
+            pct(b.dense.summary.ap50)
+        );
     }
     for r in res.odip.iter().filter(|r| full_stage(r, p)) {
         s += &format!(
@@ -417,7 +444,16 @@ fn markdown(res: &Results) -> String {
     }
     s += "\n## The paper's claims on this run\n\n";
     for c in &res.claims {
-        s += &format!("- **{}** — {}: {}\n", match c.holds { Some(true) => "holds", Some(false) => "does not hold", None => "not decided" }, c.claim, c.evidence);
+        s += &format!(
+            "- **{}** — {}: {}\n",
+            match c.holds {
+                Some(true) => "holds",
+                Some(false) => "does not hold",
+                None => "not decided",
+            },
+            c.claim,
+            c.evidence
+        );
     }
     s += "\n![AP by stage](plot.png)\n\nContact sheets: `sheets/predictions_*.png` (test images, boxes with score ≥ 0.3), `sheets/pseudo_*.png` (UDO images with the round's pseudo-labels, ground truth never drawn).\n";
     s
@@ -429,8 +465,16 @@ fn chart(res: &Results) -> RgbImage {
     c.x_label = "stage".into();
     c.y_label = "AP (%)".into();
     let stages: Vec<&RoundResult> = res.odip.iter().filter(|r| full_stage(r, p)).collect();
-    c.series.push(Series { name: "ODIP YCB2D".into(), points: stages.iter().map(|r| (r.stage as f64, 100.0 * r.ycb2d.summary.ap)).collect(), color: palette(0) });
-    c.series.push(Series { name: "ODIP Dense".into(), points: stages.iter().map(|r| (r.stage as f64, 100.0 * r.dense.summary.ap)).collect(), color: palette(1) });
+    c.series.push(Series {
+        name: "ODIP YCB2D".into(),
+        points: stages.iter().map(|r| (r.stage as f64, 100.0 * r.ycb2d.summary.ap)).collect(),
+        color: palette(0),
+    });
+    c.series.push(Series {
+        name: "ODIP Dense".into(),
+        points: stages.iter().map(|r| (r.stage as f64, 100.0 * r.dense.summary.ap)).collect(),
+        color: palette(1),
+    });
     for (i, (name, v)) in [("UDO only Dense", &res.udo_only), ("MOA only Dense", &res.moa_only)].into_iter().enumerate() {
         let pts: Vec<(f64, f64)> = v.iter().filter(|r| full_stage(r, p)).map(|r| (r.stage as f64, 100.0 * r.dense.summary.ap)).collect();
         if !pts.is_empty() {

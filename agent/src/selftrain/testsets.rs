@@ -57,13 +57,7 @@ pub struct TestScore {
 
 /// Evaluates on `set` restricted to `categories`; keeps the detections (score ≥ 0.3)
 /// of the first `sample_images` images.
-pub fn score(
-    model: &dyn BoxPredictor,
-    set: &ImageSet,
-    categories: &[Category],
-    supports: Option<&SupportSet>,
-    sample_images: usize,
-) -> Result<TestScore> {
+pub fn score(model: &dyn BoxPredictor, set: &ImageSet, categories: &[Category], supports: Option<&SupportSet>, sample_images: usize) -> Result<TestScore> {
     let set = restrict(set, categories);
     let supports = supports.map(|s| SupportSet {
         by_category: s.by_category.iter().filter(|(c, _)| categories.iter().any(|k| k.coco_id() == **c)).map(|(c, v)| (*c, v.clone())).collect(),

@@ -8,17 +8,17 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::collections::BTreeSet;
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::db::{Database, GorEntry, NewGor};
 use super::gor::{collect_gor, mix};
-use super::preset::{PickBoxes, Preset, Pretrained, Round, PICK_BOX_OVERLAP};
 use super::preset::Cutoff;
+use super::preset::{PickBoxes, Preset, Pretrained, Round, PICK_BOX_OVERLAP};
 use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
 use super::testsets::{dataset, first, restrict, score, TestScore};
 use crate::detect::{
@@ -254,7 +254,15 @@ impl<'a> SelfTrainer<'a> {
                             self.observer.begin("base images", images as u64);
                             let set = dataset(&dir, DatasetKind::Base, images, seed, self.threads, &|_| {})?;
                             self.observer.end();
-                            let tc = TrainConfig { model: cfg.clone(), steps, seed, shots: self.preset.shots, warmup: 1, positive_episodes: self.preset.positive_episodes, ..Default::default() };
+                            let tc = TrainConfig {
+                                model: cfg.clone(),
+                                steps,
+                                seed,
+                                shots: self.preset.shots,
+                                warmup: 1,
+                                positive_episodes: self.preset.positive_episodes,
+                                ..Default::default()
+                            };
                             let m = FewShotModel::new(&cfg, seed)?;
                             self.observer.begin("pretrain f0", steps as u64);
                             let obs = &mut self.observer;
@@ -314,11 +322,8 @@ impl<'a> SelfTrainer<'a> {
                 let cell = self.cell.as_mut().expect("opened above");
                 self.policy.reseed(mix(&parts));
                 let g = collect_gor(cell, self.policy.as_mut(), category, &parts, self.preset.max_attempts, self.preset.max_resets)?;
-                let truth_json = if self.record_truth {
-                    Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?)
-                } else {
-                    None
-                };
+                let truth_json =
+                    if self.record_truth { Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?) } else { None };
                 let r = &g.record;
                 let id = self.db.insert_gor(&NewGor {
                     stage: round.stage,
@@ -446,7 +451,8 @@ impl<'a> SelfTrainer<'a> {
                         // f_{t-1} of this chain (a MOA-only round pseudo-labels nothing)
                         let prev = match (&q.after, variant) {
                             (Some(pn), Variant::Joint | Variant::UdoOnly) => {
-                                let bytes = self.db.model(pn)?.ok_or_else(|| AgentError::Data(format!("round {name}: the database lacks the model of {pn}")))?;
+                                let bytes =
+                                    self.db.model(pn)?.ok_or_else(|| AgentError::Data(format!("round {name}: the database lacks the model of {pn}")))?;
                                 Some(FewShotModel::from_safetensors(&p.detector, &bytes)?)
                             }
                             _ => None,
@@ -953,7 +959,6 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
     }
     ImageSet::from_parts(coco, images)
 }
-
 
 #[cfg(test)]
 mod tests {

@@ -71,7 +71,11 @@ impl GorAction {
             return Err(EnvError::invalid("action.position[1]", y, format!("outside the reach envelope: |y - {}| must be <= {}", N_TABLE.y, envelope.xy_half)));
         }
         if dz < envelope.z_min || dz > envelope.z_max {
-            return Err(EnvError::invalid("action.position[2]", z, format!("outside the reach envelope: z must be within [{}, {}]", envelope.z_min, envelope.z_max)));
+            return Err(EnvError::invalid(
+                "action.position[2]",
+                z,
+                format!("outside the reach envelope: z must be within [{}, {}]", envelope.z_min, envelope.z_max),
+            ));
         }
         let [w, qx, qy, qz] = self.orientation;
         let q = Quaternion::new(w, qx, qy, qz);
@@ -83,7 +87,11 @@ impl GorAction {
         let tilt = approach.angle(&-Vector3::z()).to_degrees();
         // the tolerance absorbs f32 rounding of a pose built at the limit (`tilted`)
         if tilt > envelope.max_tilt_deg + TILT_TOLERANCE_DEG {
-            return Err(EnvError::invalid("action.orientation", format!("{:?}", self.orientation), format!("approach axis is {tilt:.1} deg from straight down; at most {} deg", envelope.max_tilt_deg)));
+            return Err(EnvError::invalid(
+                "action.orientation",
+                format!("{:?}", self.orientation),
+                format!("approach axis is {tilt:.1} deg from straight down; at most {} deg", envelope.max_tilt_deg),
+            ));
         }
         if !(self.width > 0.0 && self.width <= max_opening + 1e-6) {
             return Err(EnvError::invalid("action.width", self.width, format!("must be within (0, {max_opening}] m")));
@@ -92,10 +100,18 @@ impl GorAction {
             ensure_finite("action.release[0]", rx)?;
             ensure_finite("action.release[1]", ry)?;
             if (rx - B_TABLE.x).abs() > envelope.release_half {
-                return Err(EnvError::invalid("action.release[0]", rx, format!("must be within {} of the B-table centre x = {}", envelope.release_half, B_TABLE.x)));
+                return Err(EnvError::invalid(
+                    "action.release[0]",
+                    rx,
+                    format!("must be within {} of the B-table centre x = {}", envelope.release_half, B_TABLE.x),
+                ));
             }
             if (ry - B_TABLE.y).abs() > envelope.release_half {
-                return Err(EnvError::invalid("action.release[1]", ry, format!("must be within {} of the B-table centre y = {}", envelope.release_half, B_TABLE.y)));
+                return Err(EnvError::invalid(
+                    "action.release[1]",
+                    ry,
+                    format!("must be within {} of the B-table centre y = {}", envelope.release_half, B_TABLE.y),
+                ));
             }
         }
         Ok(rot)

@@ -4,14 +4,14 @@ use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3}
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::action::{top_down_rotation, GorAction};
 use super::cloud::{back_project, sample_fixed, CloudFrame};
 use super::config::CellConfig;
-use super::layout::{self, ReachEnvelope, Table, B_TABLE, N_TABLE};
 use super::labels::{free_spot, one_shot_box, pick_box};
+use super::layout::{self, ReachEnvelope, Table, B_TABLE, N_TABLE};
 use super::outcome::{GorRecord, Observation, ResetInfo, StepInfo, StepOutcome};
-use super::scene::{Scene, table_centre};
+use super::scene::{table_centre, Scene};
 use super::truth::GroundTruth;
-use super::action::{top_down_rotation, GorAction};
 use crate::error::{EnvError, Result};
 use crate::image::{DepthImage, RgbImage};
 use crate::objects::Category;
@@ -358,7 +358,17 @@ impl Cell {
     /// Carries the held object to the B-table, releases it, lets it settle,
     /// takes the MOA image and derives the one-shot box.
     #[allow(clippy::too_many_arguments)]
-    fn release(&mut self, action: &GorAction, rot: UnitQuaternion<f32>, index: usize, rel: Isometry3<f32>, opening: f32, udo: &Frame, supports: Vec<RgbImage>, info: &mut StepInfo) -> Result<Option<GorRecord>> {
+    fn release(
+        &mut self,
+        action: &GorAction,
+        rot: UnitQuaternion<f32>,
+        index: usize,
+        rel: Isometry3<f32>,
+        opening: f32,
+        udo: &Frame,
+        supports: Vec<RgbImage>,
+        info: &mut StepInfo,
+    ) -> Result<Option<GorRecord>> {
         let dt = self.config.physics.dt;
         let ep = self.episode.as_ref().expect("release runs inside an episode");
         let before = frame_depth(&ep.b_frame);

@@ -95,9 +95,16 @@ fn region_near(changed: &[bool], w: usize, h: usize, seed: Point2<f32>) -> Optio
             continue;
         }
         let mut dmin = f32::MAX;
-        let (n, b) = flood(w, h, start, &mut seen, |_, q| changed[q], |p| {
-            dmin = dmin.min(((p % w) as f32 + 0.5 - seed.x).hypot((p / w) as f32 + 0.5 - seed.y));
-        });
+        let (n, b) = flood(
+            w,
+            h,
+            start,
+            &mut seen,
+            |_, q| changed[q],
+            |p| {
+                dmin = dmin.min(((p % w) as f32 + 0.5 - seed.x).hypot((p / w) as f32 + 0.5 - seed.y));
+            },
+        );
         if n >= MIN_REGION && best.as_ref().is_none_or(|(d, _)| dmin < *d) {
             best = Some((dmin, b));
         }

@@ -19,6 +19,6 @@ pub use config::{CellConfig, Randomization};
 pub use labels::{free_spot, one_shot_box, pick_box};
 pub use layout::{ReachEnvelope, Table};
 pub use outcome::{GorRecord, Observation, ResetInfo, RewardTerms, StepInfo, StepOutcome};
+pub use props::cuboid_mesh;
 pub use scene::{Scene, SceneObject, FIXTURE_ID};
 pub use truth::{GroundTruth, InstanceTruth, HEAVY_OCCLUSION};
-pub use props::cuboid_mesh;

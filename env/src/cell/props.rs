@@ -19,11 +19,7 @@ pub fn cuboid_mesh(half: [f32; 3], color: [f32; 3], pattern: u32) -> Mesh {
     for (n, u, v) in faces {
         let base = m.vertices.len() as u32;
         for (su, sv) in [(-1.0f32, -1.0f32), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
-            let p = [
-                (n[0] + su * u[0] + sv * v[0]) * hx,
-                (n[1] + su * u[1] + sv * v[1]) * hy,
-                (n[2] + su * u[2] + sv * v[2]) * hz,
-            ];
+            let p = [(n[0] + su * u[0] + sv * v[0]) * hx, (n[1] + su * u[1] + sv * v[1]) * hy, (n[2] + su * u[2] + sv * v[2]) * hz];
             m.vertices.push(Vertex { position: p, normal: n, color, pattern });
         }
         m.indices.extend_from_slice(&[base, base + 1, base + 2, base, base + 2, base + 3]);

@@ -7,9 +7,9 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::RigidBodyHandle;
 
+use super::config::Randomization;
 use super::layout::{self, Table, B_TABLE, HOME_TCP, N_TABLE, TABLE_HALF};
 use super::props::cuboid_mesh;
-use super::config::Randomization;
 use crate::error::Result;
 use crate::objects::{build_model, sample_style, Category, InstanceStyle, Looks, ObjectModel};
 use crate::physics::{Gripper, GripperParameters, PhysicsParameters, PhysicsWorld};
@@ -95,9 +95,7 @@ impl Scene {
         for m in &models {
             meshes.push(m.variants.iter().map(|v| renderer.add_mesh(v)).collect::<Result<Vec<_>>>()?);
         }
-        let table_meshes = (0..4u32)
-            .map(|p| renderer.add_mesh(&cuboid_mesh(TABLE_HALF.into(), [1.0; 3], p)))
-            .collect::<Result<Vec<_>>>()?;
+        let table_meshes = (0..4u32).map(|p| renderer.add_mesh(&cuboid_mesh(TABLE_HALF.into(), [1.0; 3], p))).collect::<Result<Vec<_>>>()?;
         let [(_, hx), _, (_, hy), _] = tray_walls();
         let tray_meshes = [renderer.add_mesh(&cuboid_mesh(hx.into(), [1.0; 3], 0))?, renderer.add_mesh(&cuboid_mesh(hy.into(), [1.0; 3], 0))?];
         let ph = gripper.palm_half;
@@ -224,10 +222,7 @@ impl Scene {
     pub fn drop_pile(&mut self, categories: &[Category], table: Table, region: f32, z0: f32, rng: &mut ChaCha8Rng) -> (f32, bool) {
         self.ensure_models(categories);
         let centre = table_centre(table);
-        let spacing = categories
-            .iter()
-            .map(|&c| self.model(c).half_extents.norm() * 2.0 * 1.12)
-            .fold(0.03f32, f32::max);
+        let spacing = categories.iter().map(|&c| self.model(c).half_extents.norm() * 2.0 * 1.12).fold(0.03f32, f32::max);
         let per_side = ((region / spacing).round() as usize).max(2);
         let per_layer = per_side * per_side;
         let mut handles = Vec::new();
@@ -373,7 +368,13 @@ impl Scene {
         let one = Vector3::new(1.0, 1.0, 1.0);
         let mut inst = vec![
             DrawInstance { mesh: self.palm_mesh, pose: tcp * Translation3::from(p.palm_center().coords), scale: one, instance_id: GRIPPER_ID, tint: [1.0; 3] },
-            DrawInstance { mesh: self.backdrop_mesh, pose: Isometry3::translation(layout::OBSERVE_TCP.x, layout::OBSERVE_TCP.y + 0.3, layout::OBSERVE_TCP.z), scale: one, instance_id: BACKDROP_ID, tint: [1.0; 3] },
+            DrawInstance {
+                mesh: self.backdrop_mesh,
+                pose: Isometry3::translation(layout::OBSERVE_TCP.x, layout::OBSERVE_TCP.y + 0.3, layout::OBSERVE_TCP.z),
+                scale: one,
+                instance_id: BACKDROP_ID,
+                tint: [1.0; 3],
+            },
         ];
         for i in 0..2 {
             let pose = tcp * Translation3::from(p.finger_center(i, opening).coords);
@@ -391,12 +392,7 @@ impl Scene {
         let o = &self.objects[i];
         let pose = self.world.pose(o.body).unwrap_or_else(Isometry3::identity);
         let s = o.style.scale;
-        self.model(o.category)
-            .collision_parts
-            .iter()
-            .flatten()
-            .map(|p| pose * Point3::new(p.x * s.x, p.y * s.y, p.z * s.z))
-            .collect()
+        self.model(o.category).collision_parts.iter().flatten().map(|p| pose * Point3::new(p.x * s.x, p.y * s.y, p.z * s.z)).collect()
     }
 
     /// Parks the gripper at home, open.
@@ -456,12 +452,7 @@ fn random_lighting(rng: &mut ChaCha8Rng) -> Lighting {
     let direction = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
     let i = rng.random_range(0.75..1.0f32);
     let warm = rng.random_range(-0.06..0.06f32);
-    Lighting {
-        direction,
-        color: [i * (1.0 + warm), i, i * (1.0 - warm)],
-        ambient: [rng.random_range(0.25..0.4f32); 3],
-        background: [0.2, 0.2, 0.22],
-    }
+    Lighting { direction, color: [i * (1.0 + warm), i, i * (1.0 - warm)], ambient: [rng.random_range(0.25..0.4f32); 3], background: [0.2, 0.2, 0.22] }
 }
 
 /// A uniformly random rotation.

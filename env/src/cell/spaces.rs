@@ -58,7 +58,14 @@ pub fn observation_specs(config: &CellConfig) -> Vec<BoxSpec> {
         BoxSpec::uniform("udo_depth", vec![s, s], Dtype::Float32, 0.0, far, "N-table metric depth, metres (0 = no hit)"),
         cloud,
         BoxSpec::uniform("moa_rgb", vec![s, s, 3], Dtype::Uint8, 0.0, 255.0, "B-table RGB (after the last release)"),
-        BoxSpec::uniform("supports", vec![k, ss, ss, 3], Dtype::Uint8, 0.0, 255.0, "support crops of the last grasped object (zeros when the step produced no label)"),
+        BoxSpec::uniform(
+            "supports",
+            vec![k, ss, ss, 3],
+            Dtype::Uint8,
+            0.0,
+            255.0,
+            "support crops of the last grasped object (zeros when the step produced no label)",
+        ),
         BoxSpec::uniform("one_shot_box", vec![4], Dtype::Float32, 0.0, s as f32, "one-shot box x0, y0, x1, y1 in MOA pixels (zeros when no label)"),
         BoxSpec::uniform("has_label", vec![1], Dtype::Uint8, 0.0, 1.0, "1 when this step produced a one-shot label"),
     ]

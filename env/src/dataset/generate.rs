@@ -113,7 +113,9 @@ impl DatasetKind {
         let mut v = Vec::new();
         match self {
             DatasetKind::Ycb2d | DatasetKind::DenseYcb2d => {
-                let (n, extra) = if self == DatasetKind::Ycb2d { (rng.random_range(10..=12), 2) } else {
+                let (n, extra) = if self == DatasetKind::Ycb2d {
+                    (rng.random_range(10..=12), 2)
+                } else {
                     let (lo, hi) = main.dense_pile_range();
                     (rng.random_range(lo..=hi), 1)
                 };

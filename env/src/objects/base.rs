@@ -26,9 +26,7 @@ pub fn sphere() -> Built {
     let profiles = tones
         .iter()
         .map(|&(a, b)| {
-            Profile::new(0.0, -2.5)
-                .arc([0.0, 0.0], 2.5, -90.0, 0.0, 6, Paint::with(a, SPECKLE))
-                .arc([0.0, 0.0], 2.5, 0.0, 90.0, 6, Paint::with(b, SPECKLE))
+            Profile::new(0.0, -2.5).arc([0.0, 0.0], 2.5, -90.0, 0.0, 6, Paint::with(a, SPECKLE)).arc([0.0, 0.0], 2.5, 0.0, 90.0, 6, Paint::with(b, SPECKLE))
         })
         .collect();
     // A hollow rubber / plastic toy ball.
@@ -43,9 +41,7 @@ pub fn torus() -> Built {
         .iter()
         .map(|&c| torus_section(big, small, 0.0, std::f32::consts::TAU, nu, nv, |j| if j < nv / 2 { Paint::with(c, SPECKLE) } else { dough }))
         .collect();
-    let parts = (0..8)
-        .map(|k| (0..=3).flat_map(|s| tube_ring(big, small, ((k * 3 + s) as f32 * 15.0).to_radians(), nv)).collect())
-        .collect();
+    let parts = (0..8).map(|k| (0..=3).flat_map(|s| tube_ring(big, small, ((k * 3 + s) as f32 * 15.0).to_radians(), nv)).collect()).collect();
     // A solid plastic toy ring.
     Built { variants, parts, density: 600.0 }
 }
@@ -58,11 +54,7 @@ pub fn cone() -> Built {
         .iter()
         .map(|&(a, b)| {
             let (a, b) = (Paint::plain(a), Paint::plain(b));
-            Profile::new(0.0, 0.0)
-                .line(r, 0.0, a.mix([0.0; 3], 0.3))
-                .line(at(0.3), 0.3 * h, a)
-                .line(at(0.5), 0.5 * h, b)
-                .line(0.0, h, a)
+            Profile::new(0.0, 0.0).line(r, 0.0, a.mix([0.0; 3], 0.3)).line(at(0.3), 0.3 * h, a).line(at(0.5), 0.5 * h, b).line(0.0, h, a)
         })
         .collect();
     lathe_model(profiles, 500.0)
@@ -98,11 +90,7 @@ pub fn capsule() -> Built {
         .iter()
         .map(|&(a, b)| {
             let (a, b) = (Paint::plain(a), Paint::plain(b));
-            Profile::new(0.0, 0.0)
-                .arc([0.0, r], r, -90.0, 0.0, 6, b)
-                .line(r, l / 2.0, b)
-                .line(r, l - r, a)
-                .arc([0.0, l - r], r, 0.0, 90.0, 6, a)
+            Profile::new(0.0, 0.0).arc([0.0, r], r, -90.0, 0.0, 6, b).line(r, l / 2.0, b).line(r, l - r, a).arc([0.0, l - r], r, 0.0, 90.0, 6, a)
         })
         .collect();
     lathe_model(profiles, 500.0)

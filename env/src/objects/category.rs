@@ -63,7 +63,11 @@ impl<'de> serde::Deserialize<'de> for Category {
         let name = <std::borrow::Cow<'de, str>>::deserialize(d)?;
         // exact names only, as the derived form accepted
         Category::from_name(&name).ok().filter(|c| c.name() == name).ok_or_else(|| {
-            serde::de::Error::custom(format!("unknown category {name:?}: expected one of {} or u0000..u{:04}", Category::EVERY.map(Category::name).join(", "), Category::UNIVERSE_SIZE - 1))
+            serde::de::Error::custom(format!(
+                "unknown category {name:?}: expected one of {} or u0000..u{:04}",
+                Category::EVERY.map(Category::name).join(", "),
+                Category::UNIVERSE_SIZE - 1
+            ))
         })
     }
 }
@@ -73,28 +77,12 @@ impl Category {
     pub const NOVEL: [Category; 4] = [Category::Cube, Category::Can, Category::Box, Category::Bottle];
 
     /// The base (pretraining) categories.
-    pub const BASE: [Category; 8] = [
-        Category::Sphere,
-        Category::Torus,
-        Category::Cone,
-        Category::Pyramid,
-        Category::Capsule,
-        Category::Mug,
-        Category::Bowl,
-        Category::HexPrism,
-    ];
+    pub const BASE: [Category; 8] =
+        [Category::Sphere, Category::Torus, Category::Cone, Category::Pyramid, Category::Capsule, Category::Mug, Category::Bowl, Category::HexPrism];
 
     /// The pretraining-only shapes: never in the cell or the test sets.
-    pub const EXTRA: [Category; 8] = [
-        Category::Egg,
-        Category::Top,
-        Category::Dome,
-        Category::TriPrism,
-        Category::Gem,
-        Category::Spool,
-        Category::Arch,
-        Category::Star,
-    ];
+    pub const EXTRA: [Category; 8] =
+        [Category::Egg, Category::Top, Category::Dome, Category::TriPrism, Category::Gem, Category::Spool, Category::Arch, Category::Star];
 
     /// Every category: [`Category::ALL`] then [`Category::EXTRA`], in COCO id order.
     pub const EVERY: [Category; 20] = {

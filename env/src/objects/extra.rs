@@ -28,9 +28,7 @@ pub fn egg() -> Built {
     ];
     let profiles = tones
         .iter()
-        .map(|&(lo, hi)| {
-            Profile::new(0.0, 0.0).ellipse([0.0, 2.4], 2.2, 2.4, -90.0, 0.0, 8, lo).ellipse([0.0, 2.4], 2.2, 3.4, 0.0, 90.0, 8, hi)
-        })
+        .map(|&(lo, hi)| Profile::new(0.0, 0.0).ellipse([0.0, 2.4], 2.2, 2.4, -90.0, 0.0, 8, lo).ellipse([0.0, 2.4], 2.2, 3.4, 0.0, 90.0, 8, hi))
         .collect();
     // Painted wood.
     lathe_model(profiles, 650.0)
@@ -38,12 +36,7 @@ pub fn egg() -> Built {
 
 /// The spinning top's profile: a point, a wide rim, a shoulder, a stem.
 fn top_profile(body: Paint, rim: Paint, stem: Paint) -> Profile {
-    Profile::new(0.0, 0.0)
-        .line(2.8, 2.2, body)
-        .line(2.8, 2.8, rim)
-        .line(0.5, 3.6, body)
-        .line(0.5, 5.0, stem)
-        .line(0.0, 5.0, stem)
+    Profile::new(0.0, 0.0).line(2.8, 2.2, body).line(2.8, 2.8, rim).line(0.5, 3.6, body).line(0.5, 5.0, stem).line(0.0, 5.0, stem)
 }
 
 pub fn top() -> Built {

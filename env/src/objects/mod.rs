@@ -33,13 +33,13 @@ mod shapes;
 mod style;
 mod universe;
 
+pub use appearance::{owned_looks, Appearance, Layout, Looks};
 pub use category::Category;
+pub use category::UNIVERSE_COCO_BASE;
 pub use mesh::{Mesh, Vertex};
 pub use model::{build_model, ObjectModel};
-pub use obj::load_obj;
-pub use appearance::{owned_looks, Appearance, Layout, Looks};
-pub use category::UNIVERSE_COCO_BASE;
 pub use novelty::{voxels_of, NoveltyRule, Rejection, Voxels};
+pub use obj::load_obj;
 pub use shapes::{CHECKER, DOTS, NOISE, PLAIN, SPECKLE, STRIPES, WOOD};
-pub use universe::{spec as universe_spec, Family, Shape, UniverseSpec};
 pub use style::{sample_style, InstanceStyle};
+pub use universe::{spec as universe_spec, Family, Shape, UniverseSpec};

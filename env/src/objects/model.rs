@@ -90,11 +90,7 @@ pub(crate) fn finish(category: Category, built: Built) -> ObjectModel {
             m
         })
         .collect();
-    let collision_parts = built
-        .parts
-        .into_iter()
-        .map(|part| part.into_iter().map(|p| Point3::from(to_m(p.coords.into()))).collect())
-        .collect();
+    let collision_parts = built.parts.into_iter().map(|part| part.into_iter().map(|p| Point3::from(to_m(p.coords.into()))).collect()).collect();
     ObjectModel { category, variants, collision_parts, density: built.density, half_extents: (hi - lo) * (CM / 2.0) }
 }
 
@@ -138,9 +134,7 @@ pub(crate) mod tests {
             Category::Cube => 2.9f32.powi(3),
             Category::Can => PI * 2.4 * 2.4 * 6.6,
             Category::Box => 3.0 * 6.0 * 8.0,
-            Category::Bottle => {
-                PI * 2.3 * 2.3 * 6.5 + frustum(1.5, 2.3, 0.9) + PI * 0.81 * 1.5 + PI * 1.21 * 0.65 + frustum(0.35, 1.1, 0.4)
-            }
+            Category::Bottle => PI * 2.3 * 2.3 * 6.5 + frustum(1.5, 2.3, 0.9) + PI * 0.81 * 1.5 + PI * 1.21 * 0.65 + frustum(0.35, 1.1, 0.4),
             Category::Sphere => 4.0 / 3.0 * PI * 2.5f32.powi(3),
             Category::Torus => 2.0 * PI * PI * 3.0 * 1.0,
             Category::Cone => frustum(5.5, 2.5, 0.0),
@@ -187,13 +181,15 @@ pub(crate) mod tests {
                 let tol = if is_convex(c) { 0.15 } else { 0.25 };
                 assert!((vol - want).abs() <= tol * want, "{c}: volume {vol} cm3, analytic {want}");
             }
-            let outward = m.variants[0]
-                .vertices
-                .iter()
-                .filter(|v| Vector3::from(v.normal).dot(&Vector3::from(v.position)) > -1e-6)
-                .count() as f32
+            let outward = m.variants[0].vertices.iter().filter(|v| Vector3::from(v.normal).dot(&Vector3::from(v.position)) > -1e-6).count() as f32
                 / m.variants[0].vertices.len() as f32;
-            let want = if is_convex(c) { 1.0 } else if matches!(c, Category::Mug | Category::Bowl | Category::Torus | Category::Spool) { 0.5 } else { 0.9 };
+            let want = if is_convex(c) {
+                1.0
+            } else if matches!(c, Category::Mug | Category::Bowl | Category::Torus | Category::Spool) {
+                0.5
+            } else {
+                0.9
+            };
             assert!(outward >= want, "{c}: only {outward} of normals point outward");
         }
     }

@@ -50,11 +50,7 @@ fn cube_mesh(face: Paint) -> super::mesh::Mesh {
         let (i, j) = ((k + 1) % 3, (k + 2) % 3);
         for si in sg {
             for sj in sg {
-                let pts: Vec<_> = corners
-                    .iter()
-                    .filter(|s| s[i] == si && s[j] == sj)
-                    .flat_map(|&s| [corner_pt(s, i), corner_pt(s, j)])
-                    .collect();
+                let pts: Vec<_> = corners.iter().filter(|s| s[i] == si && s[j] == sj).flat_map(|&s| [corner_pt(s, i), corner_pt(s, j)]).collect();
                 convex_face(&mut m, &pts, &o, edge);
             }
         }
@@ -87,8 +83,7 @@ pub fn can() -> Built {
         ([0.05, 0.22, 0.55], [0.88, 0.80, 0.55]), // blue over cream
         ([0.10, 0.38, 0.12], [0.92, 0.78, 0.10]), // green over yellow
     ];
-    let variants: Vec<_> =
-        labels.iter().map(|&(t, b)| can_profile(Paint::plain(t), Paint::plain(b)).lathe(SEGMENTS)).collect();
+    let variants: Vec<_> = labels.iter().map(|&(t, b)| can_profile(Paint::plain(t), Paint::plain(b)).lathe(SEGMENTS)).collect();
     let parts = vec![slab_points(&can_profile(STEEL, STEEL), -1.0, 10.0, SEGMENTS)];
     // A full 350 g soup can is ~0.9 g/cm^3; the cell's cans are treated as
     // partly filled (the brief's hollow-container range).
@@ -117,7 +112,13 @@ fn box_mesh(p: &BoxPaint) -> super::mesh::Mesh {
                 .iter()
                 .map(|&(t, z)| if ax == 0 { Point3::new(s * hx, t * hy, z) } else { Point3::new(t * hx, s * hy, z) })
                 .collect();
-            let paint = if band == 1 && face != 1 { p.stripe } else if ax == 1 { p.body.mix([0.0; 3], 0.15) } else { p.body };
+            let paint = if band == 1 && face != 1 {
+                p.stripe
+            } else if ax == 1 {
+                p.body.mix([0.0; 3], 0.15)
+            } else {
+                p.body
+            };
             convex_face(&mut m, &pts, &o, paint);
         }
     }
@@ -188,16 +189,10 @@ pub fn bottle() -> Built {
         ([0.85, 0.85, 0.82], [0.90, 0.40, 0.05], [0.05, 0.20, 0.60]), // white, orange label, blue cap
         ([0.15, 0.45, 0.20], [0.95, 0.85, 0.30], [0.88, 0.88, 0.86]), // green, yellow label, white cap
     ];
-    let variants: Vec<_> = palettes
-        .iter()
-        .map(|&(b, l, c)| bottle_profile(Paint::plain(b), Paint::plain(l), Paint::plain(c)).lathe(SEGMENTS))
-        .collect();
+    let variants: Vec<_> = palettes.iter().map(|&(b, l, c)| bottle_profile(Paint::plain(b), Paint::plain(l), Paint::plain(c)).lathe(SEGMENTS)).collect();
     let p = bottle_profile(STEEL, STEEL, STEEL);
-    let parts = vec![
-        slab_points(&p, 0.0, BODY_TOP, SEGMENTS),
-        slab_points(&p, BODY_TOP, SHOULDER_TOP, SEGMENTS),
-        slab_points(&p, SHOULDER_TOP, BOTTLE_H, SEGMENTS),
-    ];
+    let parts =
+        vec![slab_points(&p, 0.0, BODY_TOP, SEGMENTS), slab_points(&p, BODY_TOP, SHOULDER_TOP, SEGMENTS), slab_points(&p, SHOULDER_TOP, BOTTLE_H, SEGMENTS)];
     // Squeezable plastic bottle, partly filled (YCB mustard: 603 g full).
     Built { variants, parts, density: 450.0 }
 }

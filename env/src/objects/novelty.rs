@@ -270,7 +270,17 @@ mod tests {
 
     #[test]
     fn bottle_profiles_have_a_neck_and_cones_do_not() {
-        let bottle: Vec<f32> = (0..41).map(|k| if k < 25 { 2.3 } else if k < 31 { 2.3 - (k - 24) as f32 * 0.23 } else { 0.9 }).collect();
+        let bottle: Vec<f32> = (0..41)
+            .map(|k| {
+                if k < 25 {
+                    2.3
+                } else if k < 31 {
+                    2.3 - (k - 24) as f32 * 0.23
+                } else {
+                    0.9
+                }
+            })
+            .collect();
         assert!(has_neck(&bottle));
         let upside_down: Vec<f32> = bottle.iter().rev().copied().collect();
         assert!(has_neck(&upside_down));

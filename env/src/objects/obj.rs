@@ -32,11 +32,7 @@ fn parse_floats(words: &[&str], lineno: usize) -> std::result::Result<Vector3<f3
     }
     let mut v = Vector3::zeros();
     for k in 0..3 {
-        v[k] = words[k]
-            .parse::<f32>()
-            .ok()
-            .filter(|x| x.is_finite())
-            .ok_or_else(|| format!("line {lineno}: {:?} is not a finite number", words[k]))?;
+        v[k] = words[k].parse::<f32>().ok().filter(|x| x.is_finite()).ok_or_else(|| format!("line {lineno}: {:?} is not a finite number", words[k]))?;
     }
     Ok(v)
 }
@@ -91,12 +87,7 @@ fn parse_obj(text: &str, scale: f32) -> std::result::Result<Parsed, String> {
                             (true, Some(n)) => normals[n].try_normalize(1e-20).unwrap_or(flat),
                             _ => flat,
                         };
-                        mesh.vertices.push(Vertex {
-                            position: positions[v].into(),
-                            normal: normal.into(),
-                            color: OBJ_COLOR,
-                            pattern: 0,
-                        });
+                        mesh.vertices.push(Vertex { position: positions[v].into(), normal: normal.into(), color: OBJ_COLOR, pattern: 0 });
                     }
                     mesh.indices.extend([base, base + 1, base + 2]);
                 }

@@ -219,11 +219,8 @@ pub fn convex_face(m: &mut Mesh, pts: &[Point3<f32>], inside: &Point3<f32>, pain
 /// A prism of the convex polygon `outline` (in the xy plane, centred) from
 /// `z = -hh` to `hh`: one flat face a side and the two caps.
 pub fn prism(m: &mut Mesh, outline: &[[f32; 2]], hh: f32, side: impl Fn(usize) -> Paint, cap: Paint) {
-    let inside = Point3::new(
-        outline.iter().map(|p| p[0]).sum::<f32>() / outline.len() as f32,
-        outline.iter().map(|p| p[1]).sum::<f32>() / outline.len() as f32,
-        0.0,
-    );
+    let inside =
+        Point3::new(outline.iter().map(|p| p[0]).sum::<f32>() / outline.len() as f32, outline.iter().map(|p| p[1]).sum::<f32>() / outline.len() as f32, 0.0);
     let n = outline.len();
     let at = |i: usize, z: f32| Point3::new(outline[i % n][0], outline[i % n][1], z);
     for i in 0..n {

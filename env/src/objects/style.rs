@@ -42,11 +42,7 @@ impl InstanceStyle {
 
     /// The instance's collision parts (scaled).
     pub fn collision_parts(&self, model: &ObjectModel) -> Vec<Vec<Point3<f32>>> {
-        model
-            .collision_parts
-            .iter()
-            .map(|part| part.iter().map(|p| Point3::from(p.coords.component_mul(&self.scale))).collect())
-            .collect()
+        model.collision_parts.iter().map(|part| part.iter().map(|p| Point3::from(p.coords.component_mul(&self.scale))).collect()).collect()
     }
 
     /// The instance's AABB half extents.

@@ -64,16 +64,38 @@ pub enum Primitive {
 /// The frozen shape of one universe category (centimetres).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Shape {
-    Superquadric { radii: [f32; 3], e: [f32; 2] },
+    Superquadric {
+        radii: [f32; 3],
+        e: [f32; 2],
+    },
     /// Radii at evenly spaced heights from 0 to `height` (a Catmull-Rom spline through them).
-    Lathe { radii: Vec<f32>, height: f32 },
+    Lathe {
+        radii: Vec<f32>,
+        height: f32,
+    },
     /// A star-shaped polygon (radius at evenly spaced angles, each jittered by `phase`) extruded `thickness`.
-    Extrusion { radii: Vec<f32>, phase: Vec<f32>, thickness: f32 },
+    Extrusion {
+        radii: Vec<f32>,
+        phase: Vec<f32>,
+        thickness: f32,
+    },
     /// A torus section of `major` and `minor` radii spanning `span` radians, squashed along y by `squash`.
-    Ring { major: f32, minor: f32, span: f32, squash: f32 },
+    Ring {
+        major: f32,
+        minor: f32,
+        span: f32,
+        squash: f32,
+    },
     /// A lathe body with a half-ring handle on its side.
-    Handled { radii: Vec<f32>, height: f32, major: f32, minor: f32 },
-    Union { parts: Vec<Primitive> },
+    Handled {
+        radii: Vec<f32>,
+        height: f32,
+        major: f32,
+        minor: f32,
+    },
+    Union {
+        parts: Vec<Primitive>,
+    },
 }
 
 /// A universe category's specification: everything its model is built from.
@@ -173,7 +195,9 @@ pub fn draw_spec(id: u16, attempt: u32) -> UniverseSpec {
                 };
                 let pose = [centre.x, centre.y, centre.z, rot[0], rot[1], rot[2]];
                 parts.push(match kind {
-                    0 => Primitive::Superquadric { radii: radii3(&mut rng, 0.5 * size, size), e: [rng.random_range(0.3..1.6), rng.random_range(0.3..1.6)], pose },
+                    0 => {
+                        Primitive::Superquadric { radii: radii3(&mut rng, 0.5 * size, size), e: [rng.random_range(0.3..1.6), rng.random_range(0.3..1.6)], pose }
+                    }
                     1 => Primitive::Cylinder { radius: size * rng.random_range(0.4..0.9), half: size * rng.random_range(0.4..1.3), pose },
                     _ => Primitive::Cuboid { half: radii3(&mut rng, 0.4 * size, size), pose },
                 });
@@ -274,7 +298,8 @@ fn superquadric_mesh(r: [f32; 3], e: [f32; 2]) -> Mesh {
         let (ce, se) = (eta.cos(), eta.sin());
         let (co, so) = (om.cos(), om.sin());
         let p = Vector3::new(r[0] * spow(ce, e[0]) * spow(co, e[1]), r[1] * spow(ce, e[0]) * spow(so, e[1]), r[2] * spow(se, e[0]));
-        let mut n = Vector3::new(spow(ce, 2.0 - e[0]) * spow(co, 2.0 - e[1]) / r[0], spow(ce, 2.0 - e[0]) * spow(so, 2.0 - e[1]) / r[1], spow(se, 2.0 - e[0]) / r[2]);
+        let mut n =
+            Vector3::new(spow(ce, 2.0 - e[0]) * spow(co, 2.0 - e[1]) / r[0], spow(ce, 2.0 - e[0]) * spow(so, 2.0 - e[1]) / r[1], spow(se, 2.0 - e[0]) / r[2]);
         if n.norm() < 1e-9 {
             n = p;
         }
@@ -375,9 +400,8 @@ pub(crate) fn build_spec(s: &UniverseSpec) -> Built {
             let nu = ((span / TAU) * 24.0).ceil().max(8.0) as usize;
             let mut m = torus_section(*major, *minor, 0.0, *span, nu, nv, |_| GREY);
             let k = 8;
-            let mut parts: Vec<Vec<Point3<f32>>> = (0..k)
-                .map(|i| (0..=2).flat_map(|s| tube_ring(*major, *minor, span * (i * 2 + s) as f32 / (2 * k) as f32, nv)).collect())
-                .collect();
+            let mut parts: Vec<Vec<Point3<f32>>> =
+                (0..k).map(|i| (0..=2).flat_map(|s| tube_ring(*major, *minor, span * (i * 2 + s) as f32 / (2 * k) as f32, nv)).collect()).collect();
             for v in &mut m.vertices {
                 v.position[1] *= squash;
                 v.normal = Vector3::new(v.normal[0], v.normal[1] / squash, v.normal[2]).normalize().into();
@@ -395,7 +419,8 @@ pub(crate) fn build_spec(s: &UniverseSpec) -> Built {
             let mut parts = lathe_parts(&p, *height);
             // the handle: a half ring in the xz plane on the +x side, at mid height
             let r_mid = lathe_radius(radii, 0.5);
-            let pose = Isometry3::from_parts(Translation3::new(r_mid - minor * 0.5, 0.0, height / 2.0), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI / 2.0));
+            let pose =
+                Isometry3::from_parts(Translation3::new(r_mid - minor * 0.5, 0.0, height / 2.0), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI / 2.0));
             let handle = torus_section(*major, *minor, -PI / 2.0, PI / 2.0, 12, 8, |_| GREY).transformed(&pose);
             m.append(&handle);
             for i in 0..3 {

@@ -93,9 +93,7 @@ impl Gripper {
         for i in 0..2 {
             let c = params.finger_center(i, params.max_opening);
             let pose = tcp * Translation3::from(c.coords);
-            let body = world.bodies.insert(
-                RigidBodyBuilder::dynamic().pose(pose).gravity_scale(0.0).can_sleep(false).additional_solver_iterations(4).build(),
-            );
+            let body = world.bodies.insert(RigidBodyBuilder::dynamic().pose(pose).gravity_scale(0.0).can_sleep(false).additional_solver_iterations(4).build());
             let collider = ColliderBuilder::cuboid(fh.x, fh.y, fh.z)
                 .density(2000.0)
                 .friction(1.0)
@@ -170,10 +168,7 @@ impl Gripper {
 
     /// Whether `collider` touches finger `i`.
     pub fn touches(&self, world: &PhysicsWorld, i: usize, collider: ColliderHandle) -> bool {
-        world
-            .narrow_phase
-            .contact_pair(self.finger_colliders[i], collider)
-            .is_some_and(|p| p.has_any_active_contact)
+        world.narrow_phase.contact_pair(self.finger_colliders[i], collider).is_some_and(|p| p.has_any_active_contact)
     }
 
     /// The body in contact with both fingers, if any.

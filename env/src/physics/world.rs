@@ -38,7 +38,16 @@ pub struct PhysicsParameters {
 
 impl Default for PhysicsParameters {
     fn default() -> Self {
-        PhysicsParameters { dt: 1.0 / 240.0, solver_iterations: 4, friction: 0.9, angular_damping: 4.0, linear_damping: 0.1, contact_frequency: 300.0, allowed_penetration: 0.0002, sleep_after: 0.5 }
+        PhysicsParameters {
+            dt: 1.0 / 240.0,
+            solver_iterations: 4,
+            friction: 0.9,
+            angular_damping: 4.0,
+            linear_damping: 0.1,
+            contact_frequency: 300.0,
+            allowed_penetration: 0.0002,
+            sleep_after: 0.5,
+        }
     }
 }
 
@@ -149,11 +158,7 @@ impl PhysicsWorld {
             return None;
         }
         let shape = if shapes.len() == 1 { shapes.into_iter().next().map(|(_, s)| s)? } else { SharedShape::compound(shapes) };
-        let mut rb = RigidBodyBuilder::dynamic()
-            .pose(pose)
-            .angular_damping(self.params.angular_damping)
-            .linear_damping(self.params.linear_damping)
-            .build();
+        let mut rb = RigidBodyBuilder::dynamic().pose(pose).angular_damping(self.params.angular_damping).linear_damping(self.params.linear_damping).build();
         let act = rb.activation_mut();
         act.time_until_sleep = self.params.sleep_after;
         act.normalized_linear_threshold = 0.01;
@@ -170,14 +175,7 @@ impl PhysicsWorld {
 
     /// Removes a body with its colliders and joints.
     pub fn remove_body(&mut self, handle: RigidBodyHandle) {
-        self.bodies.remove(
-            handle,
-            &mut self.islands,
-            &mut self.colliders,
-            &mut self.impulse_joints,
-            &mut self.multibody_joints,
-            true,
-        );
+        self.bodies.remove(handle, &mut self.islands, &mut self.colliders, &mut self.impulse_joints, &mut self.multibody_joints, true);
     }
 
     /// Pose of a body, or `None` if the handle is stale.

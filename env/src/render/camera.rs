@@ -5,7 +5,7 @@
 //! `(u + 0.5, v + 0.5)`. Depth images hold metric z in the camera frame; 0 marks
 //! pixels that see nothing (background beyond the far plane).
 
-use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3, Matrix3};
+use nalgebra::{Isometry3, Matrix3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Pinhole intrinsics in pixels.

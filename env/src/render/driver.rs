@@ -69,9 +69,7 @@ pub(super) fn open_adapter(desc: &wgpu::InstanceDescriptor, namespace: VulkanNam
     #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
     let _ = namespace; // only Linux with glibc has dlmopen
     let mut why = Vec::new();
-    let request = |instance: wgpu::Instance| {
-        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default())).map_err(|e| e.to_string())
-    };
+    let request = |instance: wgpu::Instance| pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default())).map_err(|e| e.to_string());
     if desc.backends.contains(wgpu::Backends::VULKAN) {
         #[cfg(all(target_os = "linux", target_env = "gnu"))]
         if namespace == VulkanNamespace::Own {
@@ -215,9 +213,8 @@ fn share_environment(loader: &Loader) {
     use std::sync::Mutex;
     /// The environment last handed over, as `KEY=VALUE` strings.
     static LAST: Mutex<Option<Vec<std::ffi::CString>>> = Mutex::new(None);
-    let now: Vec<std::ffi::CString> = std::env::vars_os()
-        .filter_map(|(k, v)| std::ffi::CString::new([k.as_bytes(), b"=", v.as_bytes()].concat()).ok())
-        .collect();
+    let now: Vec<std::ffi::CString> =
+        std::env::vars_os().filter_map(|(k, v)| std::ffi::CString::new([k.as_bytes(), b"=", v.as_bytes()].concat()).ok()).collect();
     let mut last = LAST.lock().unwrap_or_else(|e| e.into_inner());
     if last.as_ref() == Some(&now) {
         return;
@@ -283,10 +280,8 @@ fn own_namespace_instance(desc: &wgpu::InstanceDescriptor) -> Result<wgpu::Insta
     let raw = unsafe { entry.create_instance(&info, None) }.map_err(|e| vk_err("vkCreateInstance", e))?;
     // SAFETY: `raw` was created from `entry` with `version`, `extensions` and
     // `desc.flags`, as from_raw requires; wgpu-hal takes ownership of it.
-    let hal = unsafe {
-        vulkan::Instance::from_raw(entry, raw, version, 0, None, extensions, desc.flags, desc.memory_budget_thresholds, has_nv_optimus, None)
-    }
-    .map_err(|e| vk_err("wgpu-hal Vulkan instance", e))?;
+    let hal = unsafe { vulkan::Instance::from_raw(entry, raw, version, 0, None, extensions, desc.flags, desc.memory_budget_thresholds, has_nv_optimus, None) }
+        .map_err(|e| vk_err("wgpu-hal Vulkan instance", e))?;
     // SAFETY: `hal` is a valid Vulkan instance, now owned by wgpu.
     Ok(unsafe { wgpu::Instance::from_hal::<wgpu::hal::api::Vulkan>(hal) })
 }

@@ -35,12 +35,7 @@ impl Default for Lighting {
     /// Light from above (+z world up) and slightly in front (+x, -y), white-ish,
     /// ambient 0.3, dark grey background.
     fn default() -> Self {
-        Lighting {
-            direction: Vector3::new(0.3, -0.4, 1.0).normalize(),
-            color: [0.85, 0.85, 0.8],
-            ambient: [0.3, 0.3, 0.3],
-            background: [0.05, 0.05, 0.05],
-        }
+        Lighting { direction: Vector3::new(0.3, -0.4, 1.0).normalize(), color: [0.85, 0.85, 0.8], ambient: [0.3, 0.3, 0.3], background: [0.05, 0.05, 0.05] }
     }
 }
 
@@ -99,8 +94,8 @@ impl Renderer {
             desc.backends = wgpu::Backends::from_comma_list(&list);
         }
         quiet_xdg_runtime_dir();
-        let Opened { adapter, namespace } = open_adapter(&desc, namespace)
-            .map_err(|e| render_err("no graphics adapter (install mesa-vulkan-drivers for software Vulkan)", e))?;
+        let Opened { adapter, namespace } =
+            open_adapter(&desc, namespace).map_err(|e| render_err("no graphics adapter (install mesa-vulkan-drivers for software Vulkan)", e))?;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("odip-render"),
             required_limits: adapter.limits(),
@@ -119,11 +114,7 @@ impl Renderer {
             entries: &[wgpu::BindGroupLayoutEntry {
                 binding: 0,
                 visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
+                ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
                 count: None,
             }],
         });
@@ -239,11 +230,7 @@ impl Renderer {
         for (i, inst) in instances.iter().enumerate() {
             let raw = instance_raw(i, inst)?;
             if inst.mesh.0 as usize >= self.meshes.len() {
-                return Err(EnvError::Render(format!(
-                    "unknown MeshId({}) in instances[{i}]; the renderer holds {} meshes",
-                    inst.mesh.0,
-                    self.meshes.len()
-                )));
+                return Err(EnvError::Render(format!("unknown MeshId({}) in instances[{i}]; the renderer holds {} meshes", inst.mesh.0, self.meshes.len())));
             }
             self.staging.push(raw);
         }
@@ -276,10 +263,7 @@ impl Renderer {
             let zero = wgpu::Color::TRANSPARENT;
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("frame"),
-                color_attachments: &[
-                    attach(&t.color, wgpu::Color { r: bg[0], g: bg[1], b: bg[2], a: 1.0 }),
-                    attach(&t.depth_id, zero),
-                ],
+                color_attachments: &[attach(&t.color, wgpu::Color { r: bg[0], g: bg[1], b: bg[2], a: 1.0 }), attach(&t.depth_id, zero)],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &t.zbuffer,
                     depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(0.0), store: wgpu::StoreOp::Discard }),

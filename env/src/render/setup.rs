@@ -137,14 +137,7 @@ pub(super) fn make_targets(device: &wgpu::Device, w: u32, h: u32) -> Targets {
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    Targets {
-        color: view(&textures[0]),
-        depth_id: view(&textures[1]),
-        zbuffer: view(&zbuffer),
-        textures,
-        readback,
-        row_bytes,
-    }
+    Targets { color: view(&textures[0]), depth_id: view(&textures[1]), zbuffer: view(&zbuffer), textures, readback, row_bytes }
 }
 
 /// `clip_from_world` for the OpenCV pinhole `k`: x_ndc = 2u/W - 1, y_ndc = 1 - 2v/H,

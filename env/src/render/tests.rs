@@ -149,9 +149,8 @@ fn nearer_cube_wins_in_either_draw_order() {
 #[test]
 fn rendering_is_deterministic_and_resolutions_are_cached() {
     let cam = test_camera();
-    let scene: Vec<DrawInstance> = (0..4)
-        .map(|p| inst(MeshId(p), Isometry3::translation(0.1 * p as f32 - 0.15, 0.0, 0.05), Vector3::repeat(0.08), p + 1))
-        .collect();
+    let scene: Vec<DrawInstance> =
+        (0..4).map(|p| inst(MeshId(p), Isometry3::translation(0.1 * p as f32 - 0.15, 0.0, 0.05), Vector3::repeat(0.08), p + 1)).collect();
     with_renderer(|r, _| {
         let a = r.render(&cam, &Lighting::default(), &scene).unwrap();
         let small = Camera { intrinsics: cam.intrinsics.resized(64, 48), ..cam };

@@ -321,7 +321,8 @@ impl C2fNet {
                 *g += b;
             }
         }
-        let select = |src: &[f32], width: usize| -> Vec<f32> { rows.iter().flat_map(|&r| src[r as usize * width..(r as usize + 1) * width].iter().copied()).collect() };
+        let select =
+            |src: &[f32], width: usize| -> Vec<f32> { rows.iter().flat_map(|&r| src[r as usize * width..(r as usize + 1) * width].iter().copied()).collect() };
         let r = rows.len();
         let ya = dense(&select(&local, nl), r, nl, &w1, w1c, 0, head, None);
         let yb = dense(&select(&pw, c), r, c, &w1, w1c, nl, head, None);
@@ -490,7 +491,11 @@ impl C2fModel {
             return Err(AgentError::Data(format!("row {bad} of a {n}-point cloud")));
         }
         if index.normals.len() != n || index.neighbours.len() != n {
-            return Err(AgentError::Data(format!("a neighbour index of {n} points with {} normals and {} neighbour lists", index.normals.len(), index.neighbours.len())));
+            return Err(AgentError::Data(format!(
+                "a neighbour index of {n} points with {} normals and {} neighbour lists",
+                index.normals.len(),
+                index.neighbours.len()
+            )));
         }
         let (f, idx) = self.input_values(index, 0);
         let h = self.net.hidden_rows(&f, &idx, rows)?;
@@ -658,7 +663,9 @@ mod tests {
         let w = net.h1.weight();
         let (wl, wp, wg) = (w.narrow(1, 0, nl).unwrap(), w.narrow(1, nl, c).unwrap(), w.narrow(1, nl + c, c).unwrap());
         let g = pw.max_keepdim(0).unwrap().matmul(&wg.t().unwrap()).unwrap().broadcast_add(&net.h1.bias().unwrap().unsqueeze(0).unwrap()).unwrap();
-        let y = (local.index_select(&rows_t, 0).unwrap().matmul(&wl.t().unwrap()).unwrap() + pw.index_select(&rows_t, 0).unwrap().matmul(&wp.t().unwrap()).unwrap()).unwrap();
+        let y = (local.index_select(&rows_t, 0).unwrap().matmul(&wl.t().unwrap()).unwrap()
+            + pw.index_select(&rows_t, 0).unwrap().matmul(&wp.t().unwrap()).unwrap())
+        .unwrap();
         let h = net.h2.forward(&y.broadcast_add(&g).unwrap().relu().unwrap()).unwrap().relu().unwrap();
         let score = candle_nn::ops::sigmoid(&net.score.forward(&h).unwrap()).unwrap();
         let fine = net.fine(&h).unwrap();

@@ -6,8 +6,8 @@ use odip_env::physics::GripperParameters;
 use odip_env::Observation;
 
 use super::bins::{decode, AXIS_BINS, BINS};
-use super::quality::{grasp_features, HeightField};
 use super::net::{C2fModel, FINE, INDEX_K, ON_TABLE};
+use super::quality::{grasp_features, HeightField};
 use crate::error::Result;
 use crate::grasp::gripper_shape::GripperShape;
 use crate::grasp::policy::{GraspCandidate, GraspPolicy};
@@ -69,7 +69,17 @@ impl C2fPolicy {
     /// The policy of `model` for a gripper of `params`, with the default antipodal pairs
     /// ([`Self::analytic`]).
     pub fn new(model: C2fModel, params: GripperParameters) -> Self {
-        C2fPolicy { model, decode: 1000, collision_check: true, candidates: 16, shortlist: 64, table_z: 0.0, analytic: Some(analytic_pairs(params.clone())), pair_bonus: PAIR_BONUS, shape: GripperShape::new(params) }
+        C2fPolicy {
+            model,
+            decode: 1000,
+            collision_check: true,
+            candidates: 16,
+            shortlist: 64,
+            table_z: 0.0,
+            analytic: Some(analytic_pairs(params.clone())),
+            pair_bonus: PAIR_BONUS,
+            shape: GripperShape::new(params),
+        }
     }
 }
 
@@ -185,7 +195,9 @@ impl GraspPolicy for C2fPolicy {
                     if !on_axis {
                         index.ball_by_stacks(&(v * ball_centre), ball_r, near);
                     }
-                    if !self.shape.clear_of_walls(&v, c.action.width, lim, wall_top) || self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize])) {
+                    if !self.shape.clear_of_walls(&v, c.action.width, lim, wall_top)
+                        || self.shape.collides(&v, c.action.width, near.iter().map(|&j| &index.points[j as usize]))
+                    {
                         continue;
                     }
                 }

@@ -77,7 +77,8 @@ impl HeightField {
             *v.select_nth_unstable_by(m, f32::total_cmp).1
         };
         let centre = Vector2::new(median(|p| p.x), median(|p| p.y));
-        let kept: Vec<&Point3<f32>> = finite.into_iter().filter(|p| (p.x - centre.x).abs() <= FIELD_HALF_SPAN && (p.y - centre.y).abs() <= FIELD_HALF_SPAN).collect();
+        let kept: Vec<&Point3<f32>> =
+            finite.into_iter().filter(|p| (p.x - centre.x).abs() <= FIELD_HALF_SPAN && (p.y - centre.y).abs() <= FIELD_HALF_SPAN).collect();
         let (mut lo, mut hi) = (Vector2::repeat(f32::MAX), Vector2::repeat(f32::MIN));
         let mut top = floor;
         for p in &kept {

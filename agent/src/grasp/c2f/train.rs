@@ -20,8 +20,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::bins::{axis_neighbours, encode, BINS};
-use super::quality::{grasp_features, mirrored, HeightField, QUALITY_FEATURES};
 use super::net::{C2fConfig, C2fModel, FINE, INDEX_K, IN_FEATURES, ON_TABLE};
+use super::quality::{grasp_features, mirrored, HeightField, QUALITY_FEATURES};
 use crate::error::{AgentError, Result};
 use crate::grasp::pose::action_pose;
 use crate::grasp::CloudIndex;
@@ -123,7 +123,20 @@ pub struct TrainGraspConfig {
 
 impl Default for TrainGraspConfig {
     fn default() -> Self {
-        TrainGraspConfig { model: C2fConfig::default(), steps: 3000, max_seconds: 420.0, batch: 1, lr: 1e-3, unlabelled_weight: 0.05, label_radius: 0.025, neighbour_weight: 0.5, val_fraction: 0.1, quality_steps: 3000, quality_batch: 256, seed: 0 }
+        TrainGraspConfig {
+            model: C2fConfig::default(),
+            steps: 3000,
+            max_seconds: 420.0,
+            batch: 1,
+            lr: 1e-3,
+            unlabelled_weight: 0.05,
+            label_radius: 0.025,
+            neighbour_weight: 0.5,
+            val_fraction: 0.1,
+            quality_steps: 3000,
+            quality_batch: 256,
+            seed: 0,
+        }
     }
 }
 
@@ -174,7 +187,17 @@ fn prepare(model: &C2fModel, s: &GraspSample, radius: f32) -> Result<Prepared> {
     index.radius_unordered(&tcp, radius, &mut near);
     near.retain(|&j| index.points[j as usize].z > ON_TABLE);
     let table = (0..index.points.len() as u32).filter(|&j| index.points[j as usize].z <= ON_TABLE).collect();
-    Ok(Prepared { points: index.points.clone(), feats: f.flatten_all()?.to_vec1()?, idx, near, table, tcp, rot: pose.rotation, width: s.action.width, success: s.success })
+    Ok(Prepared {
+        points: index.points.clone(),
+        feats: f.flatten_all()?.to_vec1()?,
+        idx,
+        near,
+        table,
+        tcp,
+        rot: pose.rotation,
+        width: s.action.width,
+        success: s.success,
+    })
 }
 
 /// Dense targets of one prepared sample rotated by `quarter` quarter turns about world z.
@@ -259,7 +282,8 @@ pub fn train_c2f_from(model: C2fModel, cfg: &TrainGraspConfig, samples: &[GraspS
     log(&format!("prepared {} samples ({} train, {} val) in {:.1} s", samples.len(), n_train, n_val, t0.elapsed().as_secs_f64()));
     let mut opt = AdamW::new(model.varmap.all_vars(), ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed);
-    let mut report = TrainGraspReport { samples: samples.len(), train_samples: n_train, positives: train.iter().filter(|p| p.success).count(), ..Default::default() };
+    let mut report =
+        TrainGraspReport { samples: samples.len(), train_samples: n_train, positives: train.iter().filter(|p| p.success).count(), ..Default::default() };
     let (mut acc_f, mut acc_r, mut acc_n) = (0.0f32, 0.0f32, 0usize);
     let start = Instant::now();
     for step in 0..cfg.steps {
@@ -315,7 +339,8 @@ pub fn train_c2f_from(model: C2fModel, cfg: &TrainGraspConfig, samples: &[GraspS
     report.quality_losses = train_quality(&model, cfg, &features[..n_train], &labels[..n_train], &mut log)?;
     let outcomes = || samples[n_train..].iter().map(|s| s.success);
     report.quality_val_auc = auc(&model.quality(&features[n_train..])?.into_iter().zip(outcomes()).collect::<Vec<_>>());
-    report.quality_head_val_aucs = model.quality_per_head(&features[n_train..])?.into_iter().map(|p| auc(&p.into_iter().zip(outcomes()).collect::<Vec<_>>())).collect();
+    report.quality_head_val_aucs =
+        model.quality_per_head(&features[n_train..])?.into_iter().map(|p| auc(&p.into_iter().zip(outcomes()).collect::<Vec<_>>())).collect();
     log(&format!("quality head: held-out AUC {:?}", report.quality_val_auc));
     report.seconds = start.elapsed().as_secs_f64();
     Ok((model, report))
@@ -323,7 +348,13 @@ pub fn train_c2f_from(model: C2fModel, cfg: &TrainGraspConfig, samples: &[GraspS
 
 /// Adam on binary cross-entropy over minibatches of trials, each drawn in one of its
 /// four mirror images. Returns the mean loss every 500 steps.
-fn train_quality(model: &C2fModel, cfg: &TrainGraspConfig, features: &[[f32; QUALITY_FEATURES]], labels: &[f32], log: &mut impl FnMut(&str)) -> Result<Vec<(usize, f32)>> {
+fn train_quality(
+    model: &C2fModel,
+    cfg: &TrainGraspConfig,
+    features: &[[f32; QUALITY_FEATURES]],
+    labels: &[f32],
+    log: &mut impl FnMut(&str),
+) -> Result<Vec<(usize, f32)>> {
     if cfg.quality_steps > 0 && cfg.quality_batch == 0 {
         return Err(AgentError::Data(format!("quality_batch is 0 with {} quality steps", cfg.quality_steps)));
     }
@@ -382,7 +413,13 @@ fn auc(scored: &[(f32, bool)]) -> Option<f32> {
     let mut wins = 0.0f64;
     for a in scored.iter().filter(|s| s.1) {
         for b in scored.iter().filter(|s| !s.1) {
-            wins += if a.0 > b.0 { 1.0 } else if a.0 == b.0 { 0.5 } else { 0.0 };
+            wins += if a.0 > b.0 {
+                1.0
+            } else if a.0 == b.0 {
+                0.5
+            } else {
+                0.0
+            };
         }
     }
     Some((wins / (pos * neg) as f64) as f32)
