@@ -14,6 +14,6 @@ done
 # the round diagnosis on the smoke run self_train just made (its own validation sets)
 cargo run --release --quiet --example round_labels -- --run out/self_train_smoke --labels pseudo-true-exact --steps 4 --draws 1
 # build the extension in this checkout's target dir, reusing the release build above
-CARGO_TARGET_DIR="$PWD/target" python3 -m pip install --quiet --root-user-action=ignore ".[test]"
+CARGO_TARGET_DIR="$PWD/target" python3 -m pip install --quiet --root-user-action=ignore ".[test,ray]"
 # ODIP_STRICT_SKIPS: a test that would skip (binary, test extra or driver missing) fails
 ODIP_STRICT_SKIPS=1 ODIP_BIN="$PWD/target/release/odip" python3 -m pytest -q tests/python
