@@ -139,7 +139,7 @@ fn one_to_one(labels: &[Detection], truth: &[[f32; 4]]) -> Vec<(Detection, [f32;
         let best = truth.iter().enumerate().filter(|(j, _)| !used[*j]).map(|(j, t)| (j, iou(t, &d.bbox))).max_by(|x, y| x.1.total_cmp(&y.1));
         if let Some((j, v)) = best.filter(|b| b.1 >= 0.5) {
             used[j] = true;
-            out.push((d.clone(), truth[j], v));
+            out.push((*d, truth[j], v));
         }
     }
     out

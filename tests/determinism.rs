@@ -4,7 +4,10 @@
 mod common;
 use odip_env::{Cell, ResetOptions};
 
-fn run(cell: &mut Cell, seed: u64) -> Vec<(Vec<u8>, Vec<u8>, Vec<[f32; 3]>, Option<[f32; 4]>, f32)> {
+/// Per step: UDO and MOA pixels, the cloud, the released box and the reward.
+type Trace = Vec<(Vec<u8>, Vec<u8>, Vec<[f32; 3]>, Option<[f32; 4]>, f32)>;
+
+fn run(cell: &mut Cell, seed: u64) -> Trace {
     let (mut obs, _) = cell.reset(seed, &ResetOptions::default()).unwrap();
     let mut out = vec![(obs.udo_rgb.data.clone(), obs.moa_rgb.data.clone(), obs.cloud.clone(), None, 0.0)];
     let mut misses = 0;

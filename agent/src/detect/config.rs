@@ -77,13 +77,13 @@ impl DetectorConfig {
 
     pub(crate) fn check(&self) -> crate::Result<()> {
         let bad = |m: String| Err(crate::AgentError::Detector(m));
-        if self.query_size % 8 != 0 || self.support_size % 8 != 0 || self.query_size == 0 || self.support_size == 0 {
+        if !self.query_size.is_multiple_of(8) || !self.support_size.is_multiple_of(8) || self.query_size == 0 || self.support_size == 0 {
             return bad(format!("query_size {} and support_size {} must be positive multiples of 8", self.query_size, self.support_size));
         }
         if self.widths.iter().any(|w| w % self.groups != 0) {
             return bad(format!("groups {} do not divide widths {:?}", self.groups, self.widths));
         }
-        if self.attn_dim % 4 != 0 {
+        if !self.attn_dim.is_multiple_of(4) {
             return bad(format!("attn_dim {} is not a multiple of 4", self.attn_dim));
         }
         Ok(())

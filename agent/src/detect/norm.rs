@@ -110,7 +110,7 @@ struct Dims {
 impl GroupNormAct {
     fn dims(&self, l: &Layout) -> candle_core::Result<Dims> {
         let d = l.shape().dims();
-        if d.len() < 3 || d[1] % self.groups != 0 {
+        if d.len() < 3 || !d[1].is_multiple_of(self.groups) {
             candle_core::bail!("group norm of {} groups expects (B, C, ...) with C divisible, got {d:?}", self.groups);
         }
         Ok(Dims { b: d[0], c: d[1], hw: d[2..].iter().product() })
@@ -220,8 +220,7 @@ impl GroupNormAct {
             dgb[d.c + c] += s1[bc];
         }
         let mut dx: Vec<T> = Vec::with_capacity(x.len());
-        for bg in 0..d.b * self.groups {
-            let (mean, rstd) = stats[bg];
+        for (bg, &(mean, rstd)) in stats.iter().enumerate().take(d.b * self.groups) {
             // Group means of dx̂ = γ·dz and of dx̂·x̂.
             let (mut m1, mut m2) = (0f64, 0f64);
             for j in 0..cg {

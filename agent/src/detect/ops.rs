@@ -718,7 +718,7 @@ pub fn layer_norm_last(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> R
 /// DETR); positions are normalised to `[0, 2π]` so that query and support maps of
 /// different sizes share one frame.
 pub fn position_encoding(h: usize, w: usize, dim: usize) -> Result<Tensor> {
-    if dim % 4 != 0 {
+    if !dim.is_multiple_of(4) {
         return Err(AgentError::Detector(format!("position encoding dim {dim} is not a multiple of 4")));
     }
     let q = dim / 4;

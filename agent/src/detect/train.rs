@@ -471,8 +471,11 @@ pub fn fine_tune_fsod(
 /// step and at an early stop, to `save` (`None`: never).
 pub struct Checkpoints<'a> {
     pub every: usize,
-    pub save: Option<&'a mut dyn FnMut(&TrainState) -> Result<()>>,
+    pub save: Option<&'a mut SaveState<'a>>,
 }
+
+/// What [`Checkpoints::save`] is called with: the state after the step.
+pub type SaveState<'a> = dyn FnMut(&TrainState) -> Result<()> + 'a;
 
 impl Checkpoints<'_> {
     /// No checkpoints.
@@ -506,7 +509,7 @@ pub fn fine_tune_fsod_resumable(
             return Err(AgentError::Data(format!("TrainConfig.{name} = {v}: a probability, 0 to 1")));
         }
     }
-    if !(0.0..=0.5).contains(&cfg.hue) || !(0.0..0.9).contains(&cfg.support_scale) || !(cfg.compete >= 0.0 && cfg.compete.is_finite()) {
+    if !(0.0..=0.5).contains(&cfg.hue) || !(0.0..0.9).contains(&cfg.support_scale) || cfg.compete < 0.0 || !cfg.compete.is_finite() {
         return Err(AgentError::Data(format!(
             "TrainConfig: hue = {} must be 0 to 0.5 turns, support_scale = {} 0 to 0.9, compete = {} finite and >= 0",
             cfg.hue, cfg.support_scale, cfg.compete

@@ -121,7 +121,7 @@ fn full_stage(r: &RoundResult, p: &super::preset::Preset) -> bool {
 /// Bootstrap resamples of the stage slope, and their seed (fixed: the same run gives the
 /// same interval).
 const SLOPE_RESAMPLES: usize = 2000;
-const SLOPE_SEED: u64 = 0x510_9e;
+const SLOPE_SEED: u64 = 0x5109e;
 
 /// The least-squares slope of `ys` over `xs` (0 when the xs do not vary).
 fn slope(xs: &[f64], ys: &[f64]) -> f64 {
@@ -356,7 +356,7 @@ fn markdown(res: &Results) -> String {
     );
     s += "## Stages (AP / AP50, %)\n\n| method | YCB2D AP | YCB2D AP50 | Dense AP | Dense AP50 |\n|---|---|---|---|---|\n";
     let mut bs = res.baselines.clone();
-    bs.sort_by(|a, b| (a.kind.clone(), a.images).cmp(&(b.kind.clone(), b.images)));
+    bs.sort_by_key(|b| (b.kind.clone(), b.images));
     for b in &bs {
         let name = if b.kind == "conventional" { "Conventional detector" } else { "Few-shot detector, fine-tuned conventionally" };
         s += &format!(
@@ -461,7 +461,7 @@ fn markdown(res: &Results) -> String {
 
 fn chart(res: &Results) -> RgbImage {
     let p = &res.preset;
-    let mut c = LineChart::new(&format!("ODIP ({} preset): AP by stage", p.name));
+    let mut c = LineChart::new(format!("ODIP ({} preset): AP by stage", p.name));
     c.x_label = "stage".into();
     c.y_label = "AP (%)".into();
     let stages: Vec<&RoundResult> = res.odip.iter().filter(|r| full_stage(r, p)).collect();

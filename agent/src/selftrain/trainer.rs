@@ -406,7 +406,7 @@ impl<'a> SelfTrainer<'a> {
         let mut running: BTreeMap<usize, Running> = BTreeMap::new();
         let mut done: BTreeSet<String> = BTreeSet::new();
         let mut finetune: Option<ImageSet> = None;
-        let mut gors_cache: Option<((usize, usize), Arc<Vec<GorEntry>>)> = None;
+        let mut gors_cache: Option<GorCache> = None;
         let mut next_id = 0;
         let mut shown: Vec<usize> = Vec::new();
         let chain = |q: &Queued| matches!(q.job, Job::Round(Variant::Joint, _));
@@ -435,7 +435,7 @@ impl<'a> SelfTrainer<'a> {
                 let lane = Lane { stop, progress: progress.clone(), training: false };
                 let name = q.name.clone();
                 let mut gors = None;
-                let work: Box<dyn FnOnce(&mut Lane) -> Result<Output> + Send> = match &q.job {
+                let work: Work = match &q.job {
                     Job::Round(variant, round) => {
                         let (variant, round) = (*variant, round.clone());
                         let known = &p.categories[..round.known];
@@ -681,10 +681,18 @@ struct Running {
     t0: Instant,
 }
 
+/// What a job hands back to the scheduler. A round's result is much larger than a
+/// baseline's; both are moved once, so boxing one would only add an allocation.
+#[allow(clippy::large_enum_variant)]
 enum Output {
     Round(Computed),
     Baseline(BaselineResult),
 }
+
+/// A job's work, run on a lane.
+type Work = Box<dyn FnOnce(&mut Lane) -> Result<Output> + Send>;
+/// The last GOR list read and its key, reused while consecutive jobs ask for the same one.
+type GorCache = ((usize, usize), Arc<Vec<GorEntry>>);
 
 /// Images a step of a baseline: one episode (few-shot) or two images (conventional).
 fn baseline_batch(kind: &str) -> usize {

@@ -43,7 +43,7 @@ pub fn squares(n: usize, size: u32, max_objects: usize, seed: u64, with_crowd: b
                 }
             }
             let id = coco.annotations.len() as u64 + 1;
-            let crowd = with_crowd && id % 5 == 0;
+            let crowd = with_crowd && id.is_multiple_of(5);
             coco.annotations.push(CocoAnnotation {
                 id,
                 image_id: i as u64 + 1,

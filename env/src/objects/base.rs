@@ -203,7 +203,7 @@ pub fn hex_prism() -> Built {
         .iter()
         .map(|&c| {
             let mut m = Mesh::default();
-            let side = |i: usize| Paint::plain(c).mix([1.0; 3], if i % 2 == 0 { 0.0 } else { 0.15 });
+            let side = |i: usize| Paint::plain(c).mix([1.0; 3], if i.is_multiple_of(2) { 0.0 } else { 0.15 });
             prism(&mut m, &outline, hh, side, Paint::with(c, WOOD).mix([0.0; 3], 0.25));
             m
         })

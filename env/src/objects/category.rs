@@ -163,7 +163,7 @@ impl Category {
         if id < Category::UNIVERSE_SIZE as u32 {
             Ok(Category::Universe(id as u16))
         } else {
-            Err(EnvError::invalid("universe category", id, &format!("must be below {}", Category::UNIVERSE_SIZE)))
+            Err(EnvError::invalid("universe category", id, format!("must be below {}", Category::UNIVERSE_SIZE)))
         }
     }
 

@@ -155,7 +155,7 @@ pub fn arch() -> Built {
 /// The star's outline: tip `i` at 90° + 72° i, radius 3.2; notches at 1.3 between.
 fn star_point(k: usize) -> [f32; 2] {
     let a = (90.0 + 36.0 * k as f32).to_radians();
-    let r = if k % 2 == 0 { 3.2 } else { 1.3 };
+    let r = if k.is_multiple_of(2) { 3.2 } else { 1.3 };
     [r * a.cos(), r * a.sin()]
 }
 

@@ -34,7 +34,7 @@ impl Frame {
             let (x, y) = (p % w, p / w);
             (x0, y0, x1, y1, any) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y), true);
         }
-        any.then(|| crate::image::PixelBox { x0: x0 as f32, y0: y0 as f32, x1: x1 as f32 + 1.0, y1: y1 as f32 + 1.0 })
+        any.then_some(crate::image::PixelBox { x0: x0 as f32, y0: y0 as f32, x1: x1 as f32 + 1.0, y1: y1 as f32 + 1.0 })
     }
 
     /// Writes the RGB image as an 8-bit RGB PNG.

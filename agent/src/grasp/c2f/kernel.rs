@@ -35,7 +35,7 @@ pub(super) fn available() -> bool {
 /// `C` is another width. The caller has checked `idx` against the rows.
 pub(super) fn edge_max(own: &[f32], other: &[f32], idx: &[u32], k: usize, w: &[f32], bias: &[f32]) -> Option<Vec<f32>> {
     let c = bias.len();
-    if c == 0 || k == 0 || own.len() % c != 0 || other.len() % c != 0 || w.len() != c * c || idx.len() != own.len() / c * k {
+    if c == 0 || k == 0 || !own.len().is_multiple_of(c) || !other.len().is_multiple_of(c) || w.len() != c * c || idx.len() != own.len() / c * k {
         return None;
     }
     #[cfg(target_arch = "x86_64")]
