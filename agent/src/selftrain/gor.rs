@@ -2,21 +2,9 @@
 use odip_env::cell::{GroundTruth, Table};
 use odip_env::{Category, Cell, GorRecord, ResetOptions};
 
+use super::seeds::mix;
 use crate::error::{AgentError, Result};
 use crate::grasp::{GraspPolicy, RetryRule};
-
-/// A 64-bit mix of seed parts (splitmix64 on each), so that every GOR, round and test
-/// set draws from its own stream and a resumed run draws exactly what a fresh one would.
-pub fn mix(parts: &[u64]) -> u64 {
-    let mut h: u64 = 0x9e37_79b9_7f4a_7c15;
-    for &p in parts {
-        let mut z = h ^ p.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        h = z ^ (z >> 31);
-    }
-    h
-}
 
 /// A completed GOR with its bookkeeping.
 pub struct CollectedGor {

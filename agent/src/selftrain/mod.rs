@@ -25,19 +25,27 @@
 //! * [`report`]: `results.md`, `results.json`, the AP-by-stage plot, contact sheets.
 pub mod db;
 mod gor;
+mod jobs;
 mod lock;
+mod observer;
 pub mod preset;
 pub mod pseudo;
 pub mod report;
+mod results;
+pub mod seeds;
 pub mod testsets;
 mod trainer;
 
 pub use db::{Database, GorEntry};
-pub use gor::{collect_gor, mix, CollectedGor};
+pub use gor::{collect_gor, CollectedGor};
+pub use jobs::{det_rows, training_set, Baseline};
 pub use lock::RunLock;
+pub use observer::{Observer, Quiet};
 pub use preset::{Baselines, Convergence, Cutoff, PickBoxes, Preset, Pretrained, PseudoLabelConfig, Round, TestSets, PICK_BOX_OVERLAP};
 pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
-pub use trainer::{det_rows, training_set, BaselineResult, Observer, Quiet, RoundResult, SelfTrainer, TrainSummary, Variant, DB_FILE};
+pub use results::{BaselineResult, RoundResult, TrainSummary, Variant};
+pub use seeds::mix;
+pub use trainer::{SelfTrainer, DB_FILE};
 
 /// Makes candle's CPU kernels single-threaded unless `RAYON_NUM_THREADS` is already set.
 ///

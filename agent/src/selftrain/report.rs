@@ -6,8 +6,9 @@ use odip_env::Category;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+use super::results::{BaselineResult, RoundResult, Variant};
 use super::testsets::TestScore;
-use super::trainer::{BaselineResult, RoundResult, SelfTrainer, Variant};
+use super::trainer::SelfTrainer;
 use crate::detect::{draw_detections, xywh_to_xyxy, Detection, ImageSet};
 use crate::error::{AgentError, Result};
 use crate::plot::{grid, palette, titled, LineChart, RefLine, Series};

@@ -1,12 +1,12 @@
-//! [`SelfTrainer`]: Algorithm 1 of the paper, with its baselines and ablation.
+//! [`SelfTrainer`]: Algorithm 1 of the paper, with its baselines and ablation — the
+//! scheduler. It collects each stage's GORs in the cell, queues the jobs
+//! ([`super::jobs`]: rounds of each variant, baselines) on training lanes side by side,
+//! draws their summed progress, and stores each job's result as it finishes. It is one
+//! file over 500 lines because the run's state machine (collect, queue, start, store,
+//! resume) reads best in one place; the jobs themselves are elsewhere.
 use odip_env::cell::InstanceTruth;
 use odip_env::dataset::DatasetKind;
-use odip_env::image::RgbImage;
 use odip_env::{Category, Cell, CellConfig};
-use rand::seq::IndexedRandom;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::collections::BTreeSet;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
@@ -16,54 +16,17 @@ use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::db::{Database, GorEntry, NewGor};
-use super::gor::{collect_gor, mix};
-use super::preset::Cutoff;
-use super::preset::{PickBoxes, Preset, Pretrained, Round, PICK_BOX_OVERLAP};
-use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
-use super::testsets::{dataset, first, restrict, score, TestScore};
-use crate::detect::{
-    continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, FewShotModel, ImageSet, SupportSet, TrainConfig,
-};
+use super::gor::collect_gor;
+use super::jobs::{compute_baseline, compute_round, det_rows, Baseline, Computed};
+use super::observer::Observer;
+use super::preset::{Preset, Pretrained, Round};
+use super::pseudo::PseudoQuality;
+use super::results::{BaselineResult, RoundResult, Variant};
+use super::seeds::{mix, salt};
+use super::testsets::{dataset, first, restrict};
+use crate::detect::{continue_fsod_with, FewShotModel, ImageSet, TrainConfig};
 use crate::error::{AgentError, Result};
-use crate::eval::{CocoAnnotation, CocoCategory, CocoDataset, CocoImage};
 use crate::grasp::{GraspPolicy, RetryRule};
-
-/// Which training data a chain of rounds uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Variant {
-    /// ODIP: pseudo-UDO ⊕ MOA, then `L` steps on MOA.
-    Joint,
-    /// Ablation: pseudo-labelled UDO images only (no MOA, no MOA steps).
-    UdoOnly,
-    /// Ablation: MOA images with their one-shot boxes only.
-    MoaOnly,
-}
-
-impl Variant {
-    pub fn name(self) -> &'static str {
-        match self {
-            Variant::Joint => "odip",
-            Variant::UdoOnly => "udo-only",
-            Variant::MoaOnly => "moa-only",
-        }
-    }
-}
-
-/// How a run reports progress: phases with a known amount of work, and structured log
-/// records (the CLI draws progress bars and writes `log.jsonl`).
-pub trait Observer {
-    /// A phase of `total` units starts (`"gor 2"`, `"train odip/2"`, ...).
-    fn begin(&mut self, _phase: &str, _total: u64) {}
-    /// `done` units of the current phase are done; `msg` says e.g. the loss.
-    fn advance(&mut self, _done: u64, _msg: &str) {}
-    fn end(&mut self) {}
-    /// A structured record (one JSON object).
-    fn log(&mut self, _record: &serde_json::Value) {}
-}
-
-/// An [`Observer`] that ignores everything.
-pub struct Quiet;
-impl Observer for Quiet {}
 
 /// The observer of a training lane: it passes the step count of its training phases
 /// (and the last loss) to the scheduler, which draws them with the caller's observer,
@@ -83,8 +46,11 @@ struct Progress {
 }
 
 impl Observer for Lane<'_> {
-    fn begin(&mut self, phase: &str, _total: u64) {
-        self.training = phase.starts_with("train");
+    fn begin(&mut self, _phase: &str, _total: u64) {
+        self.training = false;
+    }
+    fn begin_training(&mut self, _phase: &str, _steps: u64) {
+        self.training = true;
     }
     fn advance(&mut self, done: u64, msg: &str) {
         if self.stop.load(Ordering::Relaxed) {
@@ -98,53 +64,6 @@ impl Observer for Lane<'_> {
             }
         }
     }
-}
-
-/// What the joint fine-tuning did.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct TrainSummary {
-    pub steps: usize,
-    /// Stopped by the convergence rule (not by `max_steps`).
-    pub converged: bool,
-    pub first_loss: f32,
-    pub last_window_loss: f32,
-    pub moa_steps: usize,
-    pub seconds: f64,
-}
-
-/// One finished round of one variant.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RoundResult {
-    pub variant: Variant,
-    /// `"3"`, or `"1.2"` within a sequential stage 1.
-    pub label: String,
-    pub stage: usize,
-    pub categories: Vec<Category>,
-    pub udo_images: usize,
-    pub moa_images: usize,
-    /// The score a pseudo-label of this round needed ([`Cutoff`]; 0 for MOA-only, which
-    /// has none).
-    pub pseudo_cutoff: f32,
-    /// Pseudo-label quality against the evaluation-only truth.
-    pub pseudo: PseudoQuality,
-    pub pseudo_precision: f64,
-    pub pseudo_recall: f64,
-    pub train: TrainSummary,
-    pub ycb2d: TestScore,
-    pub dense: TestScore,
-    pub seconds: f64,
-}
-
-/// One baseline: a detector fine-tuned on `images` fully annotated images.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct BaselineResult {
-    /// `"conventional"` or `"fsod"`.
-    pub kind: String,
-    pub images: usize,
-    pub steps: usize,
-    pub seconds: f64,
-    pub ycb2d: TestScore,
-    pub dense: TestScore,
 }
 
 /// Runs the ODIP protocol of a [`Preset`] in a folder holding its database.
@@ -264,7 +183,7 @@ impl<'a> SelfTrainer<'a> {
                                 ..Default::default()
                             };
                             let m = FewShotModel::new(&cfg, seed)?;
-                            self.observer.begin("pretrain f0", steps as u64);
+                            self.observer.begin_training("pretrain f0", steps as u64);
                             let obs = &mut self.observer;
                             continue_fsod_with(&m, &tc, &set, &mut |s, l| obs.advance(s as u64 + 1, &format!("loss {l:.3}")))?;
                             self.observer.end();
@@ -318,7 +237,7 @@ impl<'a> SelfTrainer<'a> {
         let mut done = 0;
         for (ci, category, have) in todo {
             for idx in have..n {
-                let parts = [self.preset.seed, 0x60e, round.stage as u64, ci as u64, idx as u64];
+                let parts = [self.preset.seed, salt::GOR, round.stage as u64, ci as u64, idx as u64];
                 let cell = self.cell.as_mut().expect("opened above");
                 self.policy.reseed(mix(&parts));
                 let g = collect_gor(cell, self.policy.as_mut(), category, &parts, self.preset.max_attempts, self.preset.max_resets)?;
@@ -507,7 +426,7 @@ impl<'a> SelfTrainer<'a> {
             if ids != shown {
                 let names: Vec<&str> = running.values().map(|r| r.q.name.as_str()).collect();
                 let total = running.values().map(|r| r.q.total).sum();
-                self.observer.begin(&format!("train {}", names.join(" + ")), total);
+                self.observer.begin_training(&format!("train {}", names.join(" + ")), total);
                 shown = ids;
             }
             let steps = running.values().map(|r| r.progress.done.load(Ordering::Relaxed).min(r.q.total)).sum();
@@ -550,14 +469,14 @@ impl<'a> SelfTrainer<'a> {
     /// annotated images) not yet stored.
     fn enqueue_baselines(&mut self, queue: &mut Vec<Queued>, done: &mut BTreeSet<String>) -> Result<()> {
         let b = self.preset.baselines.clone();
-        let jobs = b.conventional.iter().map(|&n| ("conventional", n)).chain(b.fsod.iter().map(|&n| ("fsod", n)));
+        let jobs = b.conventional.iter().map(|&n| (Baseline::Conventional, n)).chain(b.fsod.iter().map(|&n| (Baseline::FewShot, n)));
         for (kind, n) in jobs.filter(|&(_, n)| n > 0) {
-            let name = format!("baseline/{kind}/{n:05}");
+            let name = format!("baseline/{}/{n:05}", kind.name());
             if self.db.result::<BaselineResult>(&name)?.is_some() {
                 done.insert(name);
                 continue;
             }
-            let total = b.steps_for(n, baseline_batch(kind)) as u64;
+            let total = b.steps_for(n, kind.batch()) as u64;
             queue.push(Queued { job: Job::Baseline(kind, n), name, after: None, total });
         }
         Ok(())
@@ -644,24 +563,13 @@ impl<'a> SelfTrainer<'a> {
     }
 }
 
-/// What one variant's round computed, before it is scored against the truth and stored.
-struct Computed {
-    pseudo: Vec<(i64, Vec<Detection>)>,
-    cutoff: f32,
-    model: FewShotModel,
-    train: TrainSummary,
-    ycb2d: TestScore,
-    dense: TestScore,
-    no_data: bool,
-}
-
 /// A training job of the run.
 #[derive(Clone, Debug)]
 enum Job {
     /// One round of one variant.
     Round(Variant, Round),
-    /// A baseline: `"conventional"` or `"fsod"` fine-tuned on this many annotated images.
-    Baseline(&'static str, usize),
+    /// A baseline fine-tuned on this many annotated images.
+    Baseline(Baseline, usize),
 }
 
 /// A job waiting for a lane: its database name, the stored job it continues, and its
@@ -693,305 +601,3 @@ enum Output {
 type Work = Box<dyn FnOnce(&mut Lane) -> Result<Output> + Send>;
 /// The last GOR list read and its key, reused while consecutive jobs ask for the same one.
 type GorCache = ((usize, usize), Arc<Vec<GorEntry>>);
-
-/// Images a step of a baseline: one episode (few-shot) or two images (conventional).
-fn baseline_batch(kind: &str) -> usize {
-    if kind == "fsod" {
-        1
-    } else {
-        2
-    }
-}
-
-/// One baseline: `f_0`'s trunk (conventional head) or `f_0` itself (few-shot) fine-tuned
-/// on `set`, scored on both test sets. Reads no database.
-#[allow(clippy::too_many_arguments)]
-fn compute_baseline(
-    p: &Preset,
-    kind: &'static str,
-    n: usize,
-    name: &str,
-    set: &ImageSet,
-    f0: &FewShotModel,
-    tests: &(ImageSet, ImageSet),
-    obs: &mut dyn Observer,
-) -> Result<BaselineResult> {
-    let t0 = Instant::now();
-    let b = &p.baselines;
-    let seed = mix(&[p.seed, 0xba5e, n as u64, (kind == "fsod") as u64]);
-    let steps = b.steps_for(n, baseline_batch(kind));
-    let tc = TrainConfig { model: p.detector.clone(), steps, lr: b.lr, shots: p.shots, seed, positive_episodes: p.positive_episodes, ..Default::default() };
-    obs.begin(&format!("train {name}"), steps as u64);
-    let mut prog = |s: usize, l: f32| obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
-    let (ty, td) = tests;
-    let (ycb2d, dense) = if kind == "conventional" {
-        let ids: Vec<u32> = p.categories.iter().map(|c| c.coco_id()).collect();
-        let m = ConventionalModel::new(&p.detector, &ids, seed)?;
-        m.init_trunk_from(f0)?;
-        fine_tune_conventional(&m, &tc, set, &mut prog)?;
-        score_both(&m, ty, td, &p.categories, None, p.sheet_images)?
-    } else {
-        let m = f0.try_clone()?;
-        continue_fsod_with(&m, &tc, set, &mut prog)?;
-        let sup = SupportSet::sample(set, p.shots, p.detector.support_size, tc.min_support_px, seed);
-        score_both(&m, ty, td, &p.categories, Some(&sup), p.sheet_images)?
-    };
-    obs.end();
-    Ok(BaselineResult { kind: kind.into(), images: n, steps, seconds: t0.elapsed().as_secs_f64(), ycb2d, dense })
-}
-
-/// The body of a round (Algorithm 1's loop after the GORs): pseudo-labels of every UDO
-/// image by `prev` with `k` supports of its category, `f_0` copied, joint fine-tuning
-/// until convergence, `L` MOA steps at `η`, evaluation with the robot's supports. Reads
-/// no database and no ground truth.
-#[allow(clippy::too_many_arguments)]
-fn compute_round(
-    p: &Preset,
-    variant: Variant,
-    round: &Round,
-    name: &str,
-    gors: &[GorEntry],
-    prev: &FewShotModel,
-    f0: &FewShotModel,
-    tests: &(ImageSet, ImageSet),
-    obs: &mut dyn Observer,
-) -> Result<Computed> {
-    let known: Vec<Category> = p.categories[..round.known].to_vec();
-    let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x5a, round.stage as u64, round.known as u64, variant as u64]));
-    let mut pseudo: Vec<(i64, Vec<Detection>)> = Vec::new();
-    let mut cutoff = 0.0;
-    if variant != Variant::MoaOnly {
-        obs.begin(&format!("pseudo-label {name}"), gors.len() as u64);
-        // supports drawn in order (deterministic), detection on two threads
-        let jobs: Vec<(usize, Vec<RgbImage>)> = (0..gors.len()).map(|i| (i, sample_supports(gors, gors[i].category, p.shots, &mut rng))).collect();
-        // no model pseudo-labels when the pick box is a UDO image's only label: no cutoff
-        let model_labels = !matches!(p.pseudo.pick_boxes, PickBoxes::Only | PickBoxes::Positive);
-        cutoff = match p.pseudo.cutoff {
-            _ if !model_labels => 0.0,
-            Cutoff::Fixed(s) => s,
-            Cutoff::OneShotRelative { fraction, floor } => {
-                // the MOA images' supports: a stream of their own, so the UDO passes keep theirs
-                let mut mrng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x0a5, round.stage as u64, round.known as u64, variant as u64]));
-                let moa: Vec<(usize, Vec<RgbImage>)> = (0..gors.len()).map(|i| (i, sample_supports(gors, gors[i].category, p.shots, &mut mrng))).collect();
-                let scores = par_map(&moa, |(i, shots)| {
-                    let g = &gors[*i];
-                    one_shot_score(prev, &g.moa, shots, g.category.coco_id(), &g.one_shot.to_xyxy(), p.pseudo.nms_iou)
-                })?;
-                relative_cutoff(&scores, fraction, floor)
-            }
-        };
-        let labels = par_map(&jobs, |(i, shots)| {
-            let g = &gors[*i];
-            let cat = g.category.coco_id();
-            let labels = if model_labels { pseudo_label(prev, &g.udo, shots, cat, &p.pseudo, cutoff)? } else { Vec::new() };
-            Ok(match g.pick {
-                Some(b) if p.pseudo.pick_boxes != PickBoxes::Off => with_pick_box(labels, &b.to_xyxy(), cat, PICK_BOX_OVERLAP),
-                _ => labels,
-            })
-        })?;
-        pseudo = gors.iter().map(|g| g.id).zip(labels).collect();
-        obs.advance(gors.len() as u64, "");
-        obs.end();
-    }
-    // D_All = D_Pseudo ⊕ D_MOA (by variant); D_Support for the episodes
-    let with_udo = variant != Variant::MoaOnly;
-    let with_moa = variant != Variant::UdoOnly;
-    let set = training_set(gors, &pseudo, with_udo, with_moa, p.pseudo.pick_boxes == PickBoxes::Positive);
-    let support_pool = SupportSet {
-        by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
-    };
-    let model = f0.try_clone()?;
-    let c = p.convergence.clone();
-    let mut train = TrainSummary::default();
-    let t_train = Instant::now();
-    let no_data = set.coco.annotations.is_empty();
-    if !no_data {
-        let tc = TrainConfig {
-            model: p.detector.clone(),
-            steps: c.max_steps,
-            lr: c.lr,
-            warmup: c.warmup,
-            shots: p.shots,
-            seed: mix(&[p.seed, 0x7a, round.stage as u64, round.known as u64, variant as u64]),
-            positive_episodes: p.positive_episodes,
-            mix_halves: p.mix_halves,
-            ..Default::default()
-        };
-        let (mut sum, mut n, mut prev_mean) = (0f64, 0usize, f64::INFINITY);
-        let mut converged = false;
-        obs.begin(&format!("train {name}"), c.max_steps as u64);
-        let mut last_window = f32::NAN;
-        let r = fine_tune_fsod(&model, &tc, &set, Some(&support_pool), &mut |s, l| {
-            obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
-            sum += l as f64;
-            n += 1;
-            if n == c.window {
-                let mean = sum / n as f64;
-                last_window = mean as f32;
-                let stop = s + 1 >= c.min_steps && mean > prev_mean * (1.0 - c.min_rel_drop);
-                prev_mean = mean;
-                (sum, n) = (0.0, 0);
-                if stop {
-                    converged = true;
-                    return false;
-                }
-            }
-            true
-        })?;
-        obs.end();
-        train.steps = r.losses.len();
-        train.converged = converged;
-        train.first_loss = r.losses.first().copied().unwrap_or(f32::NAN);
-        train.last_window_loss = last_window;
-        if with_moa && p.moa_steps > 0 {
-            let moa = training_set(gors, &[], false, true, false);
-            let tm = TrainConfig {
-                model: p.detector.clone(),
-                steps: p.moa_steps,
-                lr: p.moa_lr,
-                warmup: 0,
-                cosine: false,
-                shots: p.shots,
-                seed: tc.seed ^ 0x30a,
-                positive_episodes: p.positive_episodes,
-                ..Default::default()
-            };
-            let rm = fine_tune_fsod(&model, &tm, &moa, Some(&support_pool), &mut |_, _| true)?;
-            train.moa_steps = rm.losses.len();
-        }
-    }
-    train.seconds = t_train.elapsed().as_secs_f64();
-    // evaluation with k of the robot's supports a category
-    // drawn from a stream of the round alone: every variant of a round is scored with the
-    // same supports (when they hold the same GORs)
-    let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0xe7a1, round.stage as u64, round.known as u64]));
-    let eval_supports = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), sample_supports(gors, c, p.shots, &mut erng))).collect() };
-    obs.begin(&format!("evaluate {name}"), 1);
-    let (ycb2d, dense) = score_both(&model, &tests.0, &tests.1, &known, Some(&eval_supports), p.sheet_images)?;
-    obs.end();
-    Ok(Computed { pseudo, cutoff, model, train, ycb2d, dense, no_data })
-}
-
-/// `k` supports of `category` drawn from the robot's close-ups in `gors`.
-fn sample_supports(gors: &[GorEntry], category: Category, k: usize, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
-    let views: Vec<&RgbImage> = gors.iter().filter(|g| g.category == category).flat_map(|g| g.supports.iter()).collect();
-    views.choose_multiple(rng, k.min(views.len())).map(|v| (*v).clone()).collect()
-}
-
-/// `f` over `items` on two threads (the halves), results in order. Training and
-/// inference run candle on one thread each (see `odip run`): two such jobs side by
-/// side use both cores of a 2-core machine better than one job on two threads.
-fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> Result<R> + Sync) -> Result<Vec<R>> {
-    let mid = items.len().div_ceil(2);
-    let (a, b) = items.split_at(mid);
-    let (ra, rb) = std::thread::scope(|s| {
-        let h = s.spawn(|| b.iter().map(&f).collect::<Result<Vec<R>>>());
-        let ra = a.iter().map(&f).collect::<Result<Vec<R>>>();
-        (ra, h.join().unwrap_or_else(|_| Err(AgentError::Detector("a worker thread panicked".into()))))
-    });
-    let mut out = ra?;
-    out.extend(rb?);
-    Ok(out)
-}
-
-/// Scores on both test sets at once (one thread each).
-fn score_both(
-    model: &(dyn crate::detect::BoxPredictor + Sync),
-    ycb2d: &ImageSet,
-    dense: &ImageSet,
-    categories: &[Category],
-    supports: Option<&SupportSet>,
-    sample: usize,
-) -> Result<(TestScore, TestScore)> {
-    let (a, b) = std::thread::scope(|s| {
-        let h = s.spawn(|| score(model, dense, categories, supports, sample));
-        let a = score(model, ycb2d, categories, supports, sample);
-        (a, h.join().unwrap_or_else(|_| Err(AgentError::Detector("an evaluation thread panicked".into()))))
-    });
-    Ok((a?, b?))
-}
-
-/// A pseudo-label row as stored: `[x0, y0, x1, y1, score]`.
-pub fn det_rows(d: &[Detection]) -> Vec<[f32; 5]> {
-    d.iter().map(|d| [d.bbox[0], d.bbox[1], d.bbox[2], d.bbox[3], d.score]).collect()
-}
-
-/// `D_All` as an image set: UDO images with their pseudo-labels (`with_udo`) and MOA
-/// images with their one-shot boxes (`with_moa`). Image ids: `2·gor` (UDO), `2·gor + 1`
-/// (MOA). UDO images without a pseudo-label carry no annotation (and are not sampled).
-/// With `ignore_rest_of_udo`, a UDO image with labels also carries an ignored box of its
-/// category over the whole image: its labels are positives, and nothing else in it is a
-/// negative of its category ([`PickBoxes::Positive`]).
-pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_udo: bool, with_moa: bool, ignore_rest_of_udo: bool) -> ImageSet {
-    let by_id: BTreeMap<i64, &Vec<Detection>> = pseudo.iter().map(|(i, d)| (*i, d)).collect();
-    let mut coco = CocoDataset::default();
-    let mut images = Vec::new();
-    let mut cats: Vec<Category> = gors.iter().map(|g| g.category).collect();
-    cats.sort();
-    cats.dedup();
-    coco.categories = cats.iter().map(|c| CocoCategory { id: c.coco_id(), name: c.name().into(), supercategory: "novel".into() }).collect();
-    let ann = |coco: &mut CocoDataset, image_id: u64, category_id: u32, b: [f32; 4], ignore: u8| {
-        let id = coco.annotations.len() as u64 + 1;
-        let bbox = [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64];
-        coco.annotations.push(CocoAnnotation {
-            id,
-            image_id,
-            category_id,
-            bbox,
-            area: Some(bbox[2] * bbox[3]),
-            iscrowd: 0,
-            ignore,
-            visibility: None,
-            amodal_bbox: None,
-        });
-    };
-    for g in gors {
-        if with_udo {
-            let id = 2 * g.id as u64;
-            coco.images.push(CocoImage { id, file_name: format!("udo/{}.png", g.id), width: g.udo.width, height: g.udo.height });
-            images.push(g.udo.clone());
-            let labels = by_id.get(&g.id).map(|v| v.as_slice()).unwrap_or(&[]);
-            if ignore_rest_of_udo && !labels.is_empty() {
-                ann(&mut coco, id, g.category.coco_id(), [0.0, 0.0, g.udo.width as f32, g.udo.height as f32], 1);
-            }
-            for d in labels {
-                ann(&mut coco, id, g.category.coco_id(), d.bbox, 0);
-            }
-        }
-        if with_moa {
-            let id = 2 * g.id as u64 + 1;
-            coco.images.push(CocoImage { id, file_name: format!("moa/{}.png", g.id), width: g.moa.width, height: g.moa.height });
-            images.push(g.moa.clone());
-            ann(&mut coco, id, g.category.coco_id(), g.one_shot.to_xyxy(), 0);
-        }
-    }
-    ImageSet::from_parts(coco, images)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use odip_env::image::PixelBox;
-
-    fn gor(id: i64, category: Category) -> GorEntry {
-        let img = RgbImage::filled(40, 30, [9, 9, 9]);
-        let b = PixelBox { x0: 1.0, y0: 2.0, x1: 11.0, y1: 12.0 };
-        GorEntry { id, stage: 1, category, idx: 0, seed: 0, attempts: 1, resets: 0, udo: img.clone(), moa: img, one_shot: b, pick: Some(b), supports: vec![] }
-    }
-
-    #[test]
-    fn the_rest_of_a_labelled_udo_image_is_ignored_only_when_asked() {
-        let gors = [gor(1, Category::Cube), gor(2, Category::Can)];
-        let d = |b: [f32; 4], c: u32| Detection { bbox: b, score: 1.0, category_id: c };
-        // GOR 1 has a label, GOR 2 none: its UDO image gets no ignored box either
-        let pseudo = vec![(1, vec![d([1.0, 2.0, 11.0, 12.0], 1)]), (2, vec![])];
-        let plain = training_set(&gors, &pseudo, true, true, false);
-        let anns = |s: &ImageSet, image: u64| s.coco.annotations.iter().filter(|a| a.image_id == image).map(|a| (a.bbox, a.ignore)).collect::<Vec<_>>();
-        assert_eq!(anns(&plain, 2), vec![([1.0, 2.0, 10.0, 10.0], 0)]);
-        let ignoring = training_set(&gors, &pseudo, true, true, true);
-        assert_eq!(anns(&ignoring, 2), vec![([0.0, 0.0, 40.0, 30.0], 1), ([1.0, 2.0, 10.0, 10.0], 0)]);
-        assert!(anns(&ignoring, 4).is_empty());
-        // MOA images keep their one-shot box alone
-        assert_eq!(anns(&ignoring, 3), vec![([1.0, 2.0, 10.0, 10.0], 0)]);
-    }
-}
