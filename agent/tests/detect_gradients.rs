@@ -3,7 +3,8 @@
 //! attenuation + cross-image attention, and the detection loss through the whole model.
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
-use odip_agent::detect::ops::{conv2d_im2col, layer_norm_last};
+use odip_agent::detect::norm::layer_norm_last;
+use odip_agent::detect::ops::conv2d_im2col;
 
 fn randn(shape: &[usize], seed: u64) -> Tensor {
     use rand::{Rng, SeedableRng};

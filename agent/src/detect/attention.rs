@@ -4,7 +4,8 @@ use candle_core::{Tensor, D};
 use candle_nn::{init, ops::softmax, VarBuilder};
 
 use super::layers::Conv;
-use super::ops::{layer_norm_last, position_encoding};
+use super::norm::layer_norm_last;
+use crate::error::AgentError;
 use crate::error::Result;
 
 /// Background attenuation: a 1×1 conv scores every support position, a softmax over the
@@ -79,4 +80,30 @@ impl CrossImageAttention {
         let out = a.matmul(&v.contiguous()?)?.mean(1)?; // (B, Lq, C)
         Ok(out.transpose(1, 2)?.reshape((b, c, hq, wq))?)
     }
+}
+
+/// Sinusoidal 2-D position encoding `(h·w, dim)`: the first half of the channels encode
+/// the row, the second half the column (sin/cos pairs at geometric frequencies, as in
+/// DETR); positions are normalised to `[0, 2π]` so that query and support maps of
+/// different sizes share one frame.
+pub(crate) fn position_encoding(h: usize, w: usize, dim: usize) -> Result<Tensor> {
+    if !dim.is_multiple_of(4) {
+        return Err(AgentError::Detector(format!("position encoding dim {dim} is not a multiple of 4")));
+    }
+    let q = dim / 4;
+    let mut v = vec![0f32; h * w * dim];
+    for y in 0..h {
+        for x in 0..w {
+            let p = &mut v[(y * w + x) * dim..(y * w + x + 1) * dim];
+            let (py, px) = ((y as f32 + 0.5) / h as f32 * std::f32::consts::TAU, (x as f32 + 0.5) / w as f32 * std::f32::consts::TAU);
+            for i in 0..q {
+                let f = 10000f32.powf(i as f32 / q as f32).recip() * 8.0;
+                p[2 * i] = (py * f).sin();
+                p[2 * i + 1] = (py * f).cos();
+                p[2 * q + 2 * i] = (px * f).sin();
+                p[2 * q + 2 * i + 1] = (px * f).cos();
+            }
+        }
+    }
+    Ok(Tensor::from_vec(v, (h * w, dim), &candle_core::Device::Cpu)?)
 }

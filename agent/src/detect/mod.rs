@@ -62,6 +62,7 @@ mod config;
 mod conventional;
 pub mod data;
 mod fewshot;
+pub(crate) mod gemm;
 mod head;
 mod infer;
 pub mod init;

@@ -358,3 +358,12 @@ pub fn group_norm_act(x: &Tensor, gamma: &Tensor, beta: &Tensor, groups: usize, 
         None => x.apply_op2(&gb, op)?,
     })
 }
+/// Layer norm over the last dimension from basic ops (differentiable, unlike
+/// `candle_nn::ops::layer_norm`): `(x - mean) / sqrt(var + eps) * gamma + beta`.
+pub fn layer_norm_last(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
+    let mean = x.mean_keepdim(candle_core::D::Minus1)?;
+    let xc = x.broadcast_sub(&mean)?;
+    let var = xc.sqr()?.mean_keepdim(candle_core::D::Minus1)?;
+    let y = xc.broadcast_div(&(var + eps)?.sqrt()?)?;
+    Ok(y.broadcast_mul(gamma)?.broadcast_add(beta)?)
+}

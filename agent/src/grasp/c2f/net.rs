@@ -54,7 +54,7 @@ fn values(t: &Tensor) -> Result<Vec<f32>> {
 /// `x (m×k, row-major) · Wᵀ (+ bias)`, where `W` is the columns `off..off + k` of an
 /// `[n, w_cols]` row-major weight: what candle's `Linear::forward`, or `matmul` by a
 /// narrowed weight's transpose, computes for a 2-D input, the same bits (the same `gemm`
-/// call, [`matmul_f32`](crate::detect::ops::matmul_f32), with the bias added after).
+/// call, [`matmul_f32`](crate::detect::gemm::matmul_f32), with the bias added after).
 /// Where the product is large enough it is cut into one block per thread along the
 /// output's longer side: candle's own two-thread `gemm` ran the network slower than one
 /// thread.
@@ -63,7 +63,7 @@ fn dense(x: &[f32], m: usize, k: usize, w: &[f32], w_cols: usize, off: usize, n:
     debug_assert!(x.len() == m * k && off + k <= w_cols && w.len() >= n * w_cols, "dense: {m}×{k} by columns {off}.. of [{n}, {w_cols}]");
     let mut out = vec![0f32; m * n];
     if m > 0 && n > 0 && k > 0 {
-        crate::detect::ops::matmul_f32(m, n, k, &mut out, x, k, 1, &w[off..], 1, w_cols);
+        crate::detect::gemm::matmul_f32(m, n, k, &mut out, x, k, 1, &w[off..], 1, w_cols);
     }
     if let (Some(b), true) = (bias, n > 0) {
         for row in out.chunks_exact_mut(n) {
