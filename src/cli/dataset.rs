@@ -5,11 +5,12 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 use odip_env::dataset::{generate, DatasetKind};
 
+use super::names::{name, DatasetName};
+
 #[derive(clap::Args)]
 pub struct DatasetArgs {
-    /// ycb2d | dense-ycb2d | finetune | base | pretrain (base + eight extra shapes) |
-    /// universe (generated categories: --categories, --first)
-    pub kind: String,
+    /// Which dataset.
+    pub kind: DatasetName,
     /// `universe`: how many generated categories (u<first> onwards), 2 to 4096.
     #[arg(long, default_value_t = 1000)]
     pub categories: u32,
@@ -39,13 +40,16 @@ pub struct DatasetArgs {
 }
 
 pub fn run(a: DatasetArgs) -> anyhow::Result<()> {
-    let kind =
-        if a.kind == "universe" { DatasetKind::universe(a.first, a.categories)?.with_owned_looks(a.owned_looks)? } else { DatasetKind::from_name(&a.kind)? };
-    if a.kind == "universe" && a.out.join("annotations.json").exists() {
+    let kind = if a.kind == DatasetName::Universe {
+        DatasetKind::universe(a.first, a.categories)?.with_owned_looks(a.owned_looks)?
+    } else {
+        DatasetKind::from_name(&name(a.kind))?
+    };
+    if a.kind == DatasetName::Universe && a.out.join("annotations.json").exists() {
         anyhow::bail!("{} already holds a dataset (annotations.json); choose another --out or remove it", a.out.display());
     }
-    if a.kind != "universe" && a.owned_looks != 0 {
-        anyhow::bail!("--owned-looks {} applies to universe datasets only, not {}", a.owned_looks, a.kind);
+    if a.kind != DatasetName::Universe && a.owned_looks != 0 {
+        anyhow::bail!("--owned-looks {} applies to universe datasets only, not {}", a.owned_looks, name(a.kind));
     }
     let bar = ProgressBar::new(a.n as u64);
     bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {per_sec} ETA {eta}")?.progress_chars("=> "));

@@ -18,6 +18,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use super::names::{LearnedProposals, PolicyName};
+
 /// The cell of grasp data and evaluation: default piles and cameras; one
 /// small support view and no base objects, because only the grasp matters here.
 fn grasp_cell_config() -> CellConfig {
@@ -54,8 +56,8 @@ pub struct GraspDataArgs {
     pub learned_shortlist: Option<usize>,
     /// How `--learned` proposes: `learned` (its decoded grasps and antipodal pairs,
     /// ranked by its quality heads) or `c2f` (its decoded grasps alone).
-    #[arg(long, default_value = "learned")]
-    pub learned_policy: String,
+    #[arg(long, value_enum, default_value_t = LearnedProposals::Learned)]
+    pub learned_policy: LearnedProposals,
 }
 
 /// Runs the antipodal (50 %), top-down (35 %) and random (15 %) proposers in
@@ -66,11 +68,7 @@ pub fn data(a: GraspDataArgs) -> anyhow::Result<()> {
     if !(0.0..1.0).contains(&a.learned_share) {
         anyhow::bail!("--learned-share {} is not in [0, 1)", a.learned_share);
     }
-    let pairs = match a.learned_policy.as_str() {
-        "learned" => true,
-        "c2f" => false,
-        other => anyhow::bail!("--learned-policy {other:?} is neither learned nor c2f"),
-    };
+    let pairs = a.learned_policy == LearnedProposals::Learned;
     let cfg = grasp_cell_config();
     let mut learned = match &a.learned {
         Some(path) => {
@@ -201,9 +199,9 @@ pub fn train(a: TrainGraspArgs) -> anyhow::Result<()> {
 
 #[derive(clap::Args)]
 pub struct GraspEvalArgs {
-    /// Policies, comma-separated: random, top-down, antipodal, learned, c2f.
-    #[arg(long, default_value = "top-down,antipodal,learned")]
-    pub policy: String,
+    /// Policies, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "top-down,antipodal,learned")]
+    pub policy: Vec<PolicyName>,
     /// Checkpoint of the learned policy (default: the shipped `models/grasp/c2f`, compiled in).
     #[arg(long)]
     pub model: Option<PathBuf>,
@@ -372,7 +370,8 @@ pub fn eval(a: GraspEvalArgs) -> anyhow::Result<()> {
     let mut attempts_log = Vec::new();
     // per policy, its first attempts per category and pile, for the paired comparisons
     let mut per_policy: Vec<(String, PileCounts, PileCounts)> = Vec::new();
-    for name in a.policy.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+    for policy_name in a.policy.iter().map(|&p| super::names::name(p)) {
+        let name = policy_name.as_str();
         let mut policy = make_policy(name, a.model.as_deref(), &cfg, a.seed)?;
         let mut all = Tally::default();
         for (ci, cat) in Category::NOVEL.iter().enumerate() {

@@ -3,5 +3,6 @@ pub mod dataset;
 pub mod demo;
 pub mod detector;
 pub mod grasp;
+pub mod names;
 pub mod run;
 pub mod sheet;

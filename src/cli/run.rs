@@ -8,20 +8,22 @@ use indicatif::{ProgressBar, ProgressStyle};
 use odip_agent::selftrain::{report, Observer, Preset, SelfTrainer};
 use odip_env::CellConfig;
 
+use super::names::{name, PolicyName, PresetName};
+
 #[derive(clap::Args)]
 pub struct RunArgs {
     /// Named protocol: smoke (seconds, tests), quick (the README's main job, minutes),
     /// paper (T = 16, N = 16, k = 3, L = 16, η = 1e-4, 2,048 images; hours on a CPU).
-    #[arg(long, default_value = "quick")]
-    pub preset: String,
+    #[arg(long, value_enum, default_value_t = PresetName::Quick)]
+    pub preset: PresetName,
     /// Run folder: odip.db (the resumable database), data/ (test and fine-tune sets),
     /// results.md, results.json, plot.png, sheets/, log.jsonl.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
     /// Grasp policy of the GORs: top-down, antipodal, learned (C2F's grasps and antipodal
     /// pairs ranked by its quality heads), c2f (C2F's grasps alone) or random.
-    #[arg(long, default_value = "top-down")]
-    pub grasp_policy: String,
+    #[arg(long, value_enum, default_value_t = PolicyName::TopDown)]
+    pub grasp_policy: PolicyName,
     /// C2F checkpoint for `--grasp-policy learned` or `c2f` (default: the shipped one, compiled in).
     #[arg(long)]
     pub grasp_model: Option<PathBuf>,
@@ -118,7 +120,7 @@ impl Observer for Cli {
 
 pub fn run(a: RunArgs) -> anyhow::Result<()> {
     odip_agent::selftrain::single_threaded_kernels();
-    let mut preset = Preset::named(&a.preset)?;
+    let mut preset = Preset::named(&name(a.preset))?;
     if let Some(s) = a.seed {
         preset.seed = s;
     }
@@ -137,17 +139,17 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let log = std::fs::OpenOptions::new().create(true).append(true).open(a.out.join("log.jsonl"))?;
     let observer = Cli { bar: None, log, quiet: a.quiet, t0: std::time::Instant::now() };
-    let policy = super::grasp::make_policy(&a.grasp_policy, a.grasp_model.as_deref(), &CellConfig::default(), preset.seed)?;
+    let policy = super::grasp::make_policy(&name(a.grasp_policy), a.grasp_model.as_deref(), &CellConfig::default(), preset.seed)?;
     let policy_name = policy.name().to_string();
     let mut trainer = SelfTrainer::new(preset, &a.out, policy, Box::new(observer)).with_context(|| format!("opening the run in {}", a.out.display()))?;
     trainer.set_threads(a.threads);
     trainer.record_truth = !a.no_truth;
     let t0 = std::time::Instant::now();
     if !a.report_only {
-        eprintln!("odip run --preset {} --out {} (grasp policy {policy_name}); stop any time, the same command resumes", a.preset, a.out.display());
+        eprintln!("odip run --preset {} --out {} (grasp policy {policy_name}); stop any time, the same command resumes", name(a.preset), a.out.display());
         trainer.run()?;
     }
-    let meta = report::RunMeta::here(&format!("odip run --preset {} --grasp-policy {}", a.preset, a.grasp_policy), t0.elapsed().as_secs_f64());
+    let meta = report::RunMeta::here(&format!("odip run --preset {} --grasp-policy {}", name(a.preset), name(a.grasp_policy)), t0.elapsed().as_secs_f64());
     let files = report::write(&mut trainer, &meta)?;
     print!("{}", files.summary);
     println!("report: {}", files.markdown.display());
