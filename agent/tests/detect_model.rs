@@ -170,7 +170,7 @@ fn tiny_conventional_detector_overfits_a_handful_of_images() {
 #[test]
 fn shipped_f0_is_the_checkpoint_in_models() {
     let shipped = FewShotModel::shipped_base().unwrap();
-    let file = FewShotModel::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/detect/fsod_base")).unwrap();
+    let file = FewShotModel::load(concat!(env!("CARGO_MANIFEST_DIR"), "/models/detect/fsod_base")).unwrap();
     assert_eq!(shipped.net.config(), file.net.config());
     assert_eq!(shipped.net.config(), &odip_agent::detect::DetectorConfig::default());
     let (a, b) = (shipped.varmap.data().lock().unwrap(), file.varmap.data().lock().unwrap());

@@ -62,7 +62,7 @@ fn checkpoints_round_trip_exactly() {
 #[test]
 fn shipped_checkpoint_is_the_one_in_models() {
     let shipped = C2fModel::shipped().unwrap();
-    let file = C2fModel::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/grasp/c2f")).unwrap();
+    let file = C2fModel::load(concat!(env!("CARGO_MANIFEST_DIR"), "/models/grasp/c2f")).unwrap();
     assert_eq!(shipped.config(), file.config());
     let index = CloudIndex::new(&toy_cloud(0.0), shipped.config().k, Point3::new(0.0, 0.0, 0.45));
     assert_eq!(shipped.predict(&index).unwrap(), file.predict(&index).unwrap());

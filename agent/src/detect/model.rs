@@ -20,8 +20,8 @@ use super::init::seeded_var_builder;
 use crate::error::{AgentError, Result};
 
 /// `models/detect/fsod_base.{json,safetensors}`, embedded (2.6 MB): [`FewShotModel::shipped_base`].
-const SHIPPED_BASE_JSON: &str = include_str!("../../../models/detect/fsod_base.json");
-const SHIPPED_BASE_WEIGHTS: &[u8] = include_bytes!("../../../models/detect/fsod_base.safetensors");
+const SHIPPED_BASE_JSON: &str = include_str!("../../models/detect/fsod_base.json");
+const SHIPPED_BASE_WEIGHTS: &[u8] = include_bytes!("../../models/detect/fsod_base.safetensors");
 
 /// The JSON sidecar of a checkpoint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -368,8 +368,8 @@ pub struct C2fModel {
 }
 
 /// `models/grasp/c2f.{json,safetensors}`, embedded (0.3 MB): [`C2fModel::shipped`].
-const SHIPPED_JSON: &str = include_str!("../../../../models/grasp/c2f.json");
-const SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../../../models/grasp/c2f.safetensors");
+const SHIPPED_JSON: &str = include_str!("../../../models/grasp/c2f.json");
+const SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../../models/grasp/c2f.safetensors");
 
 fn paths(path: &Path) -> (PathBuf, PathBuf) {
     (path.with_extension("safetensors"), path.with_extension("json"))
