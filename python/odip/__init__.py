@@ -15,6 +15,7 @@ from odip import detect, envs
 from odip._core import __version__
 from odip.envs import GorCellEnv, GorCellVectorEnv
 from odip.errors import DetectorError, InvalidActionError, InvalidConfigError, OdipError, RenderError, StateError
+from odip.grasp import grasp_eval
 from odip.run import run
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "GorCellEnv",
     "GorCellVectorEnv",
     "run",
+    "grasp_eval",
     "OdipError",
     "InvalidActionError",
     "InvalidConfigError",

@@ -81,3 +81,26 @@ def test_attempt_log_adds_up_to_the_results(tmp_path: Path) -> None:
     (bare / "attempts.jsonl").write_text((tmp_path / "attempts.jsonl").read_text())
     alone = subprocess.run([sys.executable, str(ROOT / "scripts" / "attempts.py"), str(bare), "--compare", "top-down", "random"], check=True, capture_output=True, text=True).stdout
     assert "not computed, a folder has no results.json" in alone, alone
+
+
+def test_grasp_eval_from_python_writes_what_the_cli_writes(tmp_path: Path) -> None:
+    """``odip.grasp_eval`` is the CLI's protocol: the same rows (timings aside), the same
+    attempts, byte for byte, for the same piles."""
+    import odip
+
+    binary = odip_binary()
+    if binary is None:
+        pytest.skip("the odip binary is not built: run `cargo build --release` or set ODIP_BIN")
+    r = odip.grasp_eval(["top-down", "antipodal"], piles=1, seed=3, attempt_cap=0.25, out=tmp_path / "py")
+    cli_args = ["grasp-eval", "--policy", "top-down,antipodal", "--piles", "1", "--seed", "3", "--attempt-cap", "0.25", "--out", str(tmp_path / "cli")]
+    subprocess.run([str(binary), *cli_args], check=True, capture_output=True, timeout=600)
+    strip = lambda rows: [{k: v for k, v in row.items() if k != "ms_per_proposal"} for row in rows]  # noqa: E731
+    cli = json.loads((tmp_path / "cli" / "results.json").read_text())
+    assert strip(r["rows"]) == strip(cli) and len(r["rows"]) == 2 * 5
+    assert r["comparisons"] == json.loads((tmp_path / "cli" / "comparisons.json").read_text())
+    assert (tmp_path / "py" / "attempts.jsonl").read_bytes() == (tmp_path / "cli" / "attempts.jsonl").read_bytes()
+    assert r["attempts"] == len((tmp_path / "py" / "attempts.jsonl").read_text().splitlines())
+    with pytest.raises(odip.InvalidConfigError, match="psychic"):
+        odip.grasp_eval(["psychic"], out=tmp_path / "bad")
+    with pytest.raises(odip.InvalidConfigError, match="piles = 0"):
+        odip.grasp_eval("top-down", piles=0, out=tmp_path / "bad")

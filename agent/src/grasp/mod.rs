@@ -4,6 +4,7 @@ mod antipodal;
 mod builtin;
 mod c2f;
 mod cloud_index;
+pub mod evaluate;
 mod gripper_shape;
 mod policy;
 mod pose;
