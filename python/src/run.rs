@@ -1,12 +1,11 @@
 //! `odip._core.run`: the main job (`odip run`) from Python, with a built-in or a Python
 //! grasp policy. The GIL is released while Rust works; it is taken back only to call the
 //! policy, to print progress and to check for Ctrl-C.
-use std::io::Write;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use odip_agent::selftrain::{report, Observer, Preset, SelfTrainer};
+use odip_agent::selftrain::{report, Observer, Preset, RunLog, SelfTrainer};
 use odip_agent::{AgentError, GraspPolicy};
 use odip_env::CellConfig;
 use pyo3::exceptions::PyException;
@@ -157,8 +156,7 @@ fn execute(preset: Preset, out: &Path, spec: PolicySpec, opts: &Options, pending
     let policy_name = policy.name().to_string();
     let io = |p: &Path, e: std::io::Error| BindError::Run(format!("odip.run: {}: {e}", p.display()));
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
-    let log_path = out.join("log.jsonl");
-    let log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(|e| io(&log_path, e))?;
+    let log = RunLog::open(&out.join("log.jsonl")).map_err(run_error)?;
     let observer = PyObserver::new(log, opts.progress, pending.clone());
     let preset_name = preset.name.clone();
     let mut trainer = SelfTrainer::new(preset, out, policy, Box::new(observer)).map_err(run_error)?;
@@ -193,10 +191,9 @@ fn write_stderr(py: Python<'_>, text: &str) {
 /// Progress on `sys.stderr` (one bar a phase, a line a round) and one JSON object a line
 /// in `log.jsonl`, like `odip run`'s; every visit checks for Ctrl-C.
 struct PyObserver {
-    log: std::fs::File,
+    log: RunLog,
     progress: bool,
     pending: Pending,
-    t0: Instant,
     phase: String,
     total: u64,
     phase_t0: Instant,
@@ -204,9 +201,9 @@ struct PyObserver {
 }
 
 impl PyObserver {
-    fn new(log: std::fs::File, progress: bool, pending: Pending) -> PyObserver {
+    fn new(log: RunLog, progress: bool, pending: Pending) -> PyObserver {
         let now = Instant::now();
-        PyObserver { log, progress, pending, t0: now, phase: String::new(), total: 0, phase_t0: now, last_visit: now }
+        PyObserver { log, progress, pending, phase: String::new(), total: 0, phase_t0: now, last_visit: now }
     }
 
     /// Takes the GIL (always when `force`, else at most every [`VISIT_EVERY`]): on a
@@ -261,23 +258,8 @@ impl Observer for PyObserver {
     }
 
     fn log(&mut self, record: &serde_json::Value) {
-        let mut r = record.clone();
-        if let Some(o) = r.as_object_mut() {
-            o.insert("t".into(), serde_json::json!((self.t0.elapsed().as_secs_f64() * 1000.0).round() / 1000.0));
-        }
-        let _ = writeln!(self.log, "{r}");
-        let line = matches!(record["event"].as_str(), Some("round" | "baseline")).then(|| {
-            format!(
-                "\r{:<100}\n",
-                format!(
-                    "{} {}: YCB2D AP {:.1}, Dense AP {:.1}",
-                    record["event"].as_str().unwrap_or(""),
-                    record["name"].as_str().unwrap_or(""),
-                    100.0 * record["ycb2d_ap"].as_f64().unwrap_or(f64::NAN),
-                    100.0 * record["dense_ap"].as_f64().unwrap_or(f64::NAN)
-                )
-            )
-        });
+        self.log.write(record);
+        let line = RunLog::summary(record).map(|l| format!("\r{l:<100}\n"));
         let force = line.is_some() || record["event"].as_str() == Some("gor");
         self.visit(force, |_| line);
     }

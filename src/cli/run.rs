@@ -1,11 +1,10 @@
 //! `odip run`: the main job — ODIP's staged self-training (Algorithm 1) on the cell,
 //! with its baselines, ablation and report. Resumable: run the same command again.
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use odip_agent::selftrain::{report, Observer, Preset, SelfTrainer};
+use odip_agent::selftrain::{report, Observer, Preset, RunLog, SelfTrainer};
 use odip_env::CellConfig;
 
 use super::names::{name, PolicyName, PresetName};
@@ -65,9 +64,8 @@ pub struct RunArgs {
 /// Progress bars on stderr and one JSON object a line in `log.jsonl`.
 struct Cli {
     bar: Option<ProgressBar>,
-    log: std::fs::File,
+    log: RunLog,
     quiet: bool,
-    t0: std::time::Instant,
 }
 
 impl Observer for Cli {
@@ -97,19 +95,8 @@ impl Observer for Cli {
         }
     }
     fn log(&mut self, record: &serde_json::Value) {
-        let mut r = record.clone();
-        if let Some(o) = r.as_object_mut() {
-            o.insert("t".into(), serde_json::json!((self.t0.elapsed().as_secs_f64() * 1000.0).round() / 1000.0));
-        }
-        let _ = writeln!(self.log, "{r}");
-        if !self.quiet && matches!(record["event"].as_str(), Some("round" | "baseline")) {
-            let line = format!(
-                "{} {}: YCB2D AP {:.1}, Dense AP {:.1}",
-                record["event"].as_str().unwrap_or(""),
-                record["name"].as_str().unwrap_or(""),
-                100.0 * record["ycb2d_ap"].as_f64().unwrap_or(f64::NAN),
-                100.0 * record["dense_ap"].as_f64().unwrap_or(f64::NAN)
-            );
+        self.log.write(record);
+        if let Some(line) = RunLog::summary(record).filter(|_| !self.quiet) {
             match &self.bar {
                 Some(b) => b.println(line),
                 None => eprintln!("{line}"),
@@ -137,8 +124,8 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         preset.pretrained = odip_agent::selftrain::Pretrained::Checkpoint(p.clone());
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let log = std::fs::OpenOptions::new().create(true).append(true).open(a.out.join("log.jsonl"))?;
-    let observer = Cli { bar: None, log, quiet: a.quiet, t0: std::time::Instant::now() };
+    let log = RunLog::open(&a.out.join("log.jsonl"))?;
+    let observer = Cli { bar: None, log, quiet: a.quiet };
     let policy = super::grasp::make_policy(&name(a.grasp_policy), a.grasp_model.as_deref(), &CellConfig::default(), preset.seed)?;
     let policy_name = policy.name().to_string();
     let mut trainer = SelfTrainer::new(preset, &a.out, policy, Box::new(observer)).with_context(|| format!("opening the run in {}", a.out.display()))?;

@@ -40,7 +40,7 @@ pub use db::{Database, GorEntry};
 pub use gor::{collect_gor, CollectedGor};
 pub use jobs::{det_rows, training_set, Baseline};
 pub use lock::RunLock;
-pub use observer::{Observer, Quiet};
+pub use observer::{Observer, Quiet, RunLog};
 pub use preset::{Baselines, Convergence, Cutoff, PickBoxes, Preset, Pretrained, PseudoLabelConfig, Round, TestSets, PICK_BOX_OVERLAP};
 pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
 pub use results::{BaselineResult, RoundResult, TrainSummary, Variant};

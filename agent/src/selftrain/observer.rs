@@ -21,3 +21,44 @@ pub trait Observer {
 /// An [`Observer`] that ignores everything.
 pub struct Quiet;
 impl Observer for Quiet {}
+
+/// `log.jsonl` of a run folder, as the CLI and the Python package write it: one JSON
+/// object a line, each stamped with `t`, the seconds since the log was opened (to the
+/// millisecond). Appends, so a resumed run continues the same file.
+pub struct RunLog {
+    file: std::fs::File,
+    t0: std::time::Instant,
+}
+
+impl RunLog {
+    /// Opens (or creates) `path` for appending.
+    pub fn open(path: &std::path::Path) -> crate::Result<RunLog> {
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| crate::AgentError::Io(format!("{}: {e}", path.display())))?;
+        Ok(RunLog { file, t0: std::time::Instant::now() })
+    }
+
+    /// Writes `record` with its `t`; a failed write is dropped (the log is a diagnosis,
+    /// never a reason to stop a run: the database holds the results).
+    pub fn write(&mut self, record: &serde_json::Value) {
+        use std::io::Write;
+        let mut r = record.clone();
+        if let Some(o) = r.as_object_mut() {
+            o.insert("t".into(), serde_json::json!((self.t0.elapsed().as_secs_f64() * 1000.0).round() / 1000.0));
+        }
+        let _ = writeln!(self.file, "{r}");
+    }
+
+    /// The line a person reads when a round or a baseline finishes
+    /// (`"round odip/2: YCB2D AP 21.4, Dense AP 18.4"`); `None` for other records.
+    pub fn summary(record: &serde_json::Value) -> Option<String> {
+        matches!(record["event"].as_str(), Some("round" | "baseline")).then(|| {
+            format!(
+                "{} {}: YCB2D AP {:.1}, Dense AP {:.1}",
+                record["event"].as_str().unwrap_or(""),
+                record["name"].as_str().unwrap_or(""),
+                100.0 * record["ycb2d_ap"].as_f64().unwrap_or(f64::NAN),
+                100.0 * record["dense_ap"].as_f64().unwrap_or(f64::NAN)
+            )
+        })
+    }
+}
