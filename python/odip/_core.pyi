@@ -23,6 +23,8 @@ def run(
     progress: bool = False,
     record_truth: bool = True,
     grasp_model: str | os.PathLike[str] | None = None,
+    pretrained: str | os.PathLike[str] | None = None,
+    mix_halves: float | None = None,
 ) -> str: ...
 
 def grasp_eval(

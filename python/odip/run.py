@@ -44,6 +44,8 @@ def run(
     progress: bool = True,
     record_truth: bool = True,
     grasp_model: PathLike | None = None,
+    pretrained: PathLike | None = None,
+    mix_halves: float | None = None,
 ) -> dict[str, Any]:
     """Runs (or resumes) the self-training protocol ``preset`` in the folder ``out``.
 
@@ -73,6 +75,12 @@ def run(
             pseudo-labels' precision and recall).
         grasp_model: The C2F checkpoint of ``grasp_policy="learned"`` (or ``"c2f"``)
             (default: the shipped ``models/grasp/c2f``, compiled into the package).
+        pretrained: A few-shot checkpoint (``odip train-detector fsod --out CKPT``) to use
+            as ``f_0`` instead of the preset's; its detector config must be the preset's
+            (``odip run --pretrained``).
+        mix_halves: Overrides the preset's share of the rounds' joint fine-tuning steps
+            whose query is two images of other categories side by side (0 to 1;
+            ``odip run --mix-halves``).
 
     Returns:
         The parsed ``results.json``: ``odip`` (one dict a round, with ``label``,
@@ -91,5 +99,6 @@ def run(
     and to print progress.
     """
     model = None if grasp_model is None else os.fspath(grasp_model)
-    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model)
+    f0 = None if pretrained is None else os.fspath(pretrained)
+    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves)
     return json.loads(text)

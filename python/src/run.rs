@@ -44,7 +44,7 @@ enum Failure {
 /// `learned` or `c2f` with the C2F checkpoint `grasp_model`), or a callable `policy(obs)` returning
 /// one action or a sequence / 2-D array of actions, best first.
 #[pyfunction]
-#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None))]
+#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     py: Python<'_>,
@@ -56,10 +56,26 @@ pub fn run(
     progress: bool,
     record_truth: bool,
     grasp_model: Option<PathBuf>,
+    pretrained: Option<PathBuf>,
+    mix_halves: Option<f32>,
 ) -> PyResult<String> {
     let mut p = Preset::named(preset).map_err(|_| BindError::Argument("preset", format!("unknown preset {preset:?}; known: {}", Preset::NAMES.join(", "))))?;
     if let Some(s) = seed {
         p.seed = s;
+    }
+    if let Some(m) = mix_halves {
+        if !(0.0..=1.0).contains(&m) {
+            return Err(BindError::Argument("mix_halves", format!("mix_halves = {m} must be a probability, 0 to 1")).into());
+        }
+        p.mix_halves = m;
+    }
+    if let Some(path) = &pretrained {
+        // as `odip run --pretrained`: a checkpoint with the prototype-match logit brings it into every model
+        let f0 = py
+            .allow_threads(|| odip_agent::detect::FewShotModel::load(path))
+            .map_err(|e| BindError::Argument("pretrained", format!("pretrained {}: {e}", path.display())))?;
+        p.detector.prototype_logit = f0.net.config().prototype_logit;
+        p.pretrained = odip_agent::selftrain::Pretrained::Checkpoint(path.clone());
     }
     let spec = policy_spec(grasp_policy)?;
     let name = match &spec {

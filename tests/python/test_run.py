@@ -204,3 +204,36 @@ def test_builtin_learned_needs_no_checkout(tmp_path: Path, monkeypatch: pytest.M
     with pytest.raises(odip.InvalidConfigError, match="no-such-checkpoint") as info:
         odip.run("smoke", tmp_path / "other", "learned", grasp_model=tmp_path / "no-such-checkpoint", progress=False)
     assert info.value.field == "grasp_model"
+
+
+def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path) -> None:
+    """``odip.run(pretrained=, mix_halves=)`` is ``odip run --pretrained --mix-halves``:
+    the same results (timings aside); bad values are refused by name before anything runs."""
+    import json
+    import subprocess
+
+    from test_rust_parity import odip_binary
+
+    binary = odip_binary()
+    if binary is None:
+        pytest.skip("the odip binary is not built: run `cargo build --release` or set ODIP_BIN")
+    run = lambda *a: subprocess.run([str(binary), *map(str, a)], check=True, capture_output=True, timeout=600)  # noqa: E731
+    run("dataset", "base", "--n", "4", "--seed", "1", "--out", tmp_path / "base")
+    run("train-detector", "fsod", "--tiny", "--size", "128", "--steps", "2", "--data", tmp_path / "base", "--out", tmp_path / "f0")
+    ours = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, progress=False)
+    run("run", "--preset", "smoke", "--pretrained", tmp_path / "f0", "--mix-halves", "0.5", "--quiet", "--out", tmp_path / "cli")
+    theirs = json.loads((tmp_path / "cli" / "results.json").read_text())
+
+    def strip(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if k not in {"seconds", "run_seconds", "images_per_second", "meta"}}
+        return [strip(v) for v in x] if isinstance(x, list) else x
+
+    assert strip(ours) == strip(theirs) and ours["preset"]["mix_halves"] == 0.5
+    assert "f0" in json.dumps(ours["preset"]["pretrained"])
+    with pytest.raises(odip.InvalidConfigError, match="mix_halves = 1.5") as info:
+        odip.run("smoke", tmp_path / "bad", mix_halves=1.5, progress=False)
+    assert info.value.field == "mix_halves"
+    with pytest.raises(odip.InvalidConfigError, match="no_such_f0") as info:
+        odip.run("smoke", tmp_path / "bad", pretrained=tmp_path / "no_such_f0", progress=False)
+    assert info.value.field == "pretrained" and not (tmp_path / "bad" / "odip.db").exists()
