@@ -32,6 +32,7 @@
 //! cargo run --release --example round_labels -- --run out/run --labels truth --steps 600 --lr 2e-3
 //! ```
 use odip_agent::detect::{fine_tune_fsod, iou, Detection, FewShotModel, SupportSet, TrainConfig};
+use odip_agent::selftrain::seeds::salt;
 use odip_agent::selftrain::testsets::{dataset, score};
 use odip_agent::selftrain::{mix, one_shot_score, pseudo_label, relative_cutoff, training_set, Cutoff, Database, GorEntry, Preset};
 use odip_env::cell::InstanceTruth;
@@ -180,12 +181,12 @@ fn main() -> Res<()> {
     let mut pseudo: Vec<(i64, Vec<Detection>)> = Vec::new();
     let mut cutoff = f32::NAN;
     if a.labels != "none" && a.labels != "truth" {
-        let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x5a, stage as u64, known_n, 0]));
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::PSEUDO, stage as u64, known_n, 0]));
         let udo_shots: Vec<Vec<RgbImage>> = gors.iter().map(|g| supports(&gors, g.category, p.shots, &mut rng)).collect();
         cutoff = match p.pseudo.cutoff {
             Cutoff::Fixed(s) => s,
             Cutoff::OneShotRelative { fraction, floor } => {
-                let mut mrng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0x0a5, stage as u64, known_n, 0]));
+                let mut mrng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::CUTOFF, stage as u64, known_n, 0]));
                 let scores = gors
                     .iter()
                     .map(|g| {
@@ -259,7 +260,7 @@ fn main() -> Res<()> {
     };
     let model = f0.try_clone()?;
     // the training draws (queries, supports, augmentation); `--seed` varies them alone
-    let seed = mix(&[p.seed, 0x7a, stage as u64, a.seed]);
+    let seed = mix(&[p.seed, salt::TRAIN, stage as u64, a.seed]);
     // the schedule's cosine runs over `--horizon` steps (default: `--steps`); training
     // stops after `--steps`, as a round stopped early by its convergence rule does
     let tc = TrainConfig {
@@ -281,7 +282,7 @@ fn main() -> Res<()> {
             warmup: 0,
             cosine: false,
             shots: p.shots,
-            seed: seed ^ 0x30a,
+            seed: seed ^ salt::MOA_STEPS,
             ..Default::default()
         };
         fine_tune_fsod(&model, &tm, &moa, Some(&pool), &mut |_, _| true)?;
@@ -294,7 +295,7 @@ fn main() -> Res<()> {
     let vd = dataset(&val.join("dense-ycb2d"), DatasetKind::DenseYcb2d, 48, 556_000, 2, &quiet)?;
     let mut aps = Vec::new();
     for draw in 0..a.draws.max(1) {
-        let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, 0xe7a1, 1000 + draw]));
+        let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::EVAL, 1000 + draw]));
         let sup = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), supports(&gors, c, p.shots, &mut erng))).collect() };
         let y = score(&model, &vy, &known, Some(&sup), 0)?.summary.ap * 100.0;
         let d = score(&model, &vd, &known, Some(&sup), 0)?.summary.ap * 100.0;
