@@ -4,9 +4,9 @@
 # after a check that the PyTorch mirror, given the shipped f_0's weights, finds the
 # boxes odip finds. Prints the ratios; the raw figures go to OUT_DIR.
 #   bash bench/detector_peer.sh [OUT_DIR]
-# Needs PyTorch in a venv (TORCH_PY, default ~/.cache/odip-torch/bin/python; made here
-# with `python3 -m venv DIR && DIR/bin/pip install torch numpy` when missing) and the
-# odip Python package (`pip install .`) for the parity check.
+# Needs PyTorch: TORCH_PY, a Python with torch (a path or a command; default
+# ~/.cache/odip-torch/bin/python, made here with `python3 -m venv DIR && DIR/bin/pip install
+# torch numpy` when missing), and the odip Python package (`pip install .`) for the parity check.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-out/detector_peer}
@@ -14,11 +14,15 @@ ROUNDS=${ROUNDS:-2}
 STEPS=${STEPS:-10}
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
-TORCH_PY=${TORCH_PY:-$HOME/.cache/odip-torch/bin/python}
-if [ ! -x "$TORCH_PY" ]; then
+# TORCH_PY may be a path or a command on PATH (e.g. TORCH_PY=python3 where torch is installed);
+# only the default, a venv of its own, is created when missing
+DEFAULT_TORCH_PY=$HOME/.cache/odip-torch/bin/python
+TORCH_PY=${TORCH_PY:-$DEFAULT_TORCH_PY}
+if [ "$TORCH_PY" = "$DEFAULT_TORCH_PY" ] && [ ! -x "$TORCH_PY" ]; then
   python3 -m venv "$(dirname "$(dirname "$TORCH_PY")")"
   "$TORCH_PY" -m pip install --quiet torch numpy
 fi
+command -v "$TORCH_PY" > /dev/null || { echo "TORCH_PY=$TORCH_PY: no such Python" >&2; exit 2; }
 cargo build --release --quiet --example detect_bench
 ODIP=./target/release/odip
 [ -d "$OUT/train" ] || $ODIP dataset finetune --n 40 --seed 1 --out "$OUT/train" > /dev/null
