@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::{action_pose, builtin, GraspCandidate, RetryRule};
 use crate::error::{AgentError, Result};
 use crate::eval::{bootstrap_difference, bootstrap_mean_rate, PileCounts};
+use crate::plot::chart::thick_line;
 
 /// The cell of grasp data and evaluation: default piles and cameras; one small support
 /// view and no base objects, because only the grasp matters here.
@@ -484,8 +485,9 @@ pub fn draw_proposals(obs: &Observation, cands: &[GraspCandidate], k: usize) -> 
         let h = c.action.width / 2.0;
         let colour = [255, (200.0 * r as f32 / k.max(1) as f32) as u8, 0];
         let (a, b) = (to_px(t.x - x.x * h, t.y - x.y * h), to_px(t.x + x.x * h, t.y + x.y * h));
-        line(&mut img, a, b, colour);
-        line(&mut img, (a.0, a.1 + 1), (b.0, b.1 + 1), colour);
+        let px = |p: (i64, i64)| (p.0 as f64, p.1 as f64);
+        thick_line(&mut img, px(a), px(b), colour, 1, |_, _| true);
+        thick_line(&mut img, px((a.0, a.1 + 1)), px((b.0, b.1 + 1)), colour, 1, |_, _| true);
         let (u, v) = to_px(t.x, t.y);
         for dy in -2..=2 {
             for dx in -2..=2 {
@@ -494,26 +496,4 @@ pub fn draw_proposals(obs: &Observation, cands: &[GraspCandidate], k: usize) -> 
         }
     }
     img
-}
-
-/// Bresenham line.
-fn line(img: &mut RgbImage, (mut x0, mut y0): (i64, i64), (x1, y1): (i64, i64), c: [u8; 3]) {
-    let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-    let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-    let mut err = dx + dy;
-    loop {
-        img.put(x0, y0, c);
-        if x0 == x1 && y0 == y1 {
-            break;
-        }
-        let e2 = 2 * err;
-        if e2 >= dy {
-            err += dy;
-            x0 += sx;
-        }
-        if e2 <= dx {
-            err += dx;
-            y0 += sy;
-        }
-    }
 }

@@ -437,7 +437,7 @@ fn clip_segment(a: (f64, f64), b: (f64, f64), (x0, y0, x1, y1): (f64, f64, f64, 
 }
 
 /// A `w` px wide line (Bresenham with a `w`×`w` brush) from `a` to `b`, putting only pixels `keep` accepts.
-fn thick_line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), rgb: [u8; 3], w: i64, keep: impl Fn(i64, i64) -> bool) {
+pub(crate) fn thick_line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), rgb: [u8; 3], w: i64, keep: impl Fn(i64, i64) -> bool) {
     let (mut x, mut y) = (a.0.round() as i64, a.1.round() as i64);
     let (x1, y1) = (b.0.round() as i64, b.1.round() as i64);
     let (dx, dy) = ((x1 - x).abs(), -(y1 - y).abs());
