@@ -81,7 +81,8 @@ class GorCellVectorEnv(VectorEnv):
             **copy.deepcopy(config),
         )
         self._calls: list[tuple[list[Any], np.ndarray]] | None = []
-        self._last_digest: str | None = None
+        # the observations the cells ended in, hashed only when pickled (as GorCellEnv does)
+        self._last_obs: dict[str, np.ndarray] | None = None
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.control_mode = control_mode
@@ -133,7 +134,7 @@ class GorCellVectorEnv(VectorEnv):
         self._autoreset[:] = False
         self._started = True
         self._calls = [(resets, zeros)]
-        self._last_digest = _digest(obs)
+        self._last_obs = obs
         return obs, _infos.stack_infos(infos)
 
     def step(self, actions: Any) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -146,7 +147,7 @@ class GorCellVectorEnv(VectorEnv):
         obs, rewards, terminated, truncated, infos = cells.run(resets, self.control_mode, rows)
         if self._calls is not None:
             self._calls.append((resets, np.array(rows, copy=True)))
-            self._last_digest = _digest(obs)
+            self._last_obs = obs
             if len(self._calls) > MAX_REPLAY_CALLS:
                 self._calls = None  # too long to replay: pickling now raises until the next reset
         infos = [info if resets[i] is not None else _infos.step_info(info) for i, info in enumerate(infos)]
@@ -184,7 +185,7 @@ class GorCellVectorEnv(VectorEnv):
             "started": self._started,
             "autoreset": self._autoreset.copy(),
             "calls": [(list(r), a.copy()) for r, a in self._calls],
-            "digest": self._last_digest,
+            "digest": None if self._last_obs is None else _digest(self._last_obs),
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -205,7 +206,7 @@ class GorCellVectorEnv(VectorEnv):
                     "observations differ from the pickled ones: the cells behave differently here "
                     "(another odip version or machine?); pickle it right after reset instead"
                 )
-            self._calls, self._last_digest = state["calls"], state["digest"]
+            self._calls, self._last_obs = state["calls"], obs
         self._started, self._autoreset = state["started"], state["autoreset"]
         if state["closed"]:
             self.close()

@@ -61,6 +61,12 @@ def trial_name(preset: str, seed: int, grasp_policy: str) -> str:
     return f"{preset}-s{seed}-{grasp_policy}"
 
 
+def _tune_name(t: Any) -> str:
+    """A Tune trial's name and folder: its run's :func:`trial_name`."""
+    c = t.config["trial"]
+    return trial_name(c["preset"], c["seed"], c["grasp_policy"])
+
+
 def _run_trial(param: dict[str, Any]) -> dict[str, Any]:
     """A Tune trainable: one ``odip.run`` in its own folder on whichever node runs it;
     returns its headline numbers and its whole ``results.json`` text."""
@@ -201,8 +207,7 @@ def sweep(
     tuner = tune.Tuner(
         trainable,
         param_space={"trial": tune.grid_search(configs)},
-        tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, trial_name_creator=lambda t: trial_name(**{k: t.config["trial"][k] for k in ("preset", "seed", "grasp_policy")}),
-                                    trial_dirname_creator=lambda t: trial_name(**{k: t.config["trial"][k] for k in ("preset", "seed", "grasp_policy")})),
+        tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, trial_name_creator=_tune_name, trial_dirname_creator=_tune_name),
         run_config=tune.RunConfig(name="tune", storage_path=str(out), failure_config=tune.FailureConfig(max_failures=retries), verbose=0),
     )
     grid_result = tuner.fit()
