@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Hashes of what a restructuring must leave bit-identical, for one odip binary:
 # datasets (a universe set with and without owned looks, a YCB2D set), a 20-step tiny
-# few-shot checkpoint trained on the latter, and the smoke preset's results.json with
-# its timings removed. Run it with the binary before and after a change and compare.
+# few-shot checkpoint trained on the latter, six GORs of one episode in the cell (the
+# demo's contact sheet and step log), and the smoke preset's results.json with its
+# timings removed. Run it with the binary before and after a change and compare.
 #
 #   bash scripts/same_bits.sh BIN OUT      # prints "name sha256" lines
 set -euo pipefail
@@ -19,6 +20,8 @@ $BIN dataset ycb2d --n 8 --seed 300 --out ycb >/dev/null 2>&1
 echo "ycb2d-8 $(h ycb)"
 $BIN train-detector fsod --tiny --data ycb --out fsod --steps 20 --seed 0 >/dev/null 2>&1
 echo "fsod-tiny-20 $(cat fsod.safetensors | sha256sum | cut -c1-16)"
+$BIN demo --seed 3 --category bottle --max-steps 6 --out demo >/dev/null 2>&1
+echo "demo-6 $(cd demo && find . -type f | sort | xargs cat | sha256sum | cut -c1-16)"
 $BIN run --preset smoke --out smoke >/dev/null 2>&1
 python3 - smoke/results.json <<'PY'
 import hashlib, json, sys

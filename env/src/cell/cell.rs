@@ -166,10 +166,12 @@ impl Cell {
         let udo = self.episode.as_ref().map(|e| e.n_frame.clone()).expect("episode checked above");
         let mut info = StepInfo::default();
 
-        let held = self.grasp(action, rot, &mut info);
-        let held_id = held.map(|i| self.scene.objects[i].instance_id);
+        // grasp
+        let grasped = self.grasp(action, rot);
+        info.finger_gap = grasped.finger_gap;
+        let held_id = grasped.held.map(|i| self.scene.objects[i].instance_id);
         let mut record = None;
-        if let Some(index) = held {
+        if let Some(index) = grasped.held {
             info.grasp_success = true;
             info.reward_terms.grasp = 1.0;
             info.grasped_category = Some(self.scene.objects[index].category);
@@ -177,18 +179,23 @@ impl Cell {
             let obj = self.scene.world.pose(self.scene.objects[index].body).unwrap_or(tcp);
             let rel = tcp.inverse() * obj;
             let opening = self.scene.gripper.opening(&self.scene.world);
+            // observe
             let supports = self.observe_views(index, rel, opening)?;
-            record = self.release(action, rot, index, rel, opening, &udo, supports, &mut info)?;
-        } else {
-            let max = self.config.gripper.max_opening;
-            self.scene.gripper.command_opening(&mut self.scene.world, max);
-            for _ in 0..(0.1 / self.config.physics.dt) as usize {
-                self.scene.world.step();
+            // release
+            let released = self.release(action, rot, index, rel, opening, &udo, supports)?;
+            info.reward_terms.release = released.on_table as u8 as f32;
+            info.one_shot_iou = released.one_shot_iou;
+            if released.record.is_some() {
+                info.reward_terms.label = 1.0;
             }
+            record = released.record;
+        } else {
+            self.open_after_miss();
         }
         self.scene.park_gripper();
         let n_handles: Vec<_> = self.scene.on_table(Table::N).iter().map(|&i| self.scene.objects[i].body).collect();
-        self.scene.world.settle(&n_handles, 0.01, 0.05, 1.0);
+        let settle = self.config.motion.settle_n;
+        self.scene.world.settle(&n_handles, settle.speed, settle.min_s, settle.max_s);
         let (off, through) = self.scene.remove_fallen();
         info.fell_off += off;
         info.fell_through += through;
@@ -283,19 +290,22 @@ impl Cell {
         }
     }
 
-    /// Approach, close, lift, hold. Returns the index of the object held after the lift.
-    fn grasp(&mut self, action: &GorAction, rot: UnitQuaternion<f32>, info: &mut StepInfo) -> Option<usize> {
+    /// The grasp phase: approach, close, lift, hold ([`Motion`](super::Motion)). Returns
+    /// the object held after the lift, if any, and the finger gap.
+    fn grasp(&mut self, action: &GorAction, rot: UnitQuaternion<f32>) -> Grasped {
         let dt = self.config.physics.dt;
+        let m = self.config.motion;
         let scene = &mut self.scene;
         let grasp = Isometry3::from_parts(Translation3::from(action.point().coords), rot);
         let approach = rot * Vector3::z();
-        let pre = Translation3::from(-approach * 0.10) * grasp;
+        let pre = Translation3::from(-approach * m.approach_distance) * grasp;
         let g = &scene.gripper;
         g.teleport(&mut scene.world, pre, action.width);
         let lerp = |a: &Isometry3<f32>, b: &Isometry3<f32>, t: f32| a.lerp_slerp(b, t);
-        let lifted = Translation3::new(0.0, 0.0, 0.15) * grasp;
+        let lifted = Translation3::new(0.0, 0.0, m.lift_height) * grasp;
         // (seconds, from, to, finger command at the start): approach, close, lift, hold
-        let phases = [(0.35, pre, grasp, None), (0.3, grasp, grasp, Some(0.0)), (0.45, grasp, lifted, None), (0.15, lifted, lifted, None)];
+        let phases =
+            [(m.approach_s, pre, grasp, None), (m.close_s, grasp, grasp, Some(0.0)), (m.lift_s, grasp, lifted, None), (m.hold_s, lifted, lifted, None)];
         for (duration, from, to, close) in phases {
             if let Some(w) = close {
                 g.command_opening(&mut scene.world, w);
@@ -309,11 +319,23 @@ impl Cell {
                 scene.world.step();
             }
         }
-        info.finger_gap = g.opening(&scene.world);
-        let body = g.held_body(&scene.world)?;
-        let index = scene.objects.iter().position(|o| o.body == body && o.table == Table::N)?;
-        let z = scene.world.pose(body)?.translation.z;
-        (z > N_TABLE.z + 0.08).then_some(index)
+        let finger_gap = g.opening(&scene.world);
+        let held = (|| {
+            let body = g.held_body(&scene.world)?;
+            let index = scene.objects.iter().position(|o| o.body == body && o.table == Table::N)?;
+            let z = scene.world.pose(body)?.translation.z;
+            (z > N_TABLE.z + m.held_min_height).then_some(index)
+        })();
+        Grasped { held, finger_gap }
+    }
+
+    /// After a grasp that holds nothing: the hand opens in place.
+    fn open_after_miss(&mut self) {
+        let max = self.config.gripper.max_opening;
+        self.scene.gripper.command_opening(&mut self.scene.world, max);
+        for _ in 0..(self.config.motion.miss_open_s / self.config.physics.dt) as usize {
+            self.scene.world.step();
+        }
     }
 
     /// Renders the `k` support views of held object `index` at wrist rotations
@@ -355,8 +377,9 @@ impl Cell {
         Ok((search, object_window(&with_object, &bare)))
     }
 
-    /// Carries the held object to the B-table, releases it, lets it settle,
-    /// takes the MOA image and derives the one-shot box.
+    /// The release phase: carries the held object to the B-table, releases it, lets it
+    /// settle, takes the MOA image and derives the one-shot box; the GOR's record when
+    /// the object rests on the B-table and the box was found.
     #[allow(clippy::too_many_arguments)]
     fn release(
         &mut self,
@@ -367,9 +390,9 @@ impl Cell {
         opening: f32,
         udo: &Frame,
         supports: Vec<RgbImage>,
-        info: &mut StepInfo,
-    ) -> Result<Option<GorRecord>> {
+    ) -> Result<Released> {
         let dt = self.config.physics.dt;
+        let m = self.config.motion;
         let ep = self.episode.as_ref().expect("release runs inside an episode");
         let before = frame_depth(&ep.b_frame);
         let category = ep.category;
@@ -386,7 +409,7 @@ impl Cell {
         let min_obj = hull.iter().map(|p| (probe * rel * (to_local * p)).z).fold(f32::MAX, f32::min);
         let gp = &self.config.gripper;
         let min_tip = (probe * Point3::new(0.0, 0.0, gp.tip_beyond_tcp)).z;
-        let lift = (B_TABLE.z + 0.012 - min_obj).max(B_TABLE.z + 0.008 - min_tip);
+        let lift = (B_TABLE.z + m.release_object_clearance - min_obj).max(B_TABLE.z + m.release_tip_clearance - min_tip);
         let tcp = Translation3::new(0.0, 0.0, lift) * probe;
         let scene = &mut self.scene;
         scene.gripper.teleport(&mut scene.world, tcp, opening);
@@ -399,8 +422,8 @@ impl Cell {
         scene.objects[index].table = Table::B;
         let max = gp.max_opening;
         scene.gripper.command_opening(&mut scene.world, max);
-        let up = Translation3::new(0.0, 0.0, 0.12) * tcp;
-        for (duration, from, to) in [(0.15, tcp, tcp), (0.15, tcp, up)] {
+        let up = Translation3::new(0.0, 0.0, m.retreat_height) * tcp;
+        for (duration, from, to) in [(m.release_open_s, tcp, tcp), (m.retreat_s, tcp, up)] {
             let n = (duration / dt).ceil() as usize;
             for k in 1..=n {
                 scene.gripper.drive_to(&mut scene.world, from.lerp_slerp(&to, k as f32 / n as f32));
@@ -409,21 +432,22 @@ impl Cell {
         }
         scene.park_gripper();
         let b_handles: Vec<_> = scene.on_table(Table::B).iter().map(|&i| scene.objects[i].body).collect();
-        scene.world.settle(&b_handles, 0.01, 0.2, 1.5);
+        scene.world.settle(&b_handles, m.settle_b.speed, m.settle_b.min_s, m.settle_b.max_s);
         let released_id = scene.objects[index].instance_id;
         let on_table = scene.world.pose(body).is_some_and(|p| {
             let c = table_centre(Table::B);
             (p.translation.x - c.x).abs() < layout::TABLE_HALF.x && (p.translation.y - c.y).abs() < layout::TABLE_HALF.y && p.translation.z > c.z
         });
-        info.reward_terms.release = on_table as u8 as f32;
         let moa = scene.render_table(Table::B)?;
         let moa_depth = frame_depth(&moa);
         let release_point = Point3::new(spot.x, spot.y, B_TABLE.z);
         let label = one_shot_box(&before, &moa_depth, &b_cam, release_point);
         let truth = GroundTruth::from_frame(scene, Table::B, &moa, &b_cam);
-        if let (Some(b), Some(t)) = (label, truth.instance(released_id).and_then(|t| t.tight_box)) {
-            info.one_shot_iou = Some(b.iou(&t));
-        }
+        // evaluation only: against the released object's pixels in the MOA image
+        let one_shot_iou = match (label, truth.instance(released_id).and_then(|t| t.tight_box)) {
+            (Some(b), Some(t)) => Some(b.iou(&t)),
+            _ => None,
+        };
         let next_b = if self.config.clear_released {
             if let Some(i) = scene.objects.iter().position(|o| o.instance_id == released_id) {
                 scene.remove(i);
@@ -435,11 +459,7 @@ impl Cell {
         let ep = self.episode.as_mut().expect("release runs inside an episode");
         ep.b_frame = next_b;
         ep.moa_truth = Some(truth);
-        let Some(one_shot_box) = label.filter(|_| on_table) else {
-            return Ok(None);
-        };
-        info.reward_terms.label = 1.0;
-        Ok(Some(GorRecord {
+        let record = label.filter(|_| on_table).map(|one_shot_box| GorRecord {
             category,
             udo_rgb: frame_rgb(udo),
             udo_depth: frame_depth(udo),
@@ -449,8 +469,27 @@ impl Cell {
             one_shot_box,
             release_point: release_point.coords.into(),
             pick_box: None,
-        }))
+        });
+        Ok(Released { on_table, one_shot_iou, record })
     }
+}
+
+/// What the grasp phase did.
+struct Grasped {
+    /// The index of the object held after the lift, if any.
+    held: Option<usize>,
+    /// Finger gap after the lift, metres.
+    finger_gap: f32,
+}
+
+/// What the release phase did.
+struct Released {
+    /// The object came to rest on the B-table.
+    on_table: bool,
+    /// IoU of the one-shot box with the released object's true box (evaluation only).
+    one_shot_iou: Option<f32>,
+    /// The GOR's data, when the object rests on the B-table and its box was found.
+    record: Option<GorRecord>,
 }
 
 /// A camera whose image is the square of `cam`'s image plane around the projection

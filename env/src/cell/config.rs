@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::motion::Motion;
+
 use crate::error::{EnvError, Result};
 use crate::objects::Category;
 use crate::physics::{GripperParameters, PhysicsParameters};
@@ -68,6 +70,10 @@ pub struct CellConfig {
     pub randomization: Randomization,
     pub physics: PhysicsParameters,
     pub gripper: GripperParameters,
+    /// How the arm moves through a GOR ([`Motion`]). Left out of the serialised config
+    /// when it is the default, so configs written before it existed read the same.
+    #[serde(default, skip_serializing_if = "Motion::is_default")]
+    pub motion: Motion,
 }
 
 impl Default for CellConfig {
@@ -87,6 +93,7 @@ impl Default for CellConfig {
             randomization: Randomization::default(),
             physics: PhysicsParameters::default(),
             gripper: GripperParameters::default(),
+            motion: Motion::default(),
         }
     }
 }
@@ -146,6 +153,6 @@ impl CellConfig {
         if !(g.finger_force.is_finite() && g.finger_force > 0.0) {
             return Err(EnvError::invalid("config.gripper.finger_force", g.finger_force, "must be a positive force in newtons"));
         }
-        Ok(())
+        self.motion.validate()
     }
 }
