@@ -25,6 +25,7 @@ def run(
     grasp_model: str | os.PathLike[str] | None = None,
     pretrained: str | os.PathLike[str] | None = None,
     mix_halves: float | None = None,
+    eval_draws: int | None = None,
 ) -> str: ...
 
 def grasp_eval(

@@ -46,6 +46,7 @@ def run(
     grasp_model: PathLike | None = None,
     pretrained: PathLike | None = None,
     mix_halves: float | None = None,
+    eval_draws: int | None = None,
 ) -> dict[str, Any]:
     """Runs (or resumes) the self-training protocol ``preset`` in the folder ``out``.
 
@@ -81,6 +82,9 @@ def run(
         mix_halves: Overrides the preset's share of the rounds' joint fine-tuning steps
             whose query is two images of other categories side by side (0 to 1;
             ``odip run --mix-halves``).
+        eval_draws: Overrides the preset's number of support draws (``k`` supports a
+            category each) every round and few-shot baseline is scored with; scores are
+            their mean, ``draw_ap`` lists each draw's AP (``odip run --eval-draws``).
 
     Returns:
         The parsed ``results.json``: ``odip`` (one dict a round, with ``label``,
@@ -100,5 +104,5 @@ def run(
     """
     model = None if grasp_model is None else os.fspath(grasp_model)
     f0 = None if pretrained is None else os.fspath(pretrained)
-    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves)
+    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws)
     return json.loads(text)

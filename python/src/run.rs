@@ -44,7 +44,7 @@ enum Failure {
 /// `learned` or `c2f` with the C2F checkpoint `grasp_model`), or a callable `policy(obs)` returning
 /// one action or a sequence / 2-D array of actions, best first.
 #[pyfunction]
-#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None))]
+#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     py: Python<'_>,
@@ -58,6 +58,7 @@ pub fn run(
     grasp_model: Option<PathBuf>,
     pretrained: Option<PathBuf>,
     mix_halves: Option<f32>,
+    eval_draws: Option<usize>,
 ) -> PyResult<String> {
     let mut p = Preset::named(preset).map_err(|_| BindError::Argument("preset", format!("unknown preset {preset:?}; known: {}", Preset::NAMES.join(", "))))?;
     if let Some(s) = seed {
@@ -68,6 +69,12 @@ pub fn run(
             return Err(BindError::Argument("mix_halves", format!("mix_halves = {m} must be a probability, 0 to 1")).into());
         }
         p.mix_halves = m;
+    }
+    if let Some(d) = eval_draws {
+        if d == 0 {
+            return Err(BindError::Argument("eval_draws", "eval_draws = 0: score with one support draw or more".into()).into());
+        }
+        p.eval_draws = d;
     }
     if let Some(path) = &pretrained {
         // as `odip run --pretrained`: a checkpoint with the prototype-match logit brings it into every model

@@ -38,6 +38,10 @@ pub struct RunArgs {
     /// steps whose query is two images of other categories side by side (0 to 1).
     #[arg(long)]
     pub mix_halves: Option<f32>,
+    /// Override the preset's `eval_draws`: the support draws (k supports a category each)
+    /// every round and few-shot baseline is scored with; the report gives their mean.
+    #[arg(long)]
+    pub eval_draws: Option<usize>,
     /// Override the preset's `pseudo.pick_boxes`, the use of the robot's pick box (where
     /// the N-table's depth sank when the grasped object left) among a UDO image's labels:
     /// `off` (Algorithm 1 as published), `add` (in place of the pseudo-labels on that
@@ -113,6 +117,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     if let Some(m) = a.mix_halves {
         preset.mix_halves = m;
+    }
+    if let Some(d) = a.eval_draws {
+        preset.eval_draws = d;
     }
     if let Some(b) = a.pick_boxes {
         preset.pseudo.pick_boxes = b;

@@ -79,6 +79,14 @@ def test_python_policy_run(python_run: tuple[Path, dict[str, Any], list[dict[str
     assert obs["cloud"].ndim == 2 and obs["cloud"].shape[1] == 3
     for r in results["odip"]:
         assert 0.0 <= r["ycb2d"]["summary"]["ap"] <= 1.0
+        # scored with the smoke preset's two support draws: the AP is their mean
+        for test in ("ycb2d", "dense"):
+            draws = r[test]["draw_ap"]
+            assert len(draws) == results["preset"]["eval_draws"] == 2
+            assert r[test]["summary"]["ap"] == pytest.approx(sum(draws) / 2, abs=1e-12)
+    fsod = [b for b in results["baselines"] if b["kind"] == "fsod"]
+    assert fsod and all(len(b["dense"]["draw_ap"]) == 2 for b in fsod)
+    assert all(b["dense"]["draw_ap"] == [] for b in results["baselines"] if b["kind"] == "conventional")
 
 
 def test_resume_does_not_call_the_policy(python_run: tuple[Path, dict[str, Any], list[dict[str, np.ndarray]]]) -> None:
@@ -207,7 +215,7 @@ def test_builtin_learned_needs_no_checkout(tmp_path: Path, monkeypatch: pytest.M
 
 
 def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path) -> None:
-    """``odip.run(pretrained=, mix_halves=)`` is ``odip run --pretrained --mix-halves``:
+    """``odip.run(pretrained=, mix_halves=, eval_draws=)`` is ``odip run --pretrained --mix-halves --eval-draws``:
     the same results (timings aside); bad values are refused by name before anything runs."""
     import json
     import subprocess
@@ -220,8 +228,8 @@ def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path
     run = lambda *a: subprocess.run([str(binary), *map(str, a)], check=True, capture_output=True, timeout=600)  # noqa: E731
     run("dataset", "base", "--n", "4", "--seed", "1", "--out", tmp_path / "base")
     run("train-detector", "fsod", "--tiny", "--size", "128", "--steps", "2", "--data", tmp_path / "base", "--out", tmp_path / "f0")
-    ours = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, progress=False)
-    run("run", "--preset", "smoke", "--pretrained", tmp_path / "f0", "--mix-halves", "0.5", "--quiet", "--out", tmp_path / "cli")
+    ours = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, progress=False)
+    run("run", "--preset", "smoke", "--pretrained", tmp_path / "f0", "--mix-halves", "0.5", "--eval-draws", "3", "--quiet", "--out", tmp_path / "cli")
     theirs = json.loads((tmp_path / "cli" / "results.json").read_text())
 
     def strip(x: Any) -> Any:
@@ -230,10 +238,14 @@ def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path
         return [strip(v) for v in x] if isinstance(x, list) else x
 
     assert strip(ours) == strip(theirs) and ours["preset"]["mix_halves"] == 0.5
+    assert ours["preset"]["eval_draws"] == 3 and all(len(r["dense"]["draw_ap"]) == 3 for r in ours["odip"])
     assert "f0" in json.dumps(ours["preset"]["pretrained"])
     with pytest.raises(odip.InvalidConfigError, match="mix_halves = 1.5") as info:
         odip.run("smoke", tmp_path / "bad", mix_halves=1.5, progress=False)
     assert info.value.field == "mix_halves"
+    with pytest.raises(odip.InvalidConfigError, match="eval_draws = 0") as info:
+        odip.run("smoke", tmp_path / "bad", eval_draws=0, progress=False)
+    assert info.value.field == "eval_draws"
     with pytest.raises(odip.InvalidConfigError, match="no_such_f0") as info:
         odip.run("smoke", tmp_path / "bad", pretrained=tmp_path / "no_such_f0", progress=False)
     assert info.value.field == "pretrained" and not (tmp_path / "bad" / "odip.db").exists()

@@ -101,6 +101,51 @@ impl CocoSummary {
             self.ar_large,
         ]
     }
+    /// The field-wise mean of `all` (scores of one model on one test set with different
+    /// support draws). A value that is -1 (no ground truth) in every summary stays -1;
+    /// otherwise the -1s are left out of the mean. `None` when `all` is empty or the
+    /// summaries list different categories.
+    pub fn mean(all: &[CocoSummary]) -> Option<CocoSummary> {
+        let first = all.first()?;
+        if all.iter().any(|s| {
+            s.per_category.len() != first.per_category.len() || s.per_category.iter().zip(&first.per_category).any(|(a, b)| a.category_id != b.category_id)
+        }) {
+            return None;
+        }
+        let mean = |f: &dyn Fn(&CocoSummary) -> f64| {
+            let v: Vec<f64> = all.iter().map(f).filter(|v| *v >= 0.0).collect();
+            if v.is_empty() {
+                -1.0
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let per_category = (0..first.per_category.len())
+            .map(|k| CategoryAp {
+                category_id: first.per_category[k].category_id,
+                name: first.per_category[k].name.clone(),
+                ap: mean(&|s| s.per_category[k].ap),
+                ap50: mean(&|s| s.per_category[k].ap50),
+                ap75: mean(&|s| s.per_category[k].ap75),
+                num_gt: first.per_category[k].num_gt,
+            })
+            .collect();
+        Some(CocoSummary {
+            ap: mean(&|s| s.ap),
+            ap50: mean(&|s| s.ap50),
+            ap75: mean(&|s| s.ap75),
+            ap_small: mean(&|s| s.ap_small),
+            ap_medium: mean(&|s| s.ap_medium),
+            ap_large: mean(&|s| s.ap_large),
+            ar1: mean(&|s| s.ar1),
+            ar10: mean(&|s| s.ar10),
+            ar100: mean(&|s| s.ar100),
+            ar_small: mean(&|s| s.ar_small),
+            ar_medium: mean(&|s| s.ar_medium),
+            ar_large: mean(&|s| s.ar_large),
+            per_category,
+        })
+    }
     /// A plain-text table (AP in percent) of the overall and per-category numbers; categories
     /// without ground truth are listed on one line below it.
     pub fn table(&self) -> String {
@@ -435,5 +480,22 @@ mod tests {
         // Precision is tp / (tp + fp + eps), as in pycocotools: 1 - 1e-16, not 1.
         assert!((s.ap - 1.0).abs() < 1e-12, "{}", s.ap);
         assert_eq!(coco_iou(&[110., 110., 20., 20.], &[100., 100., 80., 80.], true), 1.0);
+    }
+
+    /// The mean of two draws' summaries: field by field, -1 (no ground truth) kept out.
+    #[test]
+    fn mean_of_draws_is_field_wise_and_skips_missing_values() {
+        let gt = dataset(vec![gt_ann(1, [10., 10., 40., 40.], 0), gt_ann(2, [100., 100., 40., 40.], 0)]);
+        let a = evaluate_detections(&gt, &[det([10., 10., 40., 40.], 0.9), det([100., 100., 40., 40.], 0.8)]);
+        let b = evaluate_detections(&gt, &[det([10., 10., 40., 40.], 0.9), det([200., 200., 20., 20.], 0.8)]);
+        let m = CocoSummary::mean(&[a.clone(), b.clone()]).unwrap();
+        assert!((m.ap - (a.ap + b.ap) / 2.0).abs() < 1e-12 && a.ap > b.ap);
+        assert!((m.per_category[0].ap - (a.per_category[0].ap + b.per_category[0].ap) / 2.0).abs() < 1e-12);
+        assert_eq!(m.ap_small, -1.0);
+        assert_eq!(CocoSummary::mean(&[a.clone()]), Some(a.clone()));
+        assert_eq!(CocoSummary::mean(&[]), None);
+        let mut other = b;
+        other.per_category[0].category_id = 7;
+        assert_eq!(CocoSummary::mean(&[a, other]), None);
     }
 }

@@ -18,7 +18,7 @@ use super::preset::{PickBoxes, Preset, Round, PICK_BOX_OVERLAP};
 use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, with_pick_box};
 use super::results::{BaselineResult, TrainSummary, Variant};
 use super::seeds::{mix, salt};
-use super::testsets::{score, TestScore};
+use super::testsets::{score_draws, TestScore};
 use crate::detect::{
     continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, FewShotModel, ImageSet, SupportSet, TrainConfig,
 };
@@ -88,12 +88,17 @@ pub(super) fn compute_baseline(
         let m = ConventionalModel::new(&p.detector, &ids, seed)?;
         m.init_trunk_from(f0)?;
         fine_tune_conventional(&m, &tc, set, &mut prog)?;
-        score_both(&m, ty, td, &p.categories, None, p.sheet_images)?
+        score_both(&m, ty, td, &p.categories, &[], p.sheet_images)?
     } else {
         let m = f0.try_clone()?;
         continue_fsod_with(&m, &tc, set, &mut prog)?;
-        let sup = SupportSet::sample(set, p.shots, p.detector.support_size, tc.min_support_px, seed);
-        score_both(&m, ty, td, &p.categories, Some(&sup), p.sheet_images)?
+        // supports from the fine-tune set's own boxes: draw 0 from the baseline's seed
+        let draws: Vec<SupportSet> = (0..p.eval_draws)
+            .map(|d| {
+                SupportSet::sample(set, p.shots, p.detector.support_size, tc.min_support_px, if d == 0 { seed } else { mix(&[seed, salt::EVAL, d as u64]) })
+            })
+            .collect();
+        score_both(&m, ty, td, &p.categories, &draws, p.sheet_images)?
     };
     obs.end();
     Ok(BaselineResult { kind: kind.name().into(), images: n, steps, seconds: t0.elapsed().as_secs_f64(), ycb2d, dense })
@@ -220,13 +225,15 @@ pub(super) fn compute_round(
         }
     }
     train.seconds = t_train.elapsed().as_secs_f64();
-    // evaluation with k of the robot's supports a category
-    // drawn from a stream of the round alone: every variant of a round is scored with the
-    // same supports (when they hold the same GORs)
+    // evaluation with k of the robot's supports a category, `eval_draws` times, the
+    // draws one after another from a stream of the round alone: every variant of a round
+    // is scored with the same supports (when they hold the same GORs)
     let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::EVAL, round.stage as u64, round.known as u64]));
-    let eval_supports = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), sample_supports(gors, c, p.shots, &mut erng))).collect() };
+    let draws: Vec<SupportSet> = (0..p.eval_draws)
+        .map(|_| SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), sample_supports(gors, c, p.shots, &mut erng))).collect() })
+        .collect();
     obs.begin(&format!("evaluate {name}"), 1);
-    let (ycb2d, dense) = score_both(&model, &tests.0, &tests.1, &known, Some(&eval_supports), p.sheet_images)?;
+    let (ycb2d, dense) = score_both(&model, &tests.0, &tests.1, &known, &draws, p.sheet_images)?;
     obs.end();
     Ok(Computed { pseudo, cutoff, model, train, ycb2d, dense, no_data })
 }
@@ -253,18 +260,19 @@ fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> Result<R> + Sync) ->
     Ok(out)
 }
 
-/// Scores on both test sets at once (one thread each).
+/// Scores on both test sets at once (one thread each), once per support draw (once
+/// without supports when `draws` is empty), the mean reported.
 fn score_both(
     model: &(dyn crate::detect::BoxPredictor + Sync),
     ycb2d: &ImageSet,
     dense: &ImageSet,
     categories: &[Category],
-    supports: Option<&SupportSet>,
+    draws: &[SupportSet],
     sample: usize,
 ) -> Result<(TestScore, TestScore)> {
     let (a, b) = std::thread::scope(|s| {
-        let h = s.spawn(|| score(model, dense, categories, supports, sample));
-        let a = score(model, ycb2d, categories, supports, sample);
+        let h = s.spawn(|| score_draws(model, dense, categories, draws, sample));
+        let a = score_draws(model, ycb2d, categories, draws, sample);
         (a, h.join().unwrap_or_else(|_| Err(AgentError::Detector("an evaluation thread panicked".into()))))
     });
     Ok((a?, b?))

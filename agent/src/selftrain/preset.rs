@@ -263,6 +263,12 @@ pub struct Preset {
     /// and MOA images hold one category each). Absent in runs stored before it: 0.
     #[serde(default)]
     pub mix_halves: f32,
+    /// Support draws each round and each few-shot baseline is scored with: every draw
+    /// is `k` supports a category, the reported COCO numbers are the draws' mean and
+    /// `draw_ap` keeps each draw's AP. One draw of three supports swings a round's Dense
+    /// AP by ±4 points (`docs/selftraining.md`). Absent in runs stored before it: 1.
+    #[serde(default = "one")]
+    pub eval_draws: usize,
 }
 
 fn one() -> usize {
@@ -321,6 +327,9 @@ impl Preset {
             sheet_images: 6,
             positive_episodes: POSITIVE_EPISODES,
             mix_halves: 0.0,
+            // three, as f_0 is scored (models/detect/README.md); the quick preset's test
+            // sets are 8x smaller and take four
+            eval_draws: 3,
         }
     }
 
@@ -338,6 +347,7 @@ impl Preset {
             baselines: Baselines { conventional: vec![256], fsod: vec![40], epochs: 1.0, min_steps: 100, max_steps: 200, lr: BASELINE_LR, seed: 800_000 },
             ablation_stages: 2,
             sheet_images: 4,
+            eval_draws: 4,
             ..Self::paper()
         }
     }
@@ -359,6 +369,7 @@ impl Preset {
             baselines: Baselines { conventional: vec![4], fsod: vec![4], epochs: 1.0, min_steps: 3, max_steps: 3, lr: 1e-3, seed: 800_000 },
             ablation_stages: 1,
             sheet_images: 2,
+            eval_draws: 2,
             ..Self::paper()
         }
     }
@@ -374,6 +385,9 @@ impl Preset {
         }
         if self.shots == 0 {
             return bad("shots", self.shots.to_string());
+        }
+        if self.eval_draws == 0 {
+            return bad("eval_draws", "0 (score with one support draw or more)".into());
         }
         if self.positive_episodes == 0 {
             return bad("positive_episodes", self.positive_episodes.to_string());
@@ -478,6 +492,8 @@ mod tests {
         assert!(p.validate().unwrap_err().to_string().contains("positive_episodes = 0"));
         let p = Preset { mix_halves: 1.5, ..Preset::smoke() };
         assert!(p.validate().unwrap_err().to_string().contains("mix_halves = 1.5"));
+        let p = Preset { eval_draws: 0, ..Preset::smoke() };
+        assert!(p.validate().unwrap_err().to_string().contains("eval_draws = 0"));
     }
 
     #[test]
@@ -486,10 +502,11 @@ mod tests {
         assert_eq!(v["positive_episodes"], POSITIVE_EPISODES);
         v.as_object_mut().unwrap().remove("positive_episodes");
         v.as_object_mut().unwrap().remove("mix_halves");
+        v.as_object_mut().unwrap().remove("eval_draws");
         v["pseudo"].as_object_mut().unwrap().remove("pick_boxes");
         let old: Preset = serde_json::from_value(v).unwrap();
         let q = Preset::quick();
-        assert_eq!(old, Preset { positive_episodes: 1, pseudo: PseudoLabelConfig { pick_boxes: PickBoxes::Off, ..q.pseudo.clone() }, ..q });
+        assert_eq!(old, Preset { positive_episodes: 1, eval_draws: 1, pseudo: PseudoLabelConfig { pick_boxes: PickBoxes::Off, ..q.pseudo.clone() }, ..q });
     }
 
     #[test]

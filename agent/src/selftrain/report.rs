@@ -111,6 +111,15 @@ fn pct(v: f64) -> String {
     }
 }
 
+/// AP in percent, with the range over the support draws when there were several:
+/// `20.5 (18.6–22.5)`.
+fn ap_draws(s: &TestScore) -> String {
+    match s.draw_range() {
+        Some((lo, hi)) => format!("{} ({}–{})", pct(s.summary.ap), pct(lo), pct(hi)),
+        None => pct(s.summary.ap),
+    }
+}
+
 fn cat_ap(s: &TestScore, c: Category) -> f64 {
     s.summary.per_category.iter().find(|x| x.category_id == c.coco_id()).map(|x| x.ap).unwrap_or(-1.0)
 }
@@ -329,7 +338,7 @@ fn markdown(res: &Results) -> String {
     let p = &res.preset;
     let mut s = format!("# ODIP run: preset `{}`\n\n", p.name);
     s += &format!(
-        "- command: `{}`\n- date: {}\n- machine: {}\n- run wall time: {}\n- protocol: T = {}, N = {} GORs a category a stage, k = {}, L = {}, η = {:e}, categories {}\n- GORs stored: {}; one-shot box median IoU vs ground truth (evaluation only): {}; pick boxes found: {} (median IoU {}){}\n- test sets: YCB2D {} images, Dense-YCB2D {} images (seeds {} / {}, disjoint from training)\n\n",
+        "- command: `{}`\n- date: {}\n- machine: {}\n- run wall time: {}\n- protocol: T = {}, N = {} GORs a category a stage, k = {}, L = {}, η = {:e}, categories {}\n- GORs stored: {}; one-shot box median IoU vs ground truth (evaluation only): {}; pick boxes found: {} (median IoU {}){}\n- test sets: YCB2D {} images, Dense-YCB2D {} images (seeds {} / {}, disjoint from training); scored with {} support draw(s) of k = {} a category, AP the draws' mean (their range in brackets)\n\n",
         res.meta.command,
         res.meta.date,
         res.meta.machine,
@@ -353,7 +362,9 @@ fn markdown(res: &Results) -> String {
         p.test.ycb2d,
         p.test.dense_ycb2d,
         p.test.seed,
-        p.test.seed + 1
+        p.test.seed + 1,
+        p.eval_draws,
+        p.shots
     );
     s += "## Stages (AP / AP50, %)\n\n| method | YCB2D AP | YCB2D AP50 | Dense AP | Dense AP50 |\n|---|---|---|---|---|\n";
     let mut bs = res.baselines.clone();
@@ -363,9 +374,9 @@ fn markdown(res: &Results) -> String {
         s += &format!(
             "| {name}, {} annotated | {} | {} | {} | {} |\n",
             b.images,
-            pct(b.ycb2d.summary.ap),
+            ap_draws(&b.ycb2d),
             pct(b.ycb2d.summary.ap50),
-            pct(b.dense.summary.ap),
+            ap_draws(&b.dense),
             pct(b.dense.summary.ap50)
         );
     }
@@ -374,9 +385,9 @@ fn markdown(res: &Results) -> String {
             "| ODIP stage {} ({} images) | {} | {} | {} | {} |\n",
             r.stage,
             r.udo_images + r.moa_images,
-            pct(r.ycb2d.summary.ap),
+            ap_draws(&r.ycb2d),
             pct(r.ycb2d.summary.ap50),
-            pct(r.dense.summary.ap),
+            ap_draws(&r.dense),
             pct(r.dense.summary.ap50)
         );
     }

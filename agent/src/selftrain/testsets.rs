@@ -49,10 +49,24 @@ pub fn first(set: &ImageSet, n: usize) -> ImageSet {
 /// contact sheets).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TestScore {
+    /// The COCO numbers; with several support draws, their field-wise mean.
     pub summary: CocoSummary,
+    /// AP of each support draw, in draw order (one entry for a single draw, none for a
+    /// detector without supports and in runs stored before draws were kept).
+    #[serde(default)]
+    pub draw_ap: Vec<f64>,
     pub images: usize,
     pub images_per_second: f64,
+    /// Detections of the first images with the first draw's supports.
     pub sample_detections: Vec<CocoDetection>,
+}
+
+impl TestScore {
+    /// The lowest and highest AP over the support draws, when there were several.
+    pub fn draw_range(&self) -> Option<(f64, f64)> {
+        (self.draw_ap.len() > 1)
+            .then(|| (self.draw_ap.iter().copied().fold(f64::INFINITY, f64::min), self.draw_ap.iter().copied().fold(f64::NEG_INFINITY, f64::max)))
+    }
 }
 
 /// Evaluates on `set` restricted to `categories`; keeps the detections (score ≥ 0.3)
@@ -65,5 +79,28 @@ pub fn score(model: &dyn BoxPredictor, set: &ImageSet, categories: &[Category], 
     let r = evaluate_on(model, &set, supports.as_ref())?;
     let first: std::collections::BTreeSet<u64> = set.coco.images.iter().take(sample_images).map(|i| i.id).collect();
     let sample_detections = r.detections.iter().filter(|d| first.contains(&d.image_id) && d.score >= 0.3).cloned().collect();
-    Ok(TestScore { summary: r.summary, images: set.images.len(), images_per_second: r.images_per_second, sample_detections })
+    let draw_ap = if supports.is_some() { vec![r.summary.ap] } else { vec![] };
+    Ok(TestScore { summary: r.summary, draw_ap, images: set.images.len(), images_per_second: r.images_per_second, sample_detections })
+}
+
+/// [`score`] once per support draw in `draws` (once without supports when `draws` is
+/// empty), the summary their mean ([`CocoSummary::mean`]), the sample detections the
+/// first draw's.
+pub fn score_draws(model: &dyn BoxPredictor, set: &ImageSet, categories: &[Category], draws: &[SupportSet], sample_images: usize) -> Result<TestScore> {
+    let Some((d0, rest)) = draws.split_first() else { return score(model, set, categories, None, sample_images) };
+    let mut s = score(model, set, categories, Some(d0), sample_images)?;
+    if rest.is_empty() {
+        return Ok(s);
+    }
+    let mut all = vec![s.summary.clone()];
+    let mut rate = s.images_per_second;
+    for d in rest {
+        let t = score(model, set, categories, Some(d), 0)?;
+        s.draw_ap.push(t.summary.ap);
+        rate += t.images_per_second;
+        all.push(t.summary);
+    }
+    s.summary = CocoSummary::mean(&all).ok_or_else(|| AgentError::Data("support draws scored different categories".into()))?;
+    s.images_per_second = rate / draws.len() as f64;
+    Ok(s)
 }

@@ -519,7 +519,7 @@ impl<'a> SelfTrainer<'a> {
         let pseudo_json: Vec<(i64, String)> = c.pseudo.iter().map(|(id, d)| (*id, serde_json::to_string(&det_rows(d)).unwrap_or_default())).collect();
         self.db.finish_round(name, &c.model.to_safetensors()?, &pseudo_json, &result)?;
         self.log(serde_json::json!({"event": "round", "name": name, "ycb2d_ap": result.ycb2d.summary.ap, "dense_ap": result.dense.summary.ap,
-            "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "pseudo_cutoff": result.pseudo_cutoff, "pseudo_precision": result.pseudo_precision,
+            "ycb2d_ap50": result.ycb2d.summary.ap50, "dense_ap50": result.dense.summary.ap50, "ycb2d_draw_ap": result.ycb2d.draw_ap, "dense_draw_ap": result.dense.draw_ap, "pseudo_cutoff": result.pseudo_cutoff, "pseudo_precision": result.pseudo_precision,
             "pseudo_recall": result.pseudo_recall, "train_steps": result.train.steps, "converged": result.train.converged, "seconds": result.seconds}));
         Ok(())
     }
