@@ -270,6 +270,9 @@ fn main() -> Res<()> {
         warmup: p.convergence.warmup,
         shots: p.shots,
         seed,
+        // as the round itself (selftrain::jobs::compute_round)
+        positive_episodes: p.positive_episodes,
+        mix_halves: p.mix_halves,
         ..Default::default()
     };
     let r = fine_tune_fsod(&model, &tc, &set, Some(&pool), &mut |s, _| s + 1 < a.steps)?;
@@ -283,6 +286,7 @@ fn main() -> Res<()> {
             cosine: false,
             shots: p.shots,
             seed: seed ^ salt::MOA_STEPS,
+            positive_episodes: p.positive_episodes,
             ..Default::default()
         };
         fine_tune_fsod(&model, &tm, &moa, Some(&pool), &mut |_, _| true)?;
