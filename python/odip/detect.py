@@ -22,7 +22,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from typing import Any, Union
 
 import numpy as np
@@ -81,13 +80,24 @@ class Detector:
         for ext, digest in state["sha256"].items():
             if hashlib.sha256(files[ext]).hexdigest() != digest:
                 raise DetectorError(f"the pickled detector's {ext} bytes do not match their sha256 {digest[:12]}...: corrupted in transit")
-        with tempfile.TemporaryDirectory(prefix="odip-detector-") as tmp:
-            base = os.path.join(tmp, "model")
-            for ext, data in files.items():
-                with open(base + ext, "wb") as f:
-                    f.write(data)
-            self._inner = _core.Detector(base)
+        self._inner = _core.Detector.from_bytes(_meta_text(files[".json"]), files[".safetensors"])
         self._files = files
+
+    @classmethod
+    def from_bytes(cls, meta_json: str | bytes, safetensors: bytes) -> Detector:
+        """A detector from a checkpoint's two files' contents, read from anywhere (a
+        database, an object store, a Ray object): ``meta_json`` is what ``NAME.json``
+        holds, ``safetensors`` what ``NAME.safetensors`` holds. Nothing touches the disk.
+
+        Raises:
+            DetectorError: The metadata does not parse, names an unknown kind, or the
+                weights do not fit its architecture (the message names the tensor).
+        """
+        meta = _meta_text(meta_json)
+        self = cls.__new__(cls)
+        self._inner = _core.Detector.from_bytes(meta, bytes(safetensors))
+        self._files = {".safetensors": bytes(safetensors), ".json": meta.encode()}
+        return self
 
     @property
     def kind(self) -> str:
@@ -127,6 +137,15 @@ class Detector:
     def __repr__(self) -> str:
         c = self.config
         return f"Detector(kind={self.kind!r}, query_size={c['query_size']}, widths={c['widths']})"
+
+
+def _meta_text(meta: str | bytes) -> str:
+    if isinstance(meta, bytes):
+        try:
+            return meta.decode()
+        except UnicodeDecodeError as e:
+            raise DetectorError(f"checkpoint metadata is not UTF-8 JSON: {e}") from None
+    return meta
 
 
 def _read(path: str) -> bytes:

@@ -89,6 +89,17 @@ impl PyDetector {
         Ok(PyDetector { model: py.allow_threads(|| load(path))? })
     }
 
+    /// A detector from a checkpoint's two files' contents: `meta_json` (`NAME.json`) and
+    /// `safetensors` (`NAME.safetensors`); nothing is written to disk.
+    #[staticmethod]
+    fn from_bytes(py: Python<'_>, meta_json: &str, safetensors: &[u8]) -> PyResult<Self> {
+        let model = py.allow_threads(|| {
+            odip_agent::keep_freed_memory();
+            guarded(|| AnyModel::from_bytes(meta_json, safetensors).map_err(err("checkpoint")))
+        })?;
+        Ok(PyDetector { model })
+    }
+
     /// `"fsod"` or `"conventional"`.
     #[getter]
     fn kind(&self) -> &'static str {

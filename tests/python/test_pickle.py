@@ -10,6 +10,7 @@ replay ends in the pickled observation. A detector pickles as its checkpoint's b
 from __future__ import annotations
 
 import functools
+import json
 import multiprocessing
 import pickle
 import shutil
@@ -185,3 +186,26 @@ def test_a_detector_pickles_as_its_bytes_and_predicts_the_same_in_a_spawned_proc
     state["files"] = dict(state["files"], **{".json": b"{}"})
     with pytest.raises(odip.DetectorError, match="sha256"):
         odip.detect.Detector.__new__(odip.detect.Detector).__setstate__(state)
+
+
+def test_a_detector_from_its_bytes_predicts_as_the_file_and_bad_bytes_are_named() -> None:
+    import odip.detect
+
+    src = str(ROOT / "models" / "detect" / "fsod_base")
+    meta, weights = open(src + ".json", "rb").read(), open(src + ".safetensors", "rb").read()
+    det = odip.detect.Detector.from_bytes(meta, weights)
+    ref = odip.detect.load(src)
+    rng = np.random.default_rng(1)
+    image = rng.integers(0, 255, (96, 96, 3), dtype=np.uint8)
+    supports = [rng.integers(0, 255, (40, 40, 3), dtype=np.uint8) for _ in range(2)]
+    assert det.kind == "fsod" and det.config == ref.config
+    assert det.predict(image, supports=supports, category=1) == ref.predict(image, supports=supports, category=1)
+    assert pickle.loads(pickle.dumps(det)).predict(image, supports=supports, category=1) == ref.predict(image, supports=supports, category=1)
+    with pytest.raises(odip.DetectorError, match="unknown model kind"):
+        odip.detect.Detector.from_bytes(meta.replace(b'"fsod"', b'"yolo"'), weights)
+    small = json.loads(meta)
+    small["config"]["widths"] = [16, 32, 64]
+    with pytest.raises(odip.DetectorError, match="shape"):
+        odip.detect.Detector.from_bytes(json.dumps(small), weights)
+    with pytest.raises(odip.DetectorError, match="metadata"):
+        odip.detect.Detector.from_bytes("not json", weights)

@@ -210,6 +210,21 @@ impl AnyModel {
             other => Err(AgentError::Data(format!("{}: unknown model kind {other:?} (expected \"fsod\" or \"conventional\")", js.display()))),
         }
     }
+    /// A checkpoint from its two files' contents: `meta_json` (what `NAME.json` holds)
+    /// and `safetensors` (`NAME.safetensors`). Bytes of another architecture are refused,
+    /// naming the first tensor that is missing or of another shape.
+    pub fn from_bytes(meta_json: &str, safetensors: &[u8]) -> Result<Self> {
+        let meta: CheckpointMeta = serde_json::from_str(meta_json).map_err(|e| AgentError::Data(format!("checkpoint metadata: {e}")))?;
+        match meta.kind.as_str() {
+            "fsod" => Ok(AnyModel::FewShot(FewShotModel::from_safetensors(&meta.config, safetensors)?)),
+            "conventional" => {
+                let m = ConventionalModel::new(&meta.config, &meta.category_ids, 0)?;
+                from_bytes(&m.varmap, safetensors)?;
+                Ok(AnyModel::Conventional(m))
+            }
+            other => Err(AgentError::Data(format!("checkpoint metadata: unknown model kind {other:?} (expected \"fsod\" or \"conventional\")"))),
+        }
+    }
     /// `"fsod"` or `"conventional"`, as in [`CheckpointMeta::kind`].
     pub fn kind(&self) -> &'static str {
         match self {
