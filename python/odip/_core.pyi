@@ -26,6 +26,8 @@ def run(
     pretrained: str | os.PathLike[str] | None = None,
     mix_halves: float | None = None,
     eval_draws: int | None = None,
+    pick_boxes: str | None = None,
+    report_only: bool = False,
 ) -> str: ...
 
 def grasp_eval(

@@ -47,6 +47,8 @@ def run(
     pretrained: PathLike | None = None,
     mix_halves: float | None = None,
     eval_draws: int | None = None,
+    pick_boxes: str | None = None,
+    report_only: bool = False,
 ) -> dict[str, Any]:
     """Runs (or resumes) the self-training protocol ``preset`` in the folder ``out``.
 
@@ -85,6 +87,11 @@ def run(
         eval_draws: Overrides the preset's number of support draws (``k`` supports a
             category each) every round and few-shot baseline is scored with; scores are
             their mean, ``draw_ap`` lists each draw's AP (``odip run --eval-draws``).
+        pick_boxes: Overrides the preset's use of the robot's pick box among a UDO
+            image's labels: ``"off"`` (Algorithm 1 as published), ``"add"``, ``"only"``
+            or ``"positive"`` (``odip run --pick-boxes``).
+        report_only: Only (re)write the report from the folder's database, collecting
+            and training nothing (``odip run --report-only``).
 
     Returns:
         The parsed ``results.json``: ``odip`` (one dict a round, with ``label``,
@@ -104,5 +111,5 @@ def run(
     """
     model = None if grasp_model is None else os.fspath(grasp_model)
     f0 = None if pretrained is None else os.fspath(pretrained)
-    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws)
+    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws, pick_boxes, report_only)
     return json.loads(text)

@@ -44,7 +44,7 @@ enum Failure {
 /// `learned` or `c2f` with the C2F checkpoint `grasp_model`), or a callable `policy(obs)` returning
 /// one action or a sequence / 2-D array of actions, best first.
 #[pyfunction]
-#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None))]
+#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None, pick_boxes=None, report_only=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     py: Python<'_>,
@@ -59,6 +59,8 @@ pub fn run(
     pretrained: Option<PathBuf>,
     mix_halves: Option<f32>,
     eval_draws: Option<usize>,
+    pick_boxes: Option<String>,
+    report_only: bool,
 ) -> PyResult<String> {
     let mut p = Preset::named(preset).map_err(|_| BindError::Argument("preset", format!("unknown preset {preset:?}; known: {}", Preset::NAMES.join(", "))))?;
     if let Some(s) = seed {
@@ -76,6 +78,9 @@ pub fn run(
         }
         p.eval_draws = d;
     }
+    if let Some(b) = pick_boxes {
+        p.pseudo.pick_boxes = b.parse().map_err(|e: odip_agent::AgentError| BindError::Argument("pick_boxes", e.to_string()))?;
+    }
     if let Some(path) = &pretrained {
         // as `odip run --pretrained`: a checkpoint with the prototype-match logit brings it into every model
         let f0 = py
@@ -84,12 +89,15 @@ pub fn run(
         p.detector.prototype_logit = f0.net.config().prototype_logit;
         p.pretrained = odip_agent::selftrain::Pretrained::Checkpoint(path.clone());
     }
+    if report_only && !out.join(odip_agent::selftrain::DB_FILE).is_file() {
+        return Err(BindError::Argument("report_only", format!("report_only: {} holds no run database to report on", out.display())).into());
+    }
     let spec = policy_spec(grasp_policy)?;
     let name = match &spec {
         PolicySpec::Builtin(n) | PolicySpec::Python(_, n) => n.clone(),
     };
     let command = format!("odip.run --preset {preset}{} --grasp-policy {name}", seed.map(|s| format!(" --seed {s}")).unwrap_or_default());
-    let opts = Options { threads, progress, record_truth, grasp_model, command };
+    let opts = Options { threads, progress, record_truth, grasp_model, command, report_only };
     // with the GIL held: no Python thread changes the environment while this does
     odip_agent::selftrain::single_threaded_kernels();
     odip_agent::keep_freed_memory();
@@ -141,6 +149,8 @@ struct Options {
     grasp_model: Option<PathBuf>,
     /// The command recorded in the report.
     command: String,
+    /// Only (re)write the report from the database (`odip run --report-only`).
+    report_only: bool,
 }
 
 /// [`execute`] without the GIL, with panics and Python exceptions sorted out.
@@ -186,11 +196,13 @@ fn execute(preset: Preset, out: &Path, spec: PolicySpec, opts: &Options, pending
     trainer.set_threads(opts.threads);
     trainer.record_truth = opts.record_truth;
     let t0 = Instant::now();
-    say(
-        opts.progress,
-        &format!("odip.run preset {preset_name}, folder {} (grasp policy {policy_name}); stop any time, the same call resumes\n", out.display()),
-    );
-    trainer.run().map_err(run_error)?;
+    if !opts.report_only {
+        say(
+            opts.progress,
+            &format!("odip.run preset {preset_name}, folder {} (grasp policy {policy_name}); stop any time, the same call resumes\n", out.display()),
+        );
+        trainer.run().map_err(run_error)?;
+    }
     let meta = report::RunMeta::here(&opts.command, t0.elapsed().as_secs_f64());
     let files = report::write(&mut trainer, &meta).map_err(run_error)?;
     say(opts.progress, &format!("{}report: {}\n", files.summary, files.markdown.display()));

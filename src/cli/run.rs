@@ -130,6 +130,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         preset.detector.prototype_logit = f0.net.config().prototype_logit;
         preset.pretrained = odip_agent::selftrain::Pretrained::Checkpoint(p.clone());
     }
+    if a.report_only && !a.out.join(odip_agent::selftrain::DB_FILE).is_file() {
+        anyhow::bail!("--report-only: {} holds no run database to report on", a.out.display());
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let log = RunLog::open(&a.out.join("log.jsonl"))?;
     let observer = Cli { bar: None, log, quiet: a.quiet };
