@@ -28,7 +28,9 @@ def run(
     eval_draws: int | None = None,
     pick_boxes: str | None = None,
     report_only: bool = False,
+    executor: Callable[[str, str, list[tuple[str, bytes | None]]], bytes] | None = None,
 ) -> str: ...
+def run_job(header: str, inputs: dict[str, bytes]) -> bytes: ...
 
 def grasp_eval(
     policies: list[str], out: str, piles: int = 1, seed: int = 0, attempt_cap: float = 2.0, retry_radius: float = 0.04, model: str | None = None

@@ -24,6 +24,7 @@ import os
 from typing import Any, Callable, Union
 
 from odip import _core
+from odip.errors import InvalidConfigError
 
 __all__ = ["run", "BUILTIN_POLICIES"]
 
@@ -49,6 +50,7 @@ def run(
     eval_draws: int | None = None,
     pick_boxes: str | None = None,
     report_only: bool = False,
+    executor: str | Callable[[str, str, list[tuple[str, bytes | None]]], bytes] | None = None,
 ) -> dict[str, Any]:
     """Runs (or resumes) the self-training protocol ``preset`` in the folder ``out``.
 
@@ -92,6 +94,12 @@ def run(
             or ``"positive"`` (``odip run --pick-boxes``).
         report_only: Only (re)write the report from the folder's database, collecting
             and training nothing (``odip run --report-only``).
+        executor: Where the training jobs run: ``None`` or ``"local"`` (``threads`` lanes
+            in this process), ``"ray"`` (each job a Ray task on the cluster
+            ``ray.init`` connected to, or a local one; ``pip install "odip[ray]"``;
+            ``threads`` jobs at once), or an executor object such as
+            :class:`odip.ray.jobs.RayJobs`. GORs are collected and results stored in this
+            process either way, and the results are the same bits.
 
     Returns:
         The parsed ``results.json``: ``odip`` (one dict a round, with ``label``,
@@ -111,5 +119,23 @@ def run(
     """
     model = None if grasp_model is None else os.fspath(grasp_model)
     f0 = None if pretrained is None else os.fspath(pretrained)
-    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws, pick_boxes, report_only)
+    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws, pick_boxes, report_only, _executor(executor))
     return json.loads(text)
+
+
+def _executor(executor: Any) -> Any:
+    if executor is None or executor == "local":
+        return None
+    if executor == "ray":
+        try:
+            from odip.ray.jobs import RayJobs
+        except ImportError as e:
+            err = InvalidConfigError(f'executor="ray" needs Ray: pip install "odip[ray]" ({e})')
+            err.field = "executor"
+            raise err from None
+        return RayJobs()
+    if callable(executor):
+        return executor
+    err = InvalidConfigError(f'executor must be None, "local", "ray" or a callable executor, got {executor!r}')
+    err.field = "executor"
+    raise err

@@ -10,6 +10,7 @@ mod cell;
 mod convert;
 mod detector;
 mod errors;
+mod executor;
 mod grasp_eval;
 mod policy;
 mod run;
@@ -27,6 +28,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(spaces::action_specs, m)?)?;
     m.add_function(wrap_pyfunction!(spaces::category_names, m)?)?;
     m.add_function(wrap_pyfunction!(run::run, m)?)?;
+    m.add_function(wrap_pyfunction!(executor::run_job, m)?)?;
     m.add_function(wrap_pyfunction!(grasp_eval::grasp_eval, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -3,6 +3,7 @@
 //! policy, to print progress and to check for Ctrl-C.
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use odip_agent::selftrain::{report, Observer, Preset, RunLog, SelfTrainer};
@@ -13,6 +14,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyString;
 
 use crate::errors::{BindError, OdipError};
+use crate::executor::PyExecutor;
 use crate::policy::{self, Pending, PyGraspPolicy};
 
 /// How often at most the observer takes the GIL between phases (Ctrl-C checks, progress).
@@ -44,7 +46,7 @@ enum Failure {
 /// `learned` or `c2f` with the C2F checkpoint `grasp_model`), or a callable `policy(obs)` returning
 /// one action or a sequence / 2-D array of actions, best first.
 #[pyfunction]
-#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None, pick_boxes=None, report_only=false))]
+#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None, pick_boxes=None, report_only=false, executor=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     py: Python<'_>,
@@ -61,6 +63,7 @@ pub fn run(
     eval_draws: Option<usize>,
     pick_boxes: Option<String>,
     report_only: bool,
+    executor: Option<Bound<'_, PyAny>>,
 ) -> PyResult<String> {
     let mut p = Preset::named(preset).map_err(|_| BindError::Argument("preset", format!("unknown preset {preset:?}; known: {}", Preset::NAMES.join(", "))))?;
     if let Some(s) = seed {
@@ -97,7 +100,14 @@ pub fn run(
         PolicySpec::Builtin(n) | PolicySpec::Python(_, n) => n.clone(),
     };
     let command = format!("odip.run --preset {preset}{} --grasp-policy {name}", seed.map(|s| format!(" --seed {s}")).unwrap_or_default());
-    let opts = Options { threads, progress, record_truth, grasp_model, command, report_only };
+    let executor = match executor.filter(|e| !e.is_none()) {
+        Some(e) if !e.is_callable() => {
+            return Err(BindError::Argument("executor", "executor must be None or a callable execute(name, header, inputs) -> bytes".into()).into())
+        }
+        Some(e) => Some(Arc::new(PyExecutor::new(e.unbind())) as Arc<dyn odip_agent::selftrain::Executor>),
+        None => None,
+    };
+    let opts = Options { threads, progress, record_truth, grasp_model, command, report_only, executor };
     // with the GIL held: no Python thread changes the environment while this does
     odip_agent::selftrain::single_threaded_kernels();
     odip_agent::keep_freed_memory();
@@ -151,6 +161,8 @@ struct Options {
     command: String,
     /// Only (re)write the report from the database (`odip run --report-only`).
     report_only: bool,
+    /// Where the training jobs run (`odip.ray`); `None`: on this process's lanes.
+    executor: Option<Arc<dyn odip_agent::selftrain::Executor>>,
 }
 
 /// [`execute`] without the GIL, with panics and Python exceptions sorted out.
@@ -195,6 +207,9 @@ fn execute(preset: Preset, out: &Path, spec: PolicySpec, opts: &Options, pending
     let mut trainer = SelfTrainer::new(preset, out, policy, Box::new(observer)).map_err(run_error)?;
     trainer.set_threads(opts.threads);
     trainer.record_truth = opts.record_truth;
+    if let Some(e) = &opts.executor {
+        trainer.set_executor(e.clone());
+    }
     let t0 = Instant::now();
     if !opts.report_only {
         say(

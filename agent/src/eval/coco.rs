@@ -492,7 +492,7 @@ mod tests {
         assert!((m.ap - (a.ap + b.ap) / 2.0).abs() < 1e-12 && a.ap > b.ap);
         assert!((m.per_category[0].ap - (a.per_category[0].ap + b.per_category[0].ap) / 2.0).abs() < 1e-12);
         assert_eq!(m.ap_small, -1.0);
-        assert_eq!(CocoSummary::mean(&[a.clone()]), Some(a.clone()));
+        assert_eq!(CocoSummary::mean(std::slice::from_ref(&a)), Some(a.clone()));
         assert_eq!(CocoSummary::mean(&[]), None);
         let mut other = b;
         other.per_category[0].category_id = 7;

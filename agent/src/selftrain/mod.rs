@@ -23,6 +23,8 @@
 //!   time ([`RunLock`]).
 //! * [`SelfTrainer`]: runs rounds, the UDO-only / MOA-only ablation and the baselines.
 //! * [`report`]: `results.md`, `results.json`, the AP-by-stage plot, contact sheets.
+//! * [`remote`]: the training jobs on another process or machine ([`Executor`],
+//!   [`run_job`]; `odip.run(..., executor="ray")`), their inputs encoded by [`wire`].
 pub mod db;
 mod gor;
 mod jobs;
@@ -30,11 +32,13 @@ mod lock;
 mod observer;
 pub mod preset;
 pub mod pseudo;
+pub mod remote;
 pub mod report;
 mod results;
 pub mod seeds;
 pub mod testsets;
 mod trainer;
+pub mod wire;
 
 pub use db::{Database, GorEntry};
 pub use gor::{collect_gor, CollectedGor};
@@ -43,6 +47,7 @@ pub use lock::RunLock;
 pub use observer::{Observer, Quiet, RunLog};
 pub use preset::{Baselines, Convergence, Cutoff, PickBoxes, Preset, Pretrained, PseudoLabelConfig, Round, TestSets, PICK_BOX_OVERLAP};
 pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
+pub use remote::{run_job, Executor};
 pub use results::{BaselineResult, RoundResult, TrainSummary, Variant};
 pub use seeds::mix;
 pub use trainer::{SelfTrainer, DB_FILE};

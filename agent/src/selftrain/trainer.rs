@@ -21,6 +21,7 @@ use super::jobs::{compute_baseline, compute_round, det_rows, Baseline, Computed}
 use super::observer::Observer;
 use super::preset::{Preset, Pretrained, Round};
 use super::pseudo::PseudoQuality;
+use super::remote::{self, Executor, Remote};
 use super::results::{BaselineResult, RoundResult, Variant};
 use super::seeds::{mix, salt};
 use super::testsets::{dataset, first, restrict};
@@ -85,6 +86,8 @@ pub struct SelfTrainer<'a> {
     pub record_truth: bool,
     /// This invocation collected, trained or scored something (for the run's wall time).
     did_work: bool,
+    /// Where the training jobs run when not on this process's lanes.
+    remote: Option<Arc<Remote>>,
 }
 
 /// The database file inside a run folder.
@@ -103,7 +106,7 @@ impl<'a> SelfTrainer<'a> {
         db.pin_gor_meta("retry_radius", &RetryRule::default().radius().to_string())?;
         // how the cell frames its support views (the GORs' supports depend on it)
         db.pin_gor_meta("support_view", odip_env::cell::SUPPORT_VIEW)?;
-        Ok(SelfTrainer { preset, out, db, policy, observer, cell: None, f0: None, tests: None, threads: 2, record_truth: true, did_work: false })
+        Ok(SelfTrainer { preset, out, db, policy, observer, cell: None, f0: None, tests: None, threads: 2, record_truth: true, did_work: false, remote: None })
     }
 
     pub fn preset(&self) -> &Preset {
@@ -119,6 +122,13 @@ impl<'a> SelfTrainer<'a> {
     /// or a baseline) on one candle thread, and dataset generation.
     pub fn set_threads(&mut self, n: usize) {
         self.threads = n.max(1);
+    }
+
+    /// Runs every training job (rounds, baselines) on `executor` instead of this
+    /// process's lanes; `threads` is then how many run at once. GORs are still collected
+    /// here, and results stored here. The results are the same bits (on the same CPU type).
+    pub fn set_executor(&mut self, executor: Arc<dyn Executor>) {
+        self.remote = Some(Arc::new(Remote::new(executor)));
     }
 
     fn log(&mut self, v: serde_json::Value) {
@@ -328,6 +338,9 @@ impl<'a> SelfTrainer<'a> {
         let mut gors_cache: Option<GorCache> = None;
         let mut next_id = 0;
         let mut shown: Vec<usize> = Vec::new();
+        // a remote executor's inputs shared by many jobs, encoded once
+        let mut shared: Option<Shared> = None;
+        let mut gors_bytes: Option<((usize, usize), Bytes)> = None;
         let chain = |q: &Queued| matches!(q.job, Job::Round(Variant::Joint, _));
         loop {
             // the next round's GORs, when the ODIP chain has nothing left to train
@@ -377,9 +390,27 @@ impl<'a> SelfTrainer<'a> {
                             _ => None,
                         };
                         let name = name.clone();
-                        Box::new(move |lane: &mut Lane| {
-                            compute_round(&p, variant, &round, &name, &g, prev.as_ref().unwrap_or(&f0), &f0, &tests, lane).map(Output::Round)
-                        })
+                        match self.remote.clone() {
+                            None => Box::new(move |lane: &mut Lane| {
+                                compute_round(&p, variant, &round, &name, &g, prev.as_ref().unwrap_or(&f0), &f0, &tests, lane).map(Output::Round)
+                            }),
+                            Some(rem) => {
+                                let (f0b, testsb) = shared_inputs(&mut shared, &f0, &tests)?;
+                                let gb = match &gors_bytes {
+                                    Some((key, b)) if *key == (round.stage, round.known) => b.clone(),
+                                    _ => Arc::new(super::wire::encode_gors(&g)),
+                                };
+                                gors_bytes = Some(((round.stage, round.known), gb.clone()));
+                                let mut inputs = vec![("f0".to_string(), f0b), ("tests".to_string(), testsb), (remote::gors_key(&round), gb)];
+                                if let (Some(m), Some(pn)) = (&prev, &q.after) {
+                                    inputs.push((remote::model_key(pn), Arc::new(m.to_safetensors()?)));
+                                }
+                                let header = remote::round_header(&p, variant, &round, &name, prev.is_some())?;
+                                Box::new(move |_: &mut Lane| {
+                                    rem.call(&name, &header, &inputs).and_then(|out| remote::decode_round(&out, &p)).map(Output::Round)
+                                })
+                            }
+                        }
                     }
                     Job::Baseline(kind, n) => {
                         if finetune.is_none() {
@@ -394,7 +425,21 @@ impl<'a> SelfTrainer<'a> {
                         }
                         let set = first(finetune.as_ref().expect("generated above"), *n);
                         let (kind, n, name) = (*kind, *n, name.clone());
-                        Box::new(move |lane: &mut Lane| compute_baseline(&p, kind, n, &name, &set, &f0, &tests, lane).map(Output::Baseline))
+                        match self.remote.clone() {
+                            None => Box::new(move |lane: &mut Lane| compute_baseline(&p, kind, n, &name, &set, &f0, &tests, lane).map(Output::Baseline)),
+                            Some(rem) => {
+                                let (f0b, testsb) = shared_inputs(&mut shared, &f0, &tests)?;
+                                let inputs = vec![
+                                    ("f0".to_string(), f0b),
+                                    ("tests".to_string(), testsb),
+                                    (remote::finetune_key(n), Arc::new(super::wire::encode_image_set(&set)?)),
+                                ];
+                                let header = remote::baseline_header(&p, kind, n, &name)?;
+                                Box::new(move |_: &mut Lane| {
+                                    rem.call(&name, &header, &inputs).and_then(|out| remote::decode_baseline(&out)).map(Output::Baseline)
+                                })
+                            }
+                        }
                     }
                 };
                 self.did_work = true;
@@ -595,6 +640,19 @@ struct Running {
 enum Output {
     Round(Computed),
     Baseline(BaselineResult),
+}
+
+/// A remote job's input bytes.
+type Bytes = Arc<Vec<u8>>;
+/// `f_0` and the test sets, encoded for a remote executor.
+type Shared = (Bytes, Bytes);
+
+/// `f_0` and the test sets encoded for a remote executor (once a run).
+fn shared_inputs(shared: &mut Option<Shared>, f0: &FewShotModel, tests: &(ImageSet, ImageSet)) -> Result<Shared> {
+    if shared.is_none() {
+        *shared = Some((Arc::new(f0.to_safetensors()?), Arc::new(remote::encode_tests(tests)?)));
+    }
+    Ok(shared.clone().expect("set above"))
 }
 
 /// A job's work, run on a lane.

@@ -1,0 +1,209 @@
+//! Training jobs that run in another process or on another machine (`odip.run(...,
+//! executor="ray")`). The scheduler ([`super::SelfTrainer`]) stays where the database
+//! is; each job it would run on a lane goes to an [`Executor`] instead, as a JSON
+//! header and named inputs, and comes back as bytes. [`run_job`] is what the other side
+//! runs: the same [`super::jobs`] functions on the same inputs, so a run gives the same
+//! bits wherever its jobs ran (on the same CPU type).
+//!
+//! Inputs are named by what they hold (`f0`, `tests`, `gors/STAGE/KNOWN`,
+//! `model/NAME`, `finetune/N`): a name holds the same bytes for every job of a run, so
+//! an executor ships each once ([`Remote`] passes the bytes only until a call that
+//! had them returned).
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::{Arc, Mutex};
+
+use super::jobs::{compute_baseline, compute_round, Baseline, Computed};
+use super::observer::Quiet;
+use super::preset::{Preset, Round};
+use super::results::{BaselineResult, TrainSummary, Variant};
+use super::testsets::TestScore;
+use super::wire::{decode_gors, decode_image_set, Reader, Writer};
+use crate::detect::FewShotModel;
+use crate::error::{AgentError, Result};
+
+/// The version of the header and output encoding; [`run_job`] refuses any other.
+pub const WIRE_VERSION: u32 = 1;
+
+/// Where a run's training jobs execute when not on its own lanes.
+pub trait Executor: Send + Sync {
+    /// Runs job `name` and returns the bytes [`run_job`] returns for `header` and the
+    /// inputs. `inputs` names every input the job reads; the bytes of a name are given
+    /// (`Some`) until a call that had them has returned, `None` after: the executor keeps
+    /// what it was given. Called from several threads at once.
+    fn execute(&self, name: &str, header: &str, inputs: &[(String, Option<Arc<Vec<u8>>>)]) -> Result<Vec<u8>>;
+}
+
+/// An [`Executor`] with the names it already holds.
+pub(super) struct Remote {
+    exec: Arc<dyn Executor>,
+    held: Mutex<BTreeSet<String>>,
+}
+
+impl Remote {
+    pub(super) fn new(exec: Arc<dyn Executor>) -> Self {
+        Remote { exec, held: Mutex::new(BTreeSet::new()) }
+    }
+
+    /// Runs one job remotely, shipping the inputs the executor does not hold yet.
+    pub(super) fn call(&self, name: &str, header: &str, inputs: &[(String, Arc<Vec<u8>>)]) -> Result<Vec<u8>> {
+        let held = self.held.lock().map(|h| h.clone()).unwrap_or_default();
+        let list: Vec<(String, Option<Arc<Vec<u8>>>)> = inputs.iter().map(|(k, v)| (k.clone(), (!held.contains(k)).then(|| v.clone()))).collect();
+        let out = self.exec.execute(name, header, &list)?;
+        if let Ok(mut h) = self.held.lock() {
+            h.extend(inputs.iter().map(|(k, _)| k.clone()));
+        }
+        Ok(out)
+    }
+}
+
+/// The header of a round job.
+pub(super) fn round_header(p: &Preset, variant: Variant, round: &Round, name: &str, with_prev: bool) -> Result<String> {
+    let job = serde_json::json!({"round": {"variant": variant, "stage": round.stage, "known": round.known, "new": round.new, "prev": with_prev}});
+    header(p, name, job)
+}
+
+/// The header of a baseline job.
+pub(super) fn baseline_header(p: &Preset, kind: Baseline, images: usize, name: &str) -> Result<String> {
+    header(p, name, serde_json::json!({"baseline": {"kind": kind.name(), "images": images}}))
+}
+
+fn header(p: &Preset, name: &str, job: serde_json::Value) -> Result<String> {
+    serde_json::to_string(&serde_json::json!({"version": WIRE_VERSION, "name": name, "preset": p, "job": job})).map_err(|e| AgentError::Data(e.to_string()))
+}
+
+/// The input names of a job (see the module docs).
+pub(super) fn gors_key(round: &Round) -> String {
+    format!("gors/{}/{}", round.stage, round.known)
+}
+pub(super) fn model_key(name: &str) -> String {
+    format!("model/{name}")
+}
+pub(super) fn finetune_key(images: usize) -> String {
+    format!("finetune/{images}")
+}
+
+/// Runs the job of `header` on `inputs` (the executor's side) and returns its output
+/// bytes, which the scheduler decodes. Runs candle on the calling thread's pool.
+pub fn run_job(header: &str, inputs: &BTreeMap<String, Vec<u8>>) -> Result<Vec<u8>> {
+    let bad = |what: String| AgentError::Data(format!("remote job: {what}"));
+    let h: serde_json::Value = serde_json::from_str(header).map_err(|e| bad(format!("header: {e}")))?;
+    let version = h["version"].as_u64().unwrap_or(0);
+    if version != WIRE_VERSION as u64 {
+        return Err(bad(format!("header version {version}, this odip reads {WIRE_VERSION}")));
+    }
+    let p: Preset = serde_json::from_value(h["preset"].clone()).map_err(|e| bad(format!("preset: {e}")))?;
+    let name = h["name"].as_str().unwrap_or("job").to_string();
+    let input = |k: &str| inputs.get(k).ok_or_else(|| bad(format!("{name}: input {k:?} missing (have {:?})", inputs.keys().collect::<Vec<_>>())));
+    let f0 = FewShotModel::from_safetensors(&p.detector, input("f0")?)?;
+    let tests = {
+        let mut r = Reader::new(input("tests")?, "test-set bytes");
+        let y = decode_image_set(r.bytes()?)?;
+        let d = decode_image_set(r.bytes()?)?;
+        r.finish()?;
+        (y, d)
+    };
+    let mut quiet = Quiet;
+    let job = &h["job"];
+    if let Some(j) = job.get("round") {
+        let variant: Variant = serde_json::from_value(j["variant"].clone()).map_err(|e| bad(format!("variant: {e}")))?;
+        let new: Vec<usize> = serde_json::from_value(j["new"].clone()).map_err(|e| bad(format!("new: {e}")))?;
+        let round = Round { stage: j["stage"].as_u64().unwrap_or(0) as usize, known: j["known"].as_u64().unwrap_or(0) as usize, new };
+        if round.known == 0 || round.known > p.categories.len() {
+            return Err(bad(format!("{name}: known = {} categories of {}", round.known, p.categories.len())));
+        }
+        let gors = decode_gors(input(&gors_key(&round))?)?;
+        let prev = if j["prev"].as_bool().unwrap_or(false) {
+            Some(FewShotModel::from_safetensors(&p.detector, input(&model_key_of_prev(inputs, &name)?)?)?)
+        } else {
+            None
+        };
+        let c = compute_round(&p, variant, &round, &name, &gors, prev.as_ref().unwrap_or(&f0), &f0, &tests, &mut quiet)?;
+        encode_round(&c)
+    } else if let Some(j) = job.get("baseline") {
+        let kind = match j["kind"].as_str() {
+            Some("fsod") => Baseline::FewShot,
+            Some("conventional") => Baseline::Conventional,
+            other => return Err(bad(format!("{name}: baseline kind {other:?}"))),
+        };
+        let n = j["images"].as_u64().unwrap_or(0) as usize;
+        let set = decode_image_set(input(&finetune_key(n))?)?;
+        let r = compute_baseline(&p, kind, n, &name, &set, &f0, &tests, &mut quiet)?;
+        let mut w = Writer::default();
+        w.u8(2);
+        w.str(&serde_json::to_string(&r).map_err(|e| AgentError::Data(e.to_string()))?);
+        Ok(w.buf)
+    } else {
+        Err(bad(format!("{name}: neither a round nor a baseline")))
+    }
+}
+
+/// The one `model/...` input of a round job (the model it continues).
+fn model_key_of_prev(inputs: &BTreeMap<String, Vec<u8>>, name: &str) -> Result<String> {
+    let keys: Vec<&String> = inputs.keys().filter(|k| k.starts_with("model/")).collect();
+    match keys.as_slice() {
+        [k] => Ok((*k).clone()),
+        _ => Err(AgentError::Data(format!("remote job: {name}: expected one model/ input, got {keys:?}"))),
+    }
+}
+
+/// The two test sets as one input.
+pub(super) fn encode_tests(tests: &(crate::detect::ImageSet, crate::detect::ImageSet)) -> Result<Vec<u8>> {
+    let mut w = Writer::default();
+    w.bytes(&super::wire::encode_image_set(&tests.0)?);
+    w.bytes(&super::wire::encode_image_set(&tests.1)?);
+    Ok(w.buf)
+}
+
+fn encode_round(c: &Computed) -> Result<Vec<u8>> {
+    let mut w = Writer::default();
+    w.u8(1);
+    w.u64(c.pseudo.len() as u64);
+    for (id, d) in &c.pseudo {
+        w.i64(*id);
+        w.detections(d);
+    }
+    w.f32(c.cutoff);
+    w.bytes(&c.model.to_safetensors()?);
+    let t = &c.train;
+    w.u64(t.steps as u64);
+    w.u8(t.converged as u8);
+    w.f32(t.first_loss);
+    w.f32(t.last_window_loss);
+    w.u64(t.moa_steps as u64);
+    w.f64(t.seconds);
+    for s in [&c.ycb2d, &c.dense] {
+        w.str(&serde_json::to_string(s).map_err(|e| AgentError::Data(e.to_string()))?);
+    }
+    w.u8(c.no_data as u8);
+    Ok(w.buf)
+}
+
+/// A round job's output, as [`compute_round`] returned it.
+pub(super) fn decode_round(bytes: &[u8], p: &Preset) -> Result<Computed> {
+    let mut r = Reader::new(bytes, "round output");
+    if r.u8()? != 1 {
+        return Err(AgentError::Data("round output: not a round's".into()));
+    }
+    let n = r.count()?;
+    let pseudo = (0..n).map(|_| Ok((r.i64()?, r.detections()?))).collect::<Result<Vec<_>>>()?;
+    let cutoff = r.f32()?;
+    let model = FewShotModel::from_safetensors(&p.detector, r.bytes()?)?;
+    let train =
+        TrainSummary { steps: r.count()?, converged: r.u8()? == 1, first_loss: r.f32()?, last_window_loss: r.f32()?, moa_steps: r.count()?, seconds: r.f64()? };
+    let mut score = || -> Result<TestScore> { serde_json::from_str(r.str()?).map_err(|e| AgentError::Data(format!("round output: {e}"))) };
+    let (ycb2d, dense) = (score()?, score()?);
+    let no_data = r.u8()? == 1;
+    r.finish()?;
+    Ok(Computed { pseudo, cutoff, model, train, ycb2d, dense, no_data })
+}
+
+/// A baseline job's output.
+pub(super) fn decode_baseline(bytes: &[u8]) -> Result<BaselineResult> {
+    let mut r = Reader::new(bytes, "baseline output");
+    if r.u8()? != 2 {
+        return Err(AgentError::Data("baseline output: not a baseline's".into()));
+    }
+    let b = serde_json::from_str(r.str()?).map_err(|e| AgentError::Data(format!("baseline output: {e}")))?;
+    r.finish()?;
+    Ok(b)
+}

@@ -1,0 +1,67 @@
+"""The training jobs of one ``odip.run`` as Ray tasks (``odip.run(..., executor="ray")``).
+
+The run's scheduler stays in the calling process with its database (the driver): it
+collects the GORs in its cell, decides which job may start, and stores every result.
+Each training job (an ODIP or ablation round, a baseline) becomes one Ray task that runs
+``odip._core.run_job`` on a worker: the same code on the same inputs, so the results are
+the same bits as a local run on the same CPU type. Inputs are named by what they hold
+(``f0``, ``tests``, ``gors/STAGE/KNOWN``, ``model/NAME``, ``finetune/N``) and put in the
+object store once a run; a task killed with its worker is retried (``max_retries``).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from typing import Any
+
+import ray
+
+from odip import _core
+
+#: Retries of a training task whose worker died (a retried task recomputes the same bits).
+MAX_RETRIES = 3
+
+
+def _run_job(header: str, keys: list[str], *blobs: bytes) -> bytes:
+    hook = os.environ.get("ODIP_RAY_FAULT_ONCE")
+    if hook and not os.path.exists(hook):
+        # fault injection for the tests: the first task of a run kills its worker once
+        open(hook, "w").close()
+        os._exit(17)
+    return _core.run_job(header, dict(zip(keys, blobs)))
+
+
+class RayJobs:
+    """An executor of ``odip.run``: ``RayJobs()(name, header, inputs) -> bytes``.
+
+    Called from the run's lanes (``threads`` of them run at once), each call submits one
+    task and waits for it. ``num_cpus`` is what each task reserves; the workers run candle
+    on one thread (``RAYON_NUM_THREADS=1``) unless the task's environment says otherwise.
+    """
+
+    def __init__(self, num_cpus: float = 1.0, max_retries: int = MAX_RETRIES, runtime_env: dict[str, Any] | None = None) -> None:
+        if not ray.is_initialized():
+            ray.init()
+        env = {"env_vars": {"RAYON_NUM_THREADS": "1"}}
+        if runtime_env:
+            env = {**runtime_env, "env_vars": {**env["env_vars"], **runtime_env.get("env_vars", {})}}
+        self._task = ray.remote(num_cpus=num_cpus, max_retries=max_retries, retry_exceptions=False, runtime_env=env)(_run_job)
+        self._refs: dict[str, ray.ObjectRef] = {}
+        self._lock = threading.Lock()
+        self.jobs = 0
+
+    def __call__(self, name: str, header: str, inputs: list[tuple[str, bytes | None]]) -> bytes:
+        refs = []
+        for key, data in inputs:
+            with self._lock:
+                ref = self._refs.get(key)
+                if ref is None:
+                    if data is None:
+                        raise KeyError(f"job {name}: input {key!r} was never given to this executor")
+                    ref = self._refs[key] = ray.put(data)
+            refs.append(ref)
+        keys = [k for k, _ in inputs]
+        out = ray.get(self._task.options(name=name.replace("/", "_")).remote(header, keys, *refs))
+        self.jobs += 1
+        return out
