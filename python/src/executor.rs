@@ -43,6 +43,36 @@ impl Executor for PyExecutor {
             Ok(bytes.as_bytes().to_vec())
         })
     }
+
+    fn collect(&self, headers: &[String]) -> odip_agent::Result<Vec<Vec<u8>>> {
+        Python::with_gil(|py| {
+            let fail = |e: PyErr| AgentError::Detector(format!("executor: collecting {} GORs failed: {}", headers.len(), describe(py, &e)));
+            let out = self.callable.call_method1(py, "collect", (headers.to_vec(),)).map_err(fail)?;
+            out.extract::<Vec<Vec<u8>>>(py).map_err(fail)
+        })
+    }
+}
+
+/// `odip._core.GorWorker(policy, seed)`: a cell and a built-in grasp policy collecting
+/// GORs for a run's executor (`odip.ray` keeps one in each cell actor).
+#[pyclass(name = "GorWorker", module = "odip._core", unsendable)]
+pub struct PyGorWorker {
+    inner: odip_agent::selftrain::GorWorker,
+}
+
+#[pymethods]
+impl PyGorWorker {
+    #[new]
+    fn new(policy: &str, seed: u64) -> PyResult<Self> {
+        let inner = catch(|| odip_agent::selftrain::GorWorker::new(policy, seed).map_err(|e| BindError::Run(e.to_string())))?;
+        Ok(PyGorWorker { inner })
+    }
+
+    /// The GOR of `header` as bytes (what the run's own cell would collect for its key).
+    fn collect<'py>(&mut self, py: Python<'py>, header: &str) -> PyResult<Bound<'py, PyBytes>> {
+        let out = catch(|| self.inner.collect(header).map_err(|e| BindError::Run(e.to_string())))?;
+        Ok(PyBytes::new(py, &out))
+    }
 }
 
 /// Runs one training job of a run whose executor sent it (`header`, `inputs`) and

@@ -23,6 +23,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<cell::PyCell>()?;
     m.add_class::<vec::PyCellVec>()?;
     m.add_class::<detector::PyDetector>()?;
+    m.add_class::<executor::PyGorWorker>()?;
     m.add_function(wrap_pyfunction!(spaces::default_config_json, m)?)?;
     m.add_function(wrap_pyfunction!(spaces::observation_specs, m)?)?;
     m.add_function(wrap_pyfunction!(spaces::action_specs, m)?)?;

@@ -104,9 +104,15 @@ pub fn run(
         Some(e) if !e.is_callable() => {
             return Err(BindError::Argument("executor", "executor must be None or a callable execute(name, header, inputs) -> bytes".into()).into())
         }
-        Some(e) => Some(Arc::new(PyExecutor::new(e.unbind())) as Arc<dyn odip_agent::selftrain::Executor>),
+        Some(e) => {
+            // the executor's cells collect the GORs when it offers to and the policy is a
+            // built-in one that needs no file (a Python callable stays in this process)
+            let offers = e.getattr("collects_gors").and_then(|v| v.is_truthy()).unwrap_or(false);
+            Some((Arc::new(PyExecutor::new(e.unbind())) as Arc<dyn odip_agent::selftrain::Executor>, offers))
+        }
         None => None,
     };
+    let executor = executor.map(|(e, offers)| (e, offers && matches!(spec, PolicySpec::Builtin(_)) && grasp_model.is_none()));
     let opts = Options { threads, progress, record_truth, grasp_model, command, report_only, executor };
     // with the GIL held: no Python thread changes the environment while this does
     odip_agent::selftrain::single_threaded_kernels();
@@ -162,7 +168,7 @@ struct Options {
     /// Only (re)write the report from the database (`odip run --report-only`).
     report_only: bool,
     /// Where the training jobs run (`odip.ray`); `None`: on this process's lanes.
-    executor: Option<Arc<dyn odip_agent::selftrain::Executor>>,
+    executor: Option<(Arc<dyn odip_agent::selftrain::Executor>, bool)>,
 }
 
 /// [`execute`] without the GIL, with panics and Python exceptions sorted out.
@@ -207,8 +213,8 @@ fn execute(preset: Preset, out: &Path, spec: PolicySpec, opts: &Options, pending
     let mut trainer = SelfTrainer::new(preset, out, policy, Box::new(observer)).map_err(run_error)?;
     trainer.set_threads(opts.threads);
     trainer.record_truth = opts.record_truth;
-    if let Some(e) = &opts.executor {
-        trainer.set_executor(e.clone());
+    if let Some((e, gors)) = &opts.executor {
+        trainer.set_executor(e.clone(), *gors);
     }
     let t0 = Instant::now();
     if !opts.report_only {

@@ -1,6 +1,6 @@
-"""``odip.run(..., executor="ray")``: every training job of a run as a Ray task gives the
-local run's results and database, bit for bit, on one node and on a two-node cluster; a
-task whose worker is killed is retried and changes nothing."""
+"""``odip.run(..., executor="ray")``: the GORs on cell actors and every training job as a
+Ray task give the local run's results and database, bit for bit, on one node and on a
+two-node cluster; a task whose worker is killed is retried and changes nothing."""
 
 from __future__ import annotations
 
@@ -63,8 +63,24 @@ def test_the_smoke_run_through_ray_is_the_local_run(tmp_path: Path, local_run, o
     results = odip.run("smoke", tmp_path / "ray", executor=jobs, progress=False)
     assert strip(results) == strip(local_run[0])
     assert database_content(tmp_path / "ray") == local_run[1]
-    # every training job went through Ray: 3 ODIP rounds, 2 of each ablation, 2 baselines
+    # every training job and every GOR went through Ray
     assert jobs.jobs == len(results["odip"]) + len(results["udo_only"]) + len(results["moa_only"]) + len(results["baselines"])
+    assert jobs.gors == results["gors"] == 4
+
+
+def test_a_python_policy_collects_in_the_driver_and_trains_on_ray(tmp_path: Path, one_node) -> None:
+    from odip.ray.jobs import RayJobs
+
+    def highest(obs):
+        x, y, _ = obs["cloud"][obs["cloud"][:, 2].argmax()]
+        return [x, y, 0.0, 0.08]
+
+    local = odip.run("smoke", tmp_path / "local", highest, progress=False)
+    jobs = RayJobs()
+    results = odip.run("smoke", tmp_path / "ray", highest, executor=jobs, progress=False)
+    assert jobs.gors == 0 and jobs.jobs > 0
+    assert strip(results) == strip(local)
+    assert database_content(tmp_path / "ray") == database_content(tmp_path / "local")
 
 
 def test_a_task_whose_worker_dies_is_retried_and_the_run_is_unchanged(tmp_path: Path, local_run, one_node) -> None:

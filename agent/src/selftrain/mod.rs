@@ -47,7 +47,7 @@ pub use lock::RunLock;
 pub use observer::{Observer, Quiet, RunLog};
 pub use preset::{Baselines, Convergence, Cutoff, PickBoxes, Preset, Pretrained, PseudoLabelConfig, Round, TestSets, PICK_BOX_OVERLAP};
 pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, with_pick_box, PseudoQuality};
-pub use remote::{run_job, Executor};
+pub use remote::{run_job, Executor, GorWorker};
 pub use results::{BaselineResult, RoundResult, TrainSummary, Variant};
 pub use seeds::mix;
 pub use trainer::{SelfTrainer, DB_FILE};

@@ -31,6 +31,13 @@ pub trait Executor: Send + Sync {
     /// (`Some`) until a call that had them has returned, `None` after: the executor keeps
     /// what it was given. Called from several threads at once.
     fn execute(&self, name: &str, header: &str, inputs: &[(String, Option<Arc<Vec<u8>>>)]) -> Result<Vec<u8>>;
+
+    /// Collects one GOR per header, each what a [`GorWorker`] returns for it, in order.
+    /// Used only when the run was told to collect remotely
+    /// ([`super::SelfTrainer::set_executor`]); the default refuses.
+    fn collect(&self, headers: &[String]) -> Result<Vec<Vec<u8>>> {
+        Err(AgentError::Data(format!("this executor collects no GORs ({} asked)", headers.len())))
+    }
 }
 
 /// An [`Executor`] with the names it already holds.
@@ -45,6 +52,14 @@ impl Remote {
     }
 
     /// Runs one job remotely, shipping the inputs the executor does not hold yet.
+    pub(super) fn collect(&self, headers: &[String]) -> Result<Vec<Vec<u8>>> {
+        let out = self.exec.collect(headers)?;
+        if out.len() != headers.len() {
+            return Err(AgentError::Data(format!("the executor returned {} GORs for {} asked", out.len(), headers.len())));
+        }
+        Ok(out)
+    }
+
     pub(super) fn call(&self, name: &str, header: &str, inputs: &[(String, Arc<Vec<u8>>)]) -> Result<Vec<u8>> {
         let held = self.held.lock().map(|h| h.clone()).unwrap_or_default();
         let list: Vec<(String, Option<Arc<Vec<u8>>>)> = inputs.iter().map(|(k, v)| (k.clone(), (!held.contains(k)).then(|| v.clone()))).collect();
@@ -206,4 +221,124 @@ pub(super) fn decode_baseline(bytes: &[u8]) -> Result<BaselineResult> {
     let b = serde_json::from_str(r.str()?).map_err(|e| AgentError::Data(format!("baseline output: {e}")))?;
     r.finish()?;
     Ok(b)
+}
+
+/// The header of one GOR to collect remotely: the preset (its seed and retry limits),
+/// the built-in grasp policy's name, and the GOR's key.
+pub(super) fn gor_header(p: &Preset, policy: &str, stage: usize, category_index: usize, idx: usize) -> Result<String> {
+    header(
+        p,
+        &format!("gor/{stage}/{}/{idx}", p.categories[category_index].name()),
+        serde_json::json!({"gor": {"policy": policy, "stage": stage, "category": category_index, "idx": idx}}),
+    )
+}
+
+/// A cell and a built-in grasp policy that collect GORs for remote runs (a Ray actor
+/// holds one): [`Self::collect`] gives what the run's own cell gives for the same key.
+pub struct GorWorker {
+    cell: odip_env::Cell,
+    policy: Box<dyn crate::grasp::GraspPolicy>,
+    policy_name: String,
+    seed: u64,
+}
+
+impl GorWorker {
+    /// A worker with the default cell and the built-in policy `policy` (the shipped
+    /// checkpoint for `learned` / `c2f`), seeded as a run of `seed` seeds it.
+    pub fn new(policy: &str, seed: u64) -> Result<Self> {
+        let cfg = odip_env::CellConfig::default();
+        let p = crate::grasp::builtin(policy, None, &cfg.gripper, seed)?;
+        Ok(GorWorker { cell: odip_env::Cell::new(cfg)?, policy: p, policy_name: policy.into(), seed })
+    }
+
+    /// Collects the GOR of `header` ([`gor_header`]) and returns it as bytes.
+    pub fn collect(&mut self, header: &str) -> Result<Vec<u8>> {
+        let bad = |what: String| AgentError::Data(format!("remote GOR: {what}"));
+        let h: serde_json::Value = serde_json::from_str(header).map_err(|e| bad(format!("header: {e}")))?;
+        if h["version"].as_u64() != Some(WIRE_VERSION as u64) {
+            return Err(bad(format!("header version {}, this odip reads {WIRE_VERSION}", h["version"])));
+        }
+        let p: Preset = serde_json::from_value(h["preset"].clone()).map_err(|e| bad(format!("preset: {e}")))?;
+        let j = &h["job"]["gor"];
+        let policy = j["policy"].as_str().unwrap_or("");
+        if policy != self.policy_name || p.seed != self.seed {
+            return Err(bad(format!("this worker runs policy {:?} of seed {}, the GOR asks for {policy:?} of seed {}", self.policy_name, self.seed, p.seed)));
+        }
+        let (stage, ci, idx) = (j["stage"].as_u64().unwrap_or(0), j["category"].as_u64().unwrap_or(0) as usize, j["idx"].as_u64().unwrap_or(0));
+        let category = *p.categories.get(ci).ok_or_else(|| bad(format!("category index {ci} of {}", p.categories.len())))?;
+        let parts = [p.seed, super::seeds::salt::GOR, stage, ci as u64, idx];
+        self.policy.reseed(super::seeds::mix(&parts));
+        let g = super::gor::collect_gor(&mut self.cell, self.policy.as_mut(), category, &parts, p.max_attempts, p.max_resets)?;
+        let truth = serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?;
+        Ok(encode_gor(&g, &truth))
+    }
+}
+
+fn encode_gor(g: &super::gor::CollectedGor, truth_json: &str) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.u8(3);
+    let r = &g.record;
+    w.image(&r.udo_rgb);
+    w.image(&r.moa_rgb);
+    w.u64(r.supports.len() as u64);
+    for s in &r.supports {
+        w.image(s);
+    }
+    w.pixel_box(&r.one_shot_box);
+    for b in [&r.pick_box] {
+        match b {
+            Some(b) => {
+                w.u8(1);
+                w.pixel_box(b);
+            }
+            None => w.u8(0),
+        }
+    }
+    w.u64(g.seed);
+    w.u64(g.attempts as u64);
+    w.u64(g.resets as u64);
+    w.str(truth_json);
+    for v in [g.one_shot_iou, g.pick_iou] {
+        match v {
+            Some(v) => {
+                w.u8(1);
+                w.f32(v);
+            }
+            None => w.u8(0),
+        }
+    }
+    w.buf
+}
+
+/// A GOR collected remotely, as the driver stores it.
+pub(super) struct RemoteGor {
+    pub udo: odip_env::image::RgbImage,
+    pub moa: odip_env::image::RgbImage,
+    pub supports: Vec<odip_env::image::RgbImage>,
+    pub one_shot: odip_env::image::PixelBox,
+    pub pick: Option<odip_env::image::PixelBox>,
+    pub seed: u64,
+    pub attempts: usize,
+    pub resets: usize,
+    pub truth_json: String,
+    pub one_shot_iou: Option<f32>,
+    pub pick_iou: Option<f32>,
+}
+
+pub(super) fn decode_gor(bytes: &[u8]) -> Result<RemoteGor> {
+    let mut r = Reader::new(bytes, "GOR output");
+    if r.u8()? != 3 {
+        return Err(AgentError::Data("GOR output: not a GOR's".into()));
+    }
+    let (udo, moa) = (r.image()?, r.image()?);
+    let k = r.count()?;
+    let supports = (0..k).map(|_| r.image()).collect::<Result<Vec<_>>>()?;
+    let one_shot = r.pixel_box()?;
+    let pick = if r.u8()? == 1 { Some(r.pixel_box()?) } else { None };
+    let (seed, attempts, resets) = (r.u64()?, r.count()?, r.count()?);
+    let truth_json = r.str()?.to_string();
+    let mut opt = || -> Result<Option<f32>> { Ok(if r.u8()? == 1 { Some(r.f32()?) } else { None }) };
+    let (one_shot_iou, pick_iou) = (opt()?, opt()?);
+    r.finish()?;
+    Ok(RemoteGor { udo, moa, supports, one_shot, pick, seed, attempts, resets, truth_json, one_shot_iou, pick_iou })
 }

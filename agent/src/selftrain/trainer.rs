@@ -88,6 +88,8 @@ pub struct SelfTrainer<'a> {
     did_work: bool,
     /// Where the training jobs run when not on this process's lanes.
     remote: Option<Arc<Remote>>,
+    /// The executor collects the GORs too.
+    remote_gors: bool,
 }
 
 /// The database file inside a run folder.
@@ -106,7 +108,21 @@ impl<'a> SelfTrainer<'a> {
         db.pin_gor_meta("retry_radius", &RetryRule::default().radius().to_string())?;
         // how the cell frames its support views (the GORs' supports depend on it)
         db.pin_gor_meta("support_view", odip_env::cell::SUPPORT_VIEW)?;
-        Ok(SelfTrainer { preset, out, db, policy, observer, cell: None, f0: None, tests: None, threads: 2, record_truth: true, did_work: false, remote: None })
+        Ok(SelfTrainer {
+            preset,
+            out,
+            db,
+            policy,
+            observer,
+            cell: None,
+            f0: None,
+            tests: None,
+            threads: 2,
+            record_truth: true,
+            did_work: false,
+            remote: None,
+            remote_gors: false,
+        })
     }
 
     pub fn preset(&self) -> &Preset {
@@ -125,10 +141,14 @@ impl<'a> SelfTrainer<'a> {
     }
 
     /// Runs every training job (rounds, baselines) on `executor` instead of this
-    /// process's lanes; `threads` is then how many run at once. GORs are still collected
-    /// here, and results stored here. The results are the same bits (on the same CPU type).
-    pub fn set_executor(&mut self, executor: Arc<dyn Executor>) {
+    /// process's lanes; `threads` is then how many run at once. Results are stored here.
+    /// The results are the same bits (on the same CPU type).
+    /// With `gors`, the GORs too are collected by the executor ([`Executor::collect`],
+    /// cells of its own running the same built-in policy; stored here in key order):
+    /// only for a built-in policy that needs no file (`learned` with the shipped model).
+    pub fn set_executor(&mut self, executor: Arc<dyn Executor>, gors: bool) {
         self.remote = Some(Arc::new(Remote::new(executor)));
+        self.remote_gors = gors;
     }
 
     fn log(&mut self, v: serde_json::Value) {
@@ -239,45 +259,82 @@ impl<'a> SelfTrainer<'a> {
         self.did_work = true;
         // every GOR of a run has its truth stored, or none has (a resume may not switch)
         self.db.pin_meta("record_truth", if self.record_truth { "yes" } else { "no" })?;
-        if self.cell.is_none() {
-            self.cell = Some(Cell::new(CellConfig::default())?);
-        }
         let phase = format!("gor stage {}", round.stage);
         self.observer.begin(&phase, missing as u64);
-        let mut done = 0;
-        for (ci, category, have) in todo {
-            for idx in have..n {
-                let parts = [self.preset.seed, salt::GOR, round.stage as u64, ci as u64, idx as u64];
-                let cell = self.cell.as_mut().expect("opened above");
-                self.policy.reseed(mix(&parts));
-                let g = collect_gor(cell, self.policy.as_mut(), category, &parts, self.preset.max_attempts, self.preset.max_resets)?;
-                let truth_json =
-                    if self.record_truth { Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?) } else { None };
-                let r = &g.record;
-                let id = self.db.insert_gor(&NewGor {
-                    stage: round.stage,
-                    category,
-                    idx,
-                    seed: g.seed,
-                    attempts: g.attempts,
-                    resets: g.resets,
-                    udo: &r.udo_rgb,
-                    moa: &r.moa_rgb,
-                    one_shot: r.one_shot_box,
-                    pick: r.pick_box,
-                    supports: &r.supports,
-                    truth_json,
-                    one_shot_iou: g.one_shot_iou,
-                    pick_iou: g.pick_iou,
-                })?;
-                done += 1;
-                self.observer.advance(done, category.name());
-                let rec = serde_json::json!({"event": "gor", "id": id, "stage": round.stage, "category": category.name(), "idx": idx,
-                    "seed": g.seed, "attempts": g.attempts, "resets": g.resets, "policy": self.policy.name(), "one_shot_iou": g.one_shot_iou, "pick_iou": g.pick_iou});
-                self.log(rec);
+        let keys: Vec<(usize, Category, usize)> = todo.iter().flat_map(|&(ci, c, have)| (have..n).map(move |idx| (ci, c, idx))).collect();
+        match self.remote.clone().filter(|_| self.remote_gors) {
+            // on the executor's cells, all at once; stored in key order, as below
+            Some(rem) => {
+                let headers =
+                    keys.iter().map(|&(ci, _, idx)| remote::gor_header(&self.preset, self.policy.name(), round.stage, ci, idx)).collect::<Result<Vec<_>>>()?;
+                let gors = rem.collect(&headers)?;
+                for (done, (&(_, category, idx), bytes)) in keys.iter().zip(gors).enumerate() {
+                    let g = remote::decode_gor(&bytes)?;
+                    let new = NewGor {
+                        stage: round.stage,
+                        category,
+                        idx,
+                        seed: g.seed,
+                        attempts: g.attempts,
+                        resets: g.resets,
+                        udo: &g.udo,
+                        moa: &g.moa,
+                        one_shot: g.one_shot,
+                        pick: g.pick,
+                        supports: &g.supports,
+                        truth_json: self.record_truth.then(|| g.truth_json.clone()),
+                        one_shot_iou: g.one_shot_iou,
+                        pick_iou: g.pick_iou,
+                    };
+                    self.store_gor(&new, done as u64 + 1)?;
+                }
+            }
+            None => {
+                if self.cell.is_none() {
+                    self.cell = Some(Cell::new(CellConfig::default())?);
+                }
+                for (done, &(ci, category, idx)) in keys.iter().enumerate() {
+                    let parts = [self.preset.seed, salt::GOR, round.stage as u64, ci as u64, idx as u64];
+                    let cell = self.cell.as_mut().expect("opened above");
+                    self.policy.reseed(mix(&parts));
+                    let g = collect_gor(cell, self.policy.as_mut(), category, &parts, self.preset.max_attempts, self.preset.max_resets)?;
+                    let truth_json = if self.record_truth {
+                        Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?)
+                    } else {
+                        None
+                    };
+                    let r = &g.record;
+                    let new = NewGor {
+                        stage: round.stage,
+                        category,
+                        idx,
+                        seed: g.seed,
+                        attempts: g.attempts,
+                        resets: g.resets,
+                        udo: &r.udo_rgb,
+                        moa: &r.moa_rgb,
+                        one_shot: r.one_shot_box,
+                        pick: r.pick_box,
+                        supports: &r.supports,
+                        truth_json,
+                        one_shot_iou: g.one_shot_iou,
+                        pick_iou: g.pick_iou,
+                    };
+                    self.store_gor(&new, done as u64 + 1)?;
+                }
             }
         }
         self.observer.end();
+        Ok(())
+    }
+
+    /// Stores one GOR (one transaction) and logs it; `done` GORs of the phase so far.
+    fn store_gor(&mut self, g: &NewGor<'_>, done: u64) -> Result<()> {
+        let id = self.db.insert_gor(g)?;
+        self.observer.advance(done, g.category.name());
+        let rec = serde_json::json!({"event": "gor", "id": id, "stage": g.stage, "category": g.category.name(), "idx": g.idx,
+            "seed": g.seed, "attempts": g.attempts, "resets": g.resets, "policy": self.policy.name(), "one_shot_iou": g.one_shot_iou, "pick_iou": g.pick_iou});
+        self.log(rec);
         Ok(())
     }
 

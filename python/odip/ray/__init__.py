@@ -7,12 +7,10 @@ The core package never imports Ray; this subpackage does, on import.
   summary table and plot. A sweep called again with the same ``out`` resumes: finished
   trials return at once from their databases, interrupted ones go on where they stopped.
 
-* :class:`jobs.RayJobs` runs the training jobs of one ``odip.run`` as Ray tasks
-  (``odip.run(..., executor="ray")``): the same bits as a local run, inputs shipped once,
-  a task whose worker dies retried.
-
-What is not here yet (issue 35): the main job's GOR collection on cell actors; the
-driver's cell collects every GOR.
+* :class:`jobs.RayJobs` runs one ``odip.run`` on the cluster (``odip.run(...,
+  executor="ray")``): its GORs on cell actors, its training jobs as Ray tasks, the
+  database in the driver; the same bits as a local run, inputs shipped once, a task
+  whose worker dies retried.
 """
 
 from __future__ import annotations
