@@ -114,7 +114,10 @@ fn open(run: &std::path::Path) -> Res<(Database, Preset)> {
             Err(_) => {}
         }
     }
-    Err(format!("{}: made by none of the named presets", path.display()).into())
+    // a named preset with overrides (`odip run --pretrained`, `--eval-draws`, ...): the stored one
+    let json = Database::stored_preset(&path)?;
+    let p: Preset = serde_json::from_str(&json).map_err(|e| format!("{}: its preset does not parse: {e}", path.display()))?;
+    Ok((Database::open(&path, &json)?, p))
 }
 
 /// `k` robot close-ups of `category`.

@@ -175,6 +175,15 @@ impl Database {
         Ok(db)
     }
 
+    /// The preset JSON a run database at `path` was made with, read without opening it
+    /// for writing (for tools that re-examine a finished run).
+    pub fn stored_preset(path: impl AsRef<Path>) -> Result<String> {
+        let path = path.as_ref();
+        let conn = Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY).map_err(sql(path))?;
+        conn.query_row("SELECT value FROM meta WHERE key = 'preset'", [], |r| r.get(0))
+            .map_err(|e| AgentError::Data(format!("{}: no preset stored ({e}); not an odip run database", path.display())))
+    }
+
     /// A value of the `meta` table.
     pub fn meta(&self, key: &str) -> Result<Option<String>> {
         self.conn.query_row("SELECT value FROM meta WHERE key = ?1", [key], |r| r.get(0)).optional().map_err(self.err())
