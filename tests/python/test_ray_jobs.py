@@ -118,3 +118,39 @@ def test_a_bad_executor_is_refused_by_name(tmp_path: Path) -> None:
     with pytest.raises(odip.InvalidConfigError, match="executor must be") as info:
         odip.run("smoke", tmp_path / "bad", executor=42, progress=False)
     assert not (tmp_path / "bad" / "odip.db").exists()
+
+
+def test_a_driver_killed_mid_run_resumes_through_ray(tmp_path: Path, local_run, one_node) -> None:
+    """The driver (a second process attached to this cluster) is killed with SIGKILL once
+    the first round is stored; the same call, here, resumes: nothing lost or duplicated."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "ray"
+    address = ray.get_runtime_context().gcs_address
+    script = f"import ray, odip; ray.init(address={address!r}, log_to_driver=False); odip.run('smoke', {str(out)!r}, executor='ray', progress=False)"
+    child = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 300
+        while time.time() < deadline and child.poll() is None:
+            if (out / "odip.db").exists():
+                with closing(sqlite3.connect(out / "odip.db", timeout=10)) as db:
+                    try:
+                        rounds = db.execute("SELECT count(*) FROM result WHERE name LIKE 'odip/%'").fetchone()[0]
+                    except sqlite3.OperationalError:
+                        rounds = 0
+                if rounds >= 1:
+                    break
+            time.sleep(0.2)
+        assert child.poll() is None, "the driver finished before it could be killed"
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    results = odip.run("smoke", out, executor="ray", progress=False)
+    assert strip(results) == strip(local_run[0])
+    assert database_content(out) == local_run[1]

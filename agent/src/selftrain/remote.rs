@@ -310,8 +310,9 @@ fn encode_gor(g: &super::gor::CollectedGor, truth_json: &str) -> Vec<u8> {
     w.buf
 }
 
-/// A GOR collected remotely, as the driver stores it.
-pub(super) struct RemoteGor {
+/// A collected GOR as the run stores it, from the run's own cell ([`Self::new`]) or
+/// from an executor's ([`decode_gor`]).
+pub(super) struct GorRow {
     pub udo: odip_env::image::RgbImage,
     pub moa: odip_env::image::RgbImage,
     pub supports: Vec<odip_env::image::RgbImage>,
@@ -320,12 +321,34 @@ pub(super) struct RemoteGor {
     pub seed: u64,
     pub attempts: usize,
     pub resets: usize,
-    pub truth_json: String,
+    /// The UDO image's truth (evaluation only), when the run stores it.
+    pub truth_json: Option<String>,
     pub one_shot_iou: Option<f32>,
     pub pick_iou: Option<f32>,
 }
 
-pub(super) fn decode_gor(bytes: &[u8]) -> Result<RemoteGor> {
+impl GorRow {
+    /// The row of a GOR the run's cell collected; the truth kept when `record_truth`.
+    pub(super) fn new(g: super::gor::CollectedGor, record_truth: bool) -> Result<Self> {
+        let truth_json = if record_truth { Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?) } else { None };
+        let r = g.record;
+        Ok(GorRow {
+            udo: r.udo_rgb,
+            moa: r.moa_rgb,
+            supports: r.supports,
+            one_shot: r.one_shot_box,
+            pick: r.pick_box,
+            seed: g.seed,
+            attempts: g.attempts,
+            resets: g.resets,
+            truth_json,
+            one_shot_iou: g.one_shot_iou,
+            pick_iou: g.pick_iou,
+        })
+    }
+}
+
+pub(super) fn decode_gor(bytes: &[u8]) -> Result<GorRow> {
     let mut r = Reader::new(bytes, "GOR output");
     if r.u8()? != 3 {
         return Err(AgentError::Data("GOR output: not a GOR's".into()));
@@ -336,9 +359,9 @@ pub(super) fn decode_gor(bytes: &[u8]) -> Result<RemoteGor> {
     let one_shot = r.pixel_box()?;
     let pick = if r.u8()? == 1 { Some(r.pixel_box()?) } else { None };
     let (seed, attempts, resets) = (r.u64()?, r.count()?, r.count()?);
-    let truth_json = r.str()?.to_string();
+    let truth_json = Some(r.str()?.to_string());
     let mut opt = || -> Result<Option<f32>> { Ok(if r.u8()? == 1 { Some(r.f32()?) } else { None }) };
     let (one_shot_iou, pick_iou) = (opt()?, opt()?);
     r.finish()?;
-    Ok(RemoteGor { udo, moa, supports, one_shot, pick, seed, attempts, resets, truth_json, one_shot_iou, pick_iou })
+    Ok(GorRow { udo, moa, supports, one_shot, pick, seed, attempts, resets, truth_json, one_shot_iou, pick_iou })
 }

@@ -269,24 +269,11 @@ impl<'a> SelfTrainer<'a> {
                     keys.iter().map(|&(ci, _, idx)| remote::gor_header(&self.preset, self.policy.name(), round.stage, ci, idx)).collect::<Result<Vec<_>>>()?;
                 let gors = rem.collect(&headers)?;
                 for (done, (&(_, category, idx), bytes)) in keys.iter().zip(gors).enumerate() {
-                    let g = remote::decode_gor(&bytes)?;
-                    let new = NewGor {
-                        stage: round.stage,
-                        category,
-                        idx,
-                        seed: g.seed,
-                        attempts: g.attempts,
-                        resets: g.resets,
-                        udo: &g.udo,
-                        moa: &g.moa,
-                        one_shot: g.one_shot,
-                        pick: g.pick,
-                        supports: &g.supports,
-                        truth_json: self.record_truth.then(|| g.truth_json.clone()),
-                        one_shot_iou: g.one_shot_iou,
-                        pick_iou: g.pick_iou,
-                    };
-                    self.store_gor(&new, done as u64 + 1)?;
+                    let mut row = remote::decode_gor(&bytes)?;
+                    if !self.record_truth {
+                        row.truth_json = None;
+                    }
+                    self.store_gor(round.stage, category, idx, &row, done as u64 + 1)?;
                 }
             }
             None => {
@@ -298,29 +285,8 @@ impl<'a> SelfTrainer<'a> {
                     let cell = self.cell.as_mut().expect("opened above");
                     self.policy.reseed(mix(&parts));
                     let g = collect_gor(cell, self.policy.as_mut(), category, &parts, self.preset.max_attempts, self.preset.max_resets)?;
-                    let truth_json = if self.record_truth {
-                        Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?)
-                    } else {
-                        None
-                    };
-                    let r = &g.record;
-                    let new = NewGor {
-                        stage: round.stage,
-                        category,
-                        idx,
-                        seed: g.seed,
-                        attempts: g.attempts,
-                        resets: g.resets,
-                        udo: &r.udo_rgb,
-                        moa: &r.moa_rgb,
-                        one_shot: r.one_shot_box,
-                        pick: r.pick_box,
-                        supports: &r.supports,
-                        truth_json,
-                        one_shot_iou: g.one_shot_iou,
-                        pick_iou: g.pick_iou,
-                    };
-                    self.store_gor(&new, done as u64 + 1)?;
+                    let row = remote::GorRow::new(g, self.record_truth)?;
+                    self.store_gor(round.stage, category, idx, &row, done as u64 + 1)?;
                 }
             }
         }
@@ -329,8 +295,24 @@ impl<'a> SelfTrainer<'a> {
     }
 
     /// Stores one GOR (one transaction) and logs it; `done` GORs of the phase so far.
-    fn store_gor(&mut self, g: &NewGor<'_>, done: u64) -> Result<()> {
-        let id = self.db.insert_gor(g)?;
+    fn store_gor(&mut self, stage: usize, category: Category, idx: usize, row: &remote::GorRow, done: u64) -> Result<()> {
+        let g = NewGor {
+            stage,
+            category,
+            idx,
+            seed: row.seed,
+            attempts: row.attempts,
+            resets: row.resets,
+            udo: &row.udo,
+            moa: &row.moa,
+            one_shot: row.one_shot,
+            pick: row.pick,
+            supports: &row.supports,
+            truth_json: row.truth_json.clone(),
+            one_shot_iou: row.one_shot_iou,
+            pick_iou: row.pick_iou,
+        };
+        let id = self.db.insert_gor(&g)?;
         self.observer.advance(done, g.category.name());
         let rec = serde_json::json!({"event": "gor", "id": id, "stage": g.stage, "category": g.category.name(), "idx": g.idx,
             "seed": g.seed, "attempts": g.attempts, "resets": g.resets, "policy": self.policy.name(), "one_shot_iou": g.one_shot_iou, "pick_iou": g.pick_iou});
