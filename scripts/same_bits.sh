@@ -6,6 +6,10 @@
 # timings removed. Run it with the binary before and after a change and compare.
 #
 #   bash scripts/same_bits.sh BIN OUT      # prints "name sha256" lines
+#
+# Compare two binaries on one host: the trained checkpoint and the smoke run depend on
+# the CPU type (gemm's kernels), e.g. fsod-tiny-20 6603de2c2078f1e7 on 2026-12-22's AMD
+# host and ddf74bdd53d8b932 on 2026-12-25's (AVX-512); the datasets do not.
 set -euo pipefail
 [ $# -eq 2 ] || { sed -n 2,6p "$0"; exit 2; }
 BIN=$(realpath "$1"); OUT=$2
