@@ -94,12 +94,14 @@ def run(
             or ``"positive"`` (``odip run --pick-boxes``).
         report_only: Only (re)write the report from the folder's database, collecting
             and training nothing (``odip run --report-only``).
-        executor: Where the training jobs run: ``None`` or ``"local"`` (``threads`` lanes
-            in this process), ``"ray"`` (each job a Ray task on the cluster
-            ``ray.init`` connected to, or a local one; ``pip install "odip[ray]"``;
-            ``threads`` jobs at once), or an executor object such as
-            :class:`odip.ray.jobs.RayJobs`. GORs are collected and results stored in this
-            process either way, and the results are the same bits.
+        executor: Where the work runs: ``None`` or ``"local"`` (this process: its cell
+            and ``threads`` training lanes), ``"ray"`` (the GORs on cell actors and each
+            training job a Ray task, on the cluster ``ray.init`` connected to or a local
+            one; ``pip install "odip[ray]"``; ``threads`` jobs at once), or an executor
+            object such as :class:`odip.ray.jobs.RayJobs`. With a Python callable as
+            ``grasp_policy`` the GORs are collected here. The database stays in this
+            process and the results are the same bits either way. Ctrl-C stops the run
+            once the tasks running have ended; the same call resumes.
 
     Returns:
         The parsed ``results.json``: ``odip`` (one dict a round, with ``label``,
