@@ -94,6 +94,18 @@ def test_a_task_whose_worker_dies_is_retried_and_the_run_is_unchanged(tmp_path: 
     assert database_content(tmp_path / "ray") == local_run[1]
 
 
+def test_a_cell_actor_that_dies_is_restarted_and_the_run_is_unchanged(tmp_path: Path, local_run, one_node) -> None:
+    from odip.ray.jobs import RayJobs
+
+    marker = tmp_path / "actor-killed-once"
+    jobs = RayJobs(runtime_env={"env_vars": {"ODIP_RAY_ACTOR_FAULT_ONCE": str(marker)}})
+    results = odip.run("smoke", tmp_path / "ray", executor=jobs, progress=False)
+    assert marker.exists(), "the fault hook never ran"
+    assert jobs.gors == results["gors"] == 4
+    assert strip(results) == strip(local_run[0])
+    assert database_content(tmp_path / "ray") == local_run[1]
+
+
 def test_a_two_node_cluster_gives_the_same_bits(tmp_path: Path, local_run) -> None:
     from ray.cluster_utils import Cluster
 

@@ -42,6 +42,11 @@ class _CellActor:
         self._worker = _core.GorWorker(policy, seed)
 
     def collect(self, header: str) -> bytes:
+        hook = os.environ.get("ODIP_RAY_ACTOR_FAULT_ONCE")
+        if hook and not os.path.exists(hook):
+            # fault injection for the tests: the first GOR asked of any actor kills it once
+            open(hook, "w").close()
+            os._exit(17)
         return self._worker.collect(header)
 
 
