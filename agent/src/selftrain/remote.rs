@@ -71,9 +71,9 @@ impl Remote {
     }
 }
 
-/// The header of a round job.
-pub(super) fn round_header(p: &Preset, variant: Variant, round: &Round, name: &str, with_prev: bool) -> Result<String> {
-    let job = serde_json::json!({"round": {"variant": variant, "stage": round.stage, "known": round.known, "new": round.new, "prev": with_prev}});
+/// The header of a round job; `prev`: the input holding the model it continues.
+pub(super) fn round_header(p: &Preset, variant: Variant, round: &Round, name: &str, prev: Option<&str>) -> Result<String> {
+    let job = serde_json::json!({"round": {"variant": variant, "stage": round.stage, "known": round.known, "new": round.new, "prev": prev}});
     header(p, name, job)
 }
 
@@ -127,11 +127,7 @@ pub fn run_job(header: &str, inputs: &BTreeMap<String, Vec<u8>>) -> Result<Vec<u
             return Err(bad(format!("{name}: known = {} categories of {}", round.known, p.categories.len())));
         }
         let gors = decode_gors(input(&gors_key(&round))?)?;
-        let prev = if j["prev"].as_bool().unwrap_or(false) {
-            Some(FewShotModel::from_safetensors(&p.detector, input(&model_key_of_prev(inputs, &name)?)?)?)
-        } else {
-            None
-        };
+        let prev = j["prev"].as_str().map(|k| input(k).and_then(|b| FewShotModel::from_safetensors(&p.detector, b))).transpose()?;
         let c = compute_round(&p, variant, &round, &name, &gors, prev.as_ref().unwrap_or(&f0), &f0, &tests, &mut quiet)?;
         encode_round(&c)
     } else if let Some(j) = job.get("baseline") {
@@ -149,15 +145,6 @@ pub fn run_job(header: &str, inputs: &BTreeMap<String, Vec<u8>>) -> Result<Vec<u
         Ok(w.buf)
     } else {
         Err(bad(format!("{name}: neither a round nor a baseline")))
-    }
-}
-
-/// The one `model/...` input of a round job (the model it continues).
-fn model_key_of_prev(inputs: &BTreeMap<String, Vec<u8>>, name: &str) -> Result<String> {
-    let keys: Vec<&String> = inputs.keys().filter(|k| k.starts_with("model/")).collect();
-    match keys.as_slice() {
-        [k] => Ok((*k).clone()),
-        _ => Err(AgentError::Data(format!("remote job: {name}: expected one model/ input, got {keys:?}"))),
     }
 }
 

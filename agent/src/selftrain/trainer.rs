@@ -420,19 +420,23 @@ impl<'a> SelfTrainer<'a> {
                         }
                         gors = Some(g.clone());
                         // f_{t-1} of this chain (a MOA-only round pseudo-labels nothing)
+                        // (its stored bytes: decoded here for a lane, shipped as they are to an executor)
                         let prev = match (&q.after, variant) {
                             (Some(pn), Variant::Joint | Variant::UdoOnly) => {
                                 let bytes =
                                     self.db.model(pn)?.ok_or_else(|| AgentError::Data(format!("round {name}: the database lacks the model of {pn}")))?;
-                                Some(FewShotModel::from_safetensors(&p.detector, &bytes)?)
+                                Some((pn.clone(), bytes))
                             }
                             _ => None,
                         };
                         let name = name.clone();
                         match self.remote.clone() {
-                            None => Box::new(move |lane: &mut Lane| {
-                                compute_round(&p, variant, &round, &name, &g, prev.as_ref().unwrap_or(&f0), &f0, &tests, lane).map(Output::Round)
-                            }),
+                            None => {
+                                let prev = prev.map(|(_, bytes)| FewShotModel::from_safetensors(&p.detector, &bytes)).transpose()?;
+                                Box::new(move |lane: &mut Lane| {
+                                    compute_round(&p, variant, &round, &name, &g, prev.as_ref().unwrap_or(&f0), &f0, &tests, lane).map(Output::Round)
+                                })
+                            }
                             Some(rem) => {
                                 let (f0b, testsb) = shared_inputs(&mut shared, &f0, &tests)?;
                                 let gb = match &gors_bytes {
@@ -441,10 +445,11 @@ impl<'a> SelfTrainer<'a> {
                                 };
                                 gors_bytes = Some(((round.stage, round.known), gb.clone()));
                                 let mut inputs = vec![("f0".to_string(), f0b), ("tests".to_string(), testsb), (remote::gors_key(&round), gb)];
-                                if let (Some(m), Some(pn)) = (&prev, &q.after) {
-                                    inputs.push((remote::model_key(pn), Arc::new(m.to_safetensors()?)));
-                                }
-                                let header = remote::round_header(&p, variant, &round, &name, prev.is_some())?;
+                                let prev_key = prev.map(|(pn, bytes)| {
+                                    inputs.push((remote::model_key(&pn), Arc::new(bytes)));
+                                    remote::model_key(&pn)
+                                });
+                                let header = remote::round_header(&p, variant, &round, &name, prev_key.as_deref())?;
                                 Box::new(move |_: &mut Lane| {
                                     rem.call(&name, &header, &inputs).and_then(|out| remote::decode_round(&out, &p)).map(Output::Round)
                                 })
