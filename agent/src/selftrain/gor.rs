@@ -2,7 +2,8 @@
 use odip_env::cell::{GroundTruth, Table};
 use odip_env::{Category, Cell, GorRecord, ResetOptions};
 
-use super::seeds::mix;
+use super::preset::Preset;
+use super::seeds::{mix, salt};
 use crate::error::{AgentError, Result};
 use crate::grasp::{GraspPolicy, RetryRule};
 
@@ -20,6 +21,16 @@ pub struct CollectedGor {
     pub udo_truth: GroundTruth,
     pub one_shot_iou: Option<f32>,
     pub pick_iou: Option<f32>,
+}
+
+/// The GOR of key `(stage, category_index, idx)` of a run of preset `p`: the policy
+/// reseeded and the piles reset from seeds of the key alone, so any cell with the same
+/// policy gives the same GOR (the run's own, or an executor's [`super::GorWorker`]).
+pub fn collect_keyed(cell: &mut Cell, policy: &mut dyn GraspPolicy, p: &Preset, stage: usize, category_index: usize, idx: usize) -> Result<CollectedGor> {
+    let category = *p.categories.get(category_index).ok_or_else(|| AgentError::Data(format!("category index {category_index} of {}", p.categories.len())))?;
+    let parts = [p.seed, salt::GOR, stage as u64, category_index as u64, idx as u64];
+    policy.reseed(mix(&parts));
+    collect_gor(cell, policy, category, &parts, p.max_attempts, p.max_resets)
 }
 
 /// Runs GOR attempts on fresh piles of `category` until one completes: each pile is

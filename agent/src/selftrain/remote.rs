@@ -251,11 +251,8 @@ impl GorWorker {
         if policy != self.policy_name || p.seed != self.seed {
             return Err(bad(format!("this worker runs policy {:?} of seed {}, the GOR asks for {policy:?} of seed {}", self.policy_name, self.seed, p.seed)));
         }
-        let (stage, ci, idx) = (j["stage"].as_u64().unwrap_or(0), j["category"].as_u64().unwrap_or(0) as usize, j["idx"].as_u64().unwrap_or(0));
-        let category = *p.categories.get(ci).ok_or_else(|| bad(format!("category index {ci} of {}", p.categories.len())))?;
-        let parts = [p.seed, super::seeds::salt::GOR, stage, ci as u64, idx];
-        self.policy.reseed(super::seeds::mix(&parts));
-        let g = super::gor::collect_gor(&mut self.cell, self.policy.as_mut(), category, &parts, p.max_attempts, p.max_resets)?;
+        let key = |k: &str| j[k].as_u64().map(|v| v as usize).ok_or_else(|| bad(format!("header: no {k}")));
+        let g = super::gor::collect_keyed(&mut self.cell, self.policy.as_mut(), &p, key("stage")?, key("category")?, key("idx")?)?;
         let truth = serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?;
         Ok(encode_gor(&g, &truth))
     }

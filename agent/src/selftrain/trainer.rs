@@ -16,14 +16,13 @@ use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::db::{Database, GorEntry, NewGor};
-use super::gor::collect_gor;
+use super::gor::collect_keyed;
 use super::jobs::{compute_baseline, compute_round, det_rows, Baseline, Computed};
 use super::observer::Observer;
 use super::preset::{Preset, Pretrained, Round};
 use super::pseudo::PseudoQuality;
 use super::remote::{self, Executor, Remote};
 use super::results::{BaselineResult, RoundResult, Variant};
-use super::seeds::{mix, salt};
 use super::testsets::{dataset, first, restrict};
 use crate::detect::{continue_fsod_with, FewShotModel, ImageSet, TrainConfig};
 use crate::error::{AgentError, Result};
@@ -281,10 +280,8 @@ impl<'a> SelfTrainer<'a> {
                     self.cell = Some(Cell::new(CellConfig::default())?);
                 }
                 for (done, &(ci, category, idx)) in keys.iter().enumerate() {
-                    let parts = [self.preset.seed, salt::GOR, round.stage as u64, ci as u64, idx as u64];
                     let cell = self.cell.as_mut().expect("opened above");
-                    self.policy.reseed(mix(&parts));
-                    let g = collect_gor(cell, self.policy.as_mut(), category, &parts, self.preset.max_attempts, self.preset.max_resets)?;
+                    let g = collect_keyed(cell, self.policy.as_mut(), &self.preset, round.stage, ci, idx)?;
                     let row = remote::GorRow::new(g, self.record_truth)?;
                     self.store_gor(round.stage, category, idx, &row, done as u64 + 1)?;
                 }
