@@ -269,28 +269,13 @@ fn encode_gor(g: &super::gor::CollectedGor, truth_json: &str) -> Vec<u8> {
         w.image(s);
     }
     w.pixel_box(&r.one_shot_box);
-    for b in [&r.pick_box] {
-        match b {
-            Some(b) => {
-                w.u8(1);
-                w.pixel_box(b);
-            }
-            None => w.u8(0),
-        }
-    }
+    w.opt_pixel_box(r.pick_box.as_ref());
     w.u64(g.seed);
     w.u64(g.attempts as u64);
     w.u64(g.resets as u64);
     w.str(truth_json);
-    for v in [g.one_shot_iou, g.pick_iou] {
-        match v {
-            Some(v) => {
-                w.u8(1);
-                w.f32(v);
-            }
-            None => w.u8(0),
-        }
-    }
+    w.opt_f32(g.one_shot_iou);
+    w.opt_f32(g.pick_iou);
     w.buf
 }
 
@@ -341,11 +326,10 @@ pub(super) fn decode_gor(bytes: &[u8]) -> Result<GorRow> {
     let k = r.count()?;
     let supports = (0..k).map(|_| r.image()).collect::<Result<Vec<_>>>()?;
     let one_shot = r.pixel_box()?;
-    let pick = if r.u8()? == 1 { Some(r.pixel_box()?) } else { None };
+    let pick = r.opt_pixel_box()?;
     let (seed, attempts, resets) = (r.u64()?, r.count()?, r.count()?);
     let truth_json = Some(r.str()?.to_string());
-    let mut opt = || -> Result<Option<f32>> { Ok(if r.u8()? == 1 { Some(r.f32()?) } else { None }) };
-    let (one_shot_iou, pick_iou) = (opt()?, opt()?);
+    let (one_shot_iou, pick_iou) = (r.opt_f32()?, r.opt_f32()?);
     r.finish()?;
     Ok(GorRow { udo, moa, supports, one_shot, pick, seed, attempts, resets, truth_json, one_shot_iou, pick_iou })
 }

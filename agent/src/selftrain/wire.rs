@@ -51,6 +51,19 @@ impl Writer {
             self.f32(v);
         }
     }
+    /// An optional value: a flag byte (0 / 1), then the value when there is one.
+    pub fn opt_pixel_box(&mut self, b: Option<&PixelBox>) {
+        self.u8(b.is_some() as u8);
+        if let Some(b) = b {
+            self.pixel_box(b);
+        }
+    }
+    pub fn opt_f32(&mut self, v: Option<f32>) {
+        self.u8(v.is_some() as u8);
+        if let Some(v) = v {
+            self.f32(v);
+        }
+    }
     pub fn detections(&mut self, d: &[Detection]) {
         self.u64(d.len() as u64);
         for d in d {
@@ -124,6 +137,12 @@ impl<'a> Reader<'a> {
     pub fn pixel_box(&mut self) -> Result<PixelBox> {
         Ok(PixelBox { x0: self.f32()?, y0: self.f32()?, x1: self.f32()?, y1: self.f32()? })
     }
+    pub fn opt_pixel_box(&mut self) -> Result<Option<PixelBox>> {
+        Ok(if self.u8()? == 1 { Some(self.pixel_box()?) } else { None })
+    }
+    pub fn opt_f32(&mut self) -> Result<Option<f32>> {
+        Ok(if self.u8()? == 1 { Some(self.f32()?) } else { None })
+    }
     pub fn detections(&mut self) -> Result<Vec<Detection>> {
         let n = self.count()?;
         (0..n).map(|_| Ok(Detection { bbox: [self.f32()?, self.f32()?, self.f32()?, self.f32()?], score: self.f32()?, category_id: self.u32()? })).collect()
@@ -153,13 +172,7 @@ pub fn encode_gors(gors: &[GorEntry]) -> Vec<u8> {
         w.image(&g.udo);
         w.image(&g.moa);
         w.pixel_box(&g.one_shot);
-        match &g.pick {
-            Some(b) => {
-                w.u8(1);
-                w.pixel_box(b);
-            }
-            None => w.u8(0),
-        }
+        w.opt_pixel_box(g.pick.as_ref());
         w.u64(g.supports.len() as u64);
         for s in &g.supports {
             w.image(s);
@@ -180,7 +193,7 @@ pub fn decode_gors(bytes: &[u8]) -> Result<Vec<GorEntry>> {
         let category = Category::from_name(name).map_err(|e| AgentError::Data(format!("GOR bytes: {e}")))?;
         let (idx, seed, attempts, resets) = (r.count()?, r.u64()?, r.count()?, r.count()?);
         let (udo, moa, one_shot) = (r.image()?, r.image()?, r.pixel_box()?);
-        let pick = if r.u8()? == 1 { Some(r.pixel_box()?) } else { None };
+        let pick = r.opt_pixel_box()?;
         let k = r.count()?;
         let supports = (0..k).map(|_| r.image()).collect::<Result<Vec<_>>>()?;
         out.push(GorEntry { id, stage, category, idx, seed, attempts, resets, udo, moa, one_shot, pick, supports });
