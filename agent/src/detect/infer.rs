@@ -15,7 +15,7 @@ use crate::error::{AgentError, Result};
 use crate::eval::{evaluate_detections, CocoDetection, CocoSummary};
 
 /// `k` support crops per category, as the robot's close-ups or as GT crops.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct SupportSet {
     pub by_category: BTreeMap<u32, Vec<RgbImage>>,
 }

@@ -5,7 +5,6 @@
 
 use odip_env::image::RgbImage;
 use odip_env::Category;
-use rand::seq::IndexedRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
@@ -18,6 +17,7 @@ use super::preset::{PickBoxes, Preset, Round, PICK_BOX_OVERLAP};
 use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, with_pick_box};
 use super::results::{BaselineResult, TrainSummary, Variant};
 use super::seeds::{mix, salt};
+use super::supports::{choose_crops, choose_supports};
 use super::testsets::{score_draws, TestScore};
 use crate::detect::{
     continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, FewShotModel, ImageSet, SupportSet, TrainConfig,
@@ -93,11 +93,24 @@ pub(super) fn compute_baseline(
         let m = f0.try_clone()?;
         continue_fsod_with(&m, &tc, set, &mut prog)?;
         // supports from the fine-tune set's own boxes: draw 0 from the baseline's seed
-        let draws: Vec<SupportSet> = (0..p.eval_draws)
-            .map(|d| {
-                SupportSet::sample(set, p.shots, p.detector.support_size, tc.min_support_px, if d == 0 { seed } else { mix(&[seed, salt::EVAL, d as u64]) })
-            })
-            .collect();
+        let draw_seed = |d: usize| if d == 0 { seed } else { mix(&[seed, salt::EVAL, d as u64]) };
+        let draws: Vec<SupportSet> = if p.support_choice.is_random() {
+            (0..p.eval_draws).map(|d| SupportSet::sample(set, p.shots, p.detector.support_size, tc.min_support_px, draw_seed(d))).collect()
+        } else {
+            // the same rule as the rounds': the crops that best find the other images' boxes
+            let mut v = Vec::with_capacity(p.eval_draws);
+            for d in 0..p.eval_draws {
+                let mut rng = ChaCha8Rng::seed_from_u64(draw_seed(d));
+                let mut by_category = BTreeMap::new();
+                for c in set.category_ids() {
+                    if let Some(crops) = choose_crops(&m, set, c, p.shots, tc.min_support_px, p.support_choice, &mut rng)? {
+                        by_category.insert(c, crops);
+                    }
+                }
+                v.push(SupportSet { by_category });
+            }
+            v
+        };
         score_both(&m, ty, td, &p.categories, &draws, p.sheet_images)?
     };
     obs.end();
@@ -127,7 +140,7 @@ pub(super) fn compute_round(
     if variant != Variant::MoaOnly {
         obs.begin(&format!("pseudo-label {name}"), gors.len() as u64);
         // supports drawn in order (deterministic), detection on two threads
-        let jobs: Vec<(usize, Vec<RgbImage>)> = (0..gors.len()).map(|i| (i, sample_supports(gors, gors[i].category, p.shots, &mut rng))).collect();
+        let jobs = round_supports(prev, gors, p, &mut rng)?;
         // no model pseudo-labels when the pick box is a UDO image's only label: no cutoff
         let model_labels = !matches!(p.pseudo.pick_boxes, PickBoxes::Only | PickBoxes::Positive);
         cutoff = match p.pseudo.cutoff {
@@ -136,7 +149,8 @@ pub(super) fn compute_round(
             Cutoff::OneShotRelative { fraction, floor } => {
                 // the MOA images' supports: a stream of their own, so the UDO passes keep theirs
                 let mut mrng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::CUTOFF, round.stage as u64, round.known as u64, variant as u64]));
-                let moa: Vec<(usize, Vec<RgbImage>)> = (0..gors.len()).map(|i| (i, sample_supports(gors, gors[i].category, p.shots, &mut mrng))).collect();
+                // a validated choice is the labeller's once a category: the same for both
+                let moa = if p.support_choice.is_random() { round_supports(prev, gors, p, &mut mrng)? } else { jobs.clone() };
                 let scores = par_map(&moa, |(i, shots)| {
                     let g = &gors[*i];
                     one_shot_score(prev, &g.moa, shots, g.category.coco_id(), &g.one_shot.to_xyxy(), p.pseudo.nms_iou)
@@ -229,9 +243,12 @@ pub(super) fn compute_round(
     // draws one after another from a stream of the round alone: every variant of a round
     // is scored with the same supports (when they hold the same GORs)
     let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::EVAL, round.stage as u64, round.known as u64]));
-    let draws: Vec<SupportSet> = (0..p.eval_draws)
-        .map(|_| SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), sample_supports(gors, c, p.shots, &mut erng))).collect() })
-        .collect();
+    let mut draws: Vec<SupportSet> = Vec::with_capacity(p.eval_draws);
+    for _ in 0..p.eval_draws {
+        let by_category =
+            known.iter().map(|&c| Ok((c.coco_id(), choose_supports(&model, gors, c, p.shots, p.support_choice, &mut erng)?))).collect::<Result<_>>()?;
+        draws.push(SupportSet { by_category });
+    }
     obs.begin(&format!("evaluate {name}"), 1);
     let (ycb2d, dense) = score_both(&model, &tests.0, &tests.1, &known, &draws, p.sheet_images)?;
     obs.end();
@@ -239,9 +256,24 @@ pub(super) fn compute_round(
 }
 
 /// `k` supports of `category` drawn from the robot's close-ups in `gors`.
-fn sample_supports(gors: &[GorEntry], category: Category, k: usize, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
-    let views: Vec<&RgbImage> = gors.iter().filter(|g| g.category == category).flat_map(|g| g.supports.iter()).collect();
-    views.choose_multiple(rng, k.min(views.len())).map(|v| (*v).clone()).collect()
+/// The `k` supports each GOR's images are labelled with, by the preset's
+/// [`SupportChoice`](super::SupportChoice) judged by the labeller `model`: a random
+/// choice draws anew for every GOR (in order, from `rng`); a validated one is made once
+/// a category, in the order the categories first appear, and shared by its GORs.
+pub fn round_supports(model: &FewShotModel, gors: &[GorEntry], p: &Preset, rng: &mut ChaCha8Rng) -> Result<Vec<(usize, Vec<RgbImage>)>> {
+    if p.support_choice.is_random() {
+        return (0..gors.len()).map(|i| Ok((i, choose_supports(model, gors, gors[i].category, p.shots, p.support_choice, rng)?))).collect();
+    }
+    let mut by_category: BTreeMap<Category, Vec<RgbImage>> = BTreeMap::new();
+    let mut out = Vec::with_capacity(gors.len());
+    for (i, g) in gors.iter().enumerate() {
+        let chosen = match by_category.entry(g.category) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => e.insert(choose_supports(model, gors, g.category, p.shots, p.support_choice, rng)?),
+        };
+        out.push((i, chosen.clone()));
+    }
+    Ok(out)
 }
 
 /// `f` over `items` on two threads (the halves), results in order. Training and

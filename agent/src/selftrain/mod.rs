@@ -2,7 +2,8 @@
 //!
 //! For stage `t = 1..T`: `N` GORs per category (a pile reset before each; categories in
 //! the preset's order, one after another), stored in the run [`db`]; `k` supports
-//! sampled from the robot's close-ups; the previous stage's model `f_{t-1}`
+//! from the robot's close-ups, picked at random or by how well each finds the robot's
+//! own one-shot boxes ([`SupportChoice`]); the previous stage's model `f_{t-1}`
 //! pseudo-labels **all** UDO images so far ([`pseudo_label`]: one pass per shot, NMS
 //! at IoU 0.3, a score cutoff: the original's 0.5, ours half the median score the
 //! labelling model gives the robot's one-shot boxes, [`Cutoff`]); the model is reset to the pretrained `f_0` and fine-tuned
@@ -19,6 +20,7 @@
 //! the pseudo-labels' precision and recall ([`PseudoQuality`]).
 //!
 //! * [`preset`]: the named protocols (`smoke`, `quick`, `paper`).
+//! * [`supports`]: which `k` close-ups a category is labelled and scored with.
 //! * [`db`]: SQLite in WAL mode, one transaction per GOR, resumable; one writer at a
 //!   time ([`RunLock`]).
 //! * [`SelfTrainer`]: runs rounds, the UDO-only / MOA-only ablation and the baselines.
@@ -36,13 +38,14 @@ pub mod remote;
 pub mod report;
 mod results;
 pub mod seeds;
+pub mod supports;
 pub mod testsets;
 mod trainer;
 pub mod wire;
 
 pub use db::{Database, GorEntry};
 pub use gor::{collect_gor, CollectedGor};
-pub use jobs::{det_rows, training_set, Baseline};
+pub use jobs::{det_rows, round_supports, training_set, Baseline};
 pub use lock::RunLock;
 pub use observer::{Observer, Quiet, RunLog};
 pub use preset::{Baselines, Convergence, Cutoff, PickBoxes, Preset, Pretrained, PseudoLabelConfig, Round, TestSets, PICK_BOX_OVERLAP};
@@ -50,6 +53,7 @@ pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, with
 pub use remote::{run_job, Executor, GorWorker};
 pub use results::{BaselineResult, RoundResult, TrainSummary, Variant};
 pub use seeds::mix;
+pub use supports::{choose_crops, choose_supports, SupportChoice};
 pub use trainer::{SelfTrainer, DB_FILE};
 
 /// Makes candle's CPU kernels single-threaded unless `RAYON_NUM_THREADS` is already set.

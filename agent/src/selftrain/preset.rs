@@ -8,6 +8,7 @@ use odip_env::Category;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
+use super::supports::SupportChoice;
 use crate::detect::DetectorConfig;
 use crate::error::{AgentError, Result};
 
@@ -46,6 +47,13 @@ pub const BASELINE_LR: f64 = 2e-3;
 /// images, mean of three draws. One category a step wastes most of a fine-tune
 /// image's boxes: its 4–7 objects are of up to four categories.
 pub const POSITIVE_EPISODES: usize = 4;
+
+/// The support choice of the `quick` and `paper` presets: the 3 best of 40 candidate
+/// close-ups a category, each scored on 8 one-shot boxes of other GORs. Chosen on the
+/// validation sets (`examples/score_rounds.rs`, docs/selftraining.md, "Which supports"):
+/// the four round models of a `quick` run scored 21.1 / 18.6 validation AP (YCB2D /
+/// Dense, mean of the rounds) with it, against 16.3 / 15.4 with random draws.
+pub const VALIDATED_SUPPORTS: SupportChoice = SupportChoice::Validated { candidates: 40, references: 8 };
 
 /// The peak learning rate of ODIP's joint rounds (and the ablation's) in the `quick` and
 /// `paper` presets. Not [`BASELINE_LR`]: in the same `quick` run, rounds at 2e-3 did
@@ -269,6 +277,11 @@ pub struct Preset {
     /// AP by ±4 points (`docs/selftraining.md`). Absent in runs stored before it: 1.
     #[serde(default = "one")]
     pub eval_draws: usize,
+    /// How the `k` supports of a category are picked for pseudo-labelling and scoring
+    /// ([`SupportChoice`]). Left out of a stored preset when random, as runs stored
+    /// before it existed drew.
+    #[serde(default, skip_serializing_if = "SupportChoice::is_random")]
+    pub support_choice: SupportChoice,
 }
 
 fn one() -> usize {
@@ -330,6 +343,7 @@ impl Preset {
             // three, as f_0 is scored (models/detect/README.md); the quick preset's test
             // sets are 8x smaller and take four
             eval_draws: 3,
+            support_choice: VALIDATED_SUPPORTS,
         }
     }
 
@@ -370,6 +384,7 @@ impl Preset {
             ablation_stages: 1,
             sheet_images: 2,
             eval_draws: 2,
+            support_choice: SupportChoice::Random,
             ..Self::paper()
         }
     }
@@ -389,6 +404,7 @@ impl Preset {
         if self.eval_draws == 0 {
             return bad("eval_draws", "0 (score with one support draw or more)".into());
         }
+        self.support_choice.validate(self.shots)?;
         if self.positive_episodes == 0 {
             return bad("positive_episodes", self.positive_episodes.to_string());
         }

@@ -328,7 +328,7 @@ fn markdown(res: &Results) -> String {
     let p = &res.preset;
     let mut s = format!("# ODIP run: preset `{}`\n\n", p.name);
     s += &format!(
-        "- command: `{}`\n- date: {}\n- machine: {}\n- run wall time: {}\n- protocol: T = {}, N = {} GORs a category a stage, k = {}, L = {}, η = {:e}, categories {}\n- GORs stored: {}; one-shot box median IoU vs ground truth (evaluation only): {}; pick boxes found: {} (median IoU {}){}\n- test sets: YCB2D {} images, Dense-YCB2D {} images (seeds {} / {}, disjoint from training); scored with {} support draw(s) of k = {} a category, AP the draws' mean (their range in brackets)\n\n",
+        "- command: `{}`\n- date: {}\n- machine: {}\n- run wall time: {}\n- protocol: T = {}, N = {} GORs a category a stage, k = {}, L = {}, η = {:e}, categories {}\n- GORs stored: {}; one-shot box median IoU vs ground truth (evaluation only): {}; pick boxes found: {} (median IoU {}){}\n- test sets: YCB2D {} images, Dense-YCB2D {} images (seeds {} / {}, disjoint from training); scored with {} support draw(s) of k = {} a category{}, AP the draws' mean (their range in brackets)\n\n",
         res.meta.command,
         res.meta.date,
         res.meta.machine,
@@ -354,7 +354,13 @@ fn markdown(res: &Results) -> String {
         p.test.seed,
         p.test.seed + 1,
         p.eval_draws,
-        p.shots
+        p.shots,
+        match p.support_choice {
+            super::SupportChoice::Random => String::new(),
+            super::SupportChoice::Validated { candidates, references } => format!(
+                " (the robot's close-ups; each draw the k best of up to {candidates} by their score of the robot's one-shot boxes on up to {references} MOA images of other GORs, the same rule for the pseudo-labels and, with its annotated crops, for the few-shot baseline)"
+            ),
+        }
     );
     s += "## Stages (AP / AP50, %)\n\n| method | YCB2D AP | YCB2D AP50 | Dense AP | Dense AP50 |\n|---|---|---|---|---|\n";
     let mut bs = res.baselines.clone();

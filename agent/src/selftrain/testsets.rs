@@ -93,14 +93,23 @@ pub fn score_draws(model: &dyn BoxPredictor, set: &ImageSet, categories: &[Categ
         return Ok(s);
     }
     let mut all = vec![s.summary.clone()];
-    let mut rate = s.images_per_second;
-    for d in rest {
-        let t = score(model, set, categories, Some(d), 0)?;
-        s.draw_ap.push(t.summary.ap);
-        rate += t.images_per_second;
-        all.push(t.summary);
+    // images a second of the draws scored (a repeated draw is not scored again)
+    let mut rates = vec![s.images_per_second];
+    for (i, d) in rest.iter().enumerate() {
+        // a draw equal to an earlier one (a validated choice from a pool within its
+        // limits) scores what that one scored: the same inputs, the same numbers
+        let summary = match draws[..=i].iter().position(|e| e == d) {
+            Some(j) => all[j].clone(),
+            None => {
+                let t = score(model, set, categories, Some(d), 0)?;
+                rates.push(t.images_per_second);
+                t.summary
+            }
+        };
+        s.draw_ap.push(summary.ap);
+        all.push(summary);
     }
     s.summary = CocoSummary::mean(&all).ok_or_else(|| AgentError::Data("support draws scored different categories".into()))?;
-    s.images_per_second = rate / draws.len() as f64;
+    s.images_per_second = rates.iter().sum::<f64>() / rates.len() as f64;
     Ok(s)
 }
