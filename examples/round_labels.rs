@@ -27,6 +27,12 @@
 //! repeats the run's own round exactly, so compare rows of this tool with each other,
 //! over several seeds.
 //!
+//! `--support-choice random|validated|validated:C:R` overrides the preset's
+//! [`SupportChoice`] (the labeller's supports and the scoring draws');
+//! `--ignore-below F` trains the labels scoring below `F` × the round's cutoff as
+//! ignored regions (neither positive nor background); `--hue`, `--grey` and
+//! `--support-scale` set the round's augmentation (`TrainConfig`; 0 in the presets).
+//!
 //! ```sh
 //! odip run --preset quick --out out/run
 //! cargo run --release --example round_labels -- --run out/run --labels truth --steps 600 --lr 2e-3
@@ -34,11 +40,12 @@
 use odip_agent::detect::{fine_tune_fsod, iou, Detection, FewShotModel, SupportSet, TrainConfig};
 use odip_agent::selftrain::seeds::salt;
 use odip_agent::selftrain::testsets::{dataset, score};
-use odip_agent::selftrain::{mix, one_shot_score, pseudo_label, relative_cutoff, training_set, Cutoff, Database, GorEntry, Preset};
+use odip_agent::selftrain::{
+    choose_supports, mix, one_shot_score, pseudo_label, relative_cutoff, round_supports, training_set, Cutoff, Database, GorEntry, Preset, SupportChoice,
+};
 use odip_env::cell::InstanceTruth;
 use odip_env::dataset::DatasetKind;
 use odip_env::image::RgbImage;
-use odip_env::Category;
 use rand::seq::IndexedRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -54,13 +61,41 @@ struct Args {
     draws: u64,
     seed: u64,
     horizon: Option<usize>,
+    ignore_below: Option<f32>,
+    aug: [f32; 3],
+    support_choice: Option<SupportChoice>,
 }
 
 fn args(p: &Preset) -> Res<Args> {
-    let mut a = Args { stage: None, labels: "pseudo".into(), steps: p.convergence.max_steps, lr: p.convergence.lr, draws: 4, seed: 0, horizon: None };
+    let mut a = Args {
+        stage: None,
+        labels: "pseudo".into(),
+        steps: p.convergence.max_steps,
+        lr: p.convergence.lr,
+        draws: 4,
+        seed: 0,
+        horizon: None,
+        ignore_below: None,
+        aug: [0.0; 3],
+        support_choice: None,
+    };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
-        const FLAGS: [&str; 8] = ["--run", "--stage", "--labels", "--steps", "--lr", "--seed", "--draws", "--horizon"];
+        const FLAGS: [&str; 13] = [
+            "--run",
+            "--stage",
+            "--labels",
+            "--steps",
+            "--lr",
+            "--seed",
+            "--draws",
+            "--horizon",
+            "--ignore-below",
+            "--hue",
+            "--grey",
+            "--support-scale",
+            "--support-choice",
+        ];
         if !FLAGS.contains(&flag.as_str()) {
             return Err(format!("unknown argument {flag:?} (expected {})", FLAGS.join(", ")).into());
         }
@@ -74,6 +109,11 @@ fn args(p: &Preset) -> Res<Args> {
             "--lr" => a.lr = val.parse().ok().filter(|l: &f64| *l > 0.0 && l.is_finite()).ok_or_else(|| format!("--lr {val:?}: not a positive number"))?,
             "--seed" => a.seed = num(&val)?,
             "--horizon" => a.horizon = Some(num(&val)? as usize),
+            "--hue" => a.aug[0] = val.parse().map_err(|_| "--hue: not a number")?,
+            "--grey" => a.aug[1] = val.parse().map_err(|_| "--grey: not a number")?,
+            "--support-scale" => a.aug[2] = val.parse().map_err(|_| "--support-scale: not a number")?,
+            "--support-choice" => a.support_choice = Some(parse_choice(&val)?),
+            "--ignore-below" => a.ignore_below = Some(val.parse().map_err(|_| format!("--ignore-below {val:?}: not a number"))?),
             _ => a.draws = num(&val)?,
         }
     }
@@ -88,6 +128,18 @@ fn args(p: &Preset) -> Res<Args> {
         return Err(format!("--labels {:?}: expected one of {}", a.labels, LABELS.join(", ")).into());
     }
     Ok(a)
+}
+
+/// `random` or `validated:CANDIDATES:REFERENCES` (`validated`: the presets' 40 and 8).
+fn parse_choice(v: &str) -> Res<SupportChoice> {
+    let parts: Vec<&str> = v.split(':').collect();
+    let num = |s: &str| s.parse::<usize>().map_err(|_| format!("--support-choice {v:?}: {s:?} is not a whole number"));
+    Ok(match parts.as_slice() {
+        ["random"] => SupportChoice::Random,
+        ["validated"] => odip_agent::selftrain::preset::VALIDATED_SUPPORTS,
+        ["validated", c, r] => SupportChoice::Validated { candidates: num(c)?, references: num(r)? },
+        _ => return Err(format!("--support-choice {v:?}: expected random, validated or validated:CANDIDATES:REFERENCES").into()),
+    })
 }
 
 /// `--run DIR` (read first: the other defaults come from the run's preset).
@@ -120,12 +172,6 @@ fn open(run: &std::path::Path) -> Res<(Database, Preset)> {
     Ok((Database::open(&path, &json)?, p))
 }
 
-/// `k` robot close-ups of `category`.
-fn supports(gors: &[GorEntry], category: Category, k: usize, rng: &mut ChaCha8Rng) -> Vec<RgbImage> {
-    let v: Vec<&RgbImage> = gors.iter().filter(|g| g.category == category).flat_map(|g| g.supports.iter()).collect();
-    v.choose_multiple(rng, k.min(v.len())).map(|x| (*x).clone()).collect()
-}
-
 /// True boxes (tight, xyxy) of the pile's category, heavily occluded ones left out.
 fn truth(db: &Database, g: &GorEntry) -> Res<Vec<[f32; 4]>> {
     let t: Vec<InstanceTruth> = serde_json::from_str(&db.udo_truth(g.id)?.ok_or_else(|| format!("GOR {}: no stored truth", g.id))?)?;
@@ -152,8 +198,12 @@ fn one_to_one(labels: &[Detection], truth: &[[f32; 4]]) -> Vec<(Detection, [f32;
 fn main() -> Res<()> {
     odip_agent::selftrain::single_threaded_kernels();
     let run = run_dir()?;
-    let (db, p) = open(&run)?;
+    let (db, mut p) = open(&run)?;
     let a = args(&p)?;
+    if let Some(c) = a.support_choice {
+        c.validate(p.shots)?;
+        p.support_choice = c;
+    }
     let stage = a.stage.unwrap_or(p.stages);
     if stage < 1 || stage > p.stages {
         return Err(format!("--stage {stage}: expected 1..={}", p.stages).into());
@@ -185,17 +235,20 @@ fn main() -> Res<()> {
     let mut cutoff = f32::NAN;
     if a.labels != "none" && a.labels != "truth" {
         let mut rng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::PSEUDO, stage as u64, known_n, 0]));
-        let udo_shots: Vec<Vec<RgbImage>> = gors.iter().map(|g| supports(&gors, g.category, p.shots, &mut rng)).collect();
+        let udo_shots: Vec<Vec<RgbImage>> = round_supports(&labeller, &gors, &p, &mut rng)?.into_iter().map(|x| x.1).collect();
         cutoff = match p.pseudo.cutoff {
             Cutoff::Fixed(s) => s,
             Cutoff::OneShotRelative { fraction, floor } => {
                 let mut mrng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::CUTOFF, stage as u64, known_n, 0]));
+                let moa_shots: Vec<Vec<RgbImage>> = if p.support_choice.is_random() {
+                    round_supports(&labeller, &gors, &p, &mut mrng)?.into_iter().map(|x| x.1).collect()
+                } else {
+                    udo_shots.clone()
+                };
                 let scores = gors
                     .iter()
-                    .map(|g| {
-                        let sh = supports(&gors, g.category, p.shots, &mut mrng);
-                        one_shot_score(&labeller, &g.moa, &sh, id(g), &g.one_shot.to_xyxy(), p.pseudo.nms_iou)
-                    })
+                    .zip(&moa_shots)
+                    .map(|(g, sh)| one_shot_score(&labeller, &g.moa, sh, id(g), &g.one_shot.to_xyxy(), p.pseudo.nms_iou))
                     .collect::<Result<Vec<f32>, _>>()?;
                 relative_cutoff(&scores, fraction, floor)
             }
@@ -257,7 +310,23 @@ fn main() -> Res<()> {
     // the round: f_0 fine-tuned on UDO (these labels) ⊕ MOA, then L steps on MOA at η
     let t0 = std::time::Instant::now();
     let with_udo = a.labels != "none";
-    let set = training_set(&gors, &labels, with_udo, true, false);
+    let mut set = training_set(&gors, &labels, with_udo, true, false);
+    if let Some(f) = a.ignore_below {
+        // labels scoring below f × the cutoff: ignored regions, neither positive nor negative
+        let thr = f * cutoff;
+        // the annotation's xywh as training_set writes it
+        let xywh = |b: [f32; 4]| [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64].map(f64::to_bits);
+        let low: std::collections::BTreeSet<(u64, [u64; 4])> =
+            labels.iter().flat_map(|(id, l)| l.iter().filter(|d| d.score < thr).map(move |d| (2 * *id as u64, xywh(d.bbox)))).collect();
+        let mut n = 0;
+        for an in &mut set.coco.annotations {
+            if an.image_id % 2 == 0 && low.contains(&(an.image_id, an.bbox.map(f64::to_bits))) {
+                an.ignore = 1;
+                n += 1;
+            }
+        }
+        println!("ignore-below {f} x cutoff = {thr:.3}: {n} of {} UDO labels ignored", labels.iter().map(|l| l.1.len()).sum::<usize>());
+    }
     let pool = SupportSet {
         by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
     };
@@ -276,6 +345,9 @@ fn main() -> Res<()> {
         // as the round itself (selftrain::jobs::compute_round)
         positive_episodes: p.positive_episodes,
         mix_halves: p.mix_halves,
+        hue: a.aug[0],
+        grey: a.aug[1],
+        support_scale: a.aug[2],
         ..Default::default()
     };
     let r = fine_tune_fsod(&model, &tc, &set, Some(&pool), &mut |s, _| s + 1 < a.steps)?;
@@ -303,7 +375,9 @@ fn main() -> Res<()> {
     let mut aps = Vec::new();
     for draw in 0..a.draws.max(1) {
         let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::EVAL, 1000 + draw]));
-        let sup = SupportSet { by_category: known.iter().map(|&c| (c.coco_id(), supports(&gors, c, p.shots, &mut erng))).collect() };
+        let by_category =
+            known.iter().map(|&c| Ok((c.coco_id(), choose_supports(&model, &gors, c, p.shots, p.support_choice, &mut erng)?))).collect::<Res<_>>()?;
+        let sup = SupportSet { by_category };
         let y = score(&model, &vy, &known, Some(&sup), 0)?.summary.ap * 100.0;
         let d = score(&model, &vd, &known, Some(&sup), 0)?.summary.ap * 100.0;
         aps.push((y, d));

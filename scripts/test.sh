@@ -13,6 +13,7 @@ for ex in gor_episode custom_policy export_dataset self_train; do
 done
 # the round diagnosis on the smoke run self_train just made (its own validation sets)
 cargo run --release --quiet --example round_labels -- --run out/self_train_smoke --labels pseudo-true-exact --steps 4 --draws 1
+cargo run --release --quiet --example score_rounds -- --run out/self_train_smoke --models odip/2,odip/1.1,f0@1 --choice validated:4:2 --draws 2
 # build the extension in this checkout's target dir, reusing the release build above
 CARGO_TARGET_DIR="$PWD/target" python3 -m pip install --quiet --root-user-action=ignore ".[test,ray]"
 # ODIP_STRICT_SKIPS: a test that would skip (binary, test extra or driver missing) fails
