@@ -27,7 +27,8 @@
 //! repeats the run's own round exactly, so compare rows of this tool with each other,
 //! over several seeds.
 //!
-//! `--support-choice random|validated|validated:C:R` overrides the preset's
+//! `--labeller f0` labels the round's UDO images with `f_0` instead of the previous
+//! round's model (the stages without their chain). `--support-choice random|validated|validated:C:R` overrides the preset's
 //! [`SupportChoice`] (the labeller's supports and the scoring draws');
 //! `--ignore-below F` trains the labels scoring below `F` × the round's cutoff as
 //! ignored regions (neither positive nor background); `--hue`, `--grey` and
@@ -64,6 +65,7 @@ struct Args {
     ignore_below: Option<f32>,
     aug: [f32; 3],
     support_choice: Option<SupportChoice>,
+    f0_labels: bool,
 }
 
 fn args(p: &Preset) -> Res<Args> {
@@ -78,10 +80,11 @@ fn args(p: &Preset) -> Res<Args> {
         ignore_below: None,
         aug: [0.0; 3],
         support_choice: None,
+        f0_labels: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
-        const FLAGS: [&str; 13] = [
+        const FLAGS: [&str; 14] = [
             "--run",
             "--stage",
             "--labels",
@@ -95,6 +98,7 @@ fn args(p: &Preset) -> Res<Args> {
             "--grey",
             "--support-scale",
             "--support-choice",
+            "--labeller",
         ];
         if !FLAGS.contains(&flag.as_str()) {
             return Err(format!("unknown argument {flag:?} (expected {})", FLAGS.join(", ")).into());
@@ -113,6 +117,13 @@ fn args(p: &Preset) -> Res<Args> {
             "--grey" => a.aug[1] = val.parse().map_err(|_| "--grey: not a number")?,
             "--support-scale" => a.aug[2] = val.parse().map_err(|_| "--support-scale: not a number")?,
             "--support-choice" => a.support_choice = Some(parse_choice(&val)?),
+            "--labeller" => {
+                a.f0_labels = match val.as_str() {
+                    "f0" => true,
+                    "previous" => false,
+                    _ => return Err(format!("--labeller {val:?}: expected f0 or previous").into()),
+                }
+            }
             "--ignore-below" => a.ignore_below = Some(val.parse().map_err(|_| format!("--ignore-below {val:?}: not a number"))?),
             _ => a.draws = num(&val)?,
         }
@@ -217,7 +228,8 @@ fn main() -> Res<()> {
         Some(b) => FewShotModel::from_safetensors(&p.detector, &b)?,
         None => FewShotModel::shipped_base()?,
     };
-    let (labeller_name, labeller) = match i.checked_sub(1) {
+    // `--labeller f0`: f_0 labels every round (no chain of stages)
+    let (labeller_name, labeller) = match i.checked_sub(1).filter(|_| !a.f0_labels) {
         None => ("f_0".to_string(), f0.try_clone()?),
         Some(j) => {
             let name = format!("odip/{}", rounds[j].label(&p));
