@@ -27,6 +27,7 @@
 //! repeats the run's own round exactly, so compare rows of this tool with each other,
 //! over several seeds.
 //!
+//! `--train-boxes no` trains the UDO labels as position-only (`PseudoLabelConfig::train_boxes`).
 //! `--labeller f0` labels the round's UDO images with `f_0` instead of the previous
 //! round's model (the stages without their chain). `--support-choice random|validated|validated:C:R` overrides the preset's
 //! [`SupportChoice`] (the labeller's supports and the scoring draws');
@@ -66,6 +67,7 @@ struct Args {
     aug: [f32; 3],
     support_choice: Option<SupportChoice>,
     f0_labels: bool,
+    position_only: bool,
 }
 
 fn args(p: &Preset) -> Res<Args> {
@@ -81,10 +83,11 @@ fn args(p: &Preset) -> Res<Args> {
         aug: [0.0; 3],
         support_choice: None,
         f0_labels: false,
+        position_only: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
-        const FLAGS: [&str; 14] = [
+        const FLAGS: [&str; 15] = [
             "--run",
             "--stage",
             "--labels",
@@ -99,6 +102,7 @@ fn args(p: &Preset) -> Res<Args> {
             "--support-scale",
             "--support-choice",
             "--labeller",
+            "--train-boxes",
         ];
         if !FLAGS.contains(&flag.as_str()) {
             return Err(format!("unknown argument {flag:?} (expected {})", FLAGS.join(", ")).into());
@@ -117,6 +121,13 @@ fn args(p: &Preset) -> Res<Args> {
             "--grey" => a.aug[1] = val.parse().map_err(|_| "--grey: not a number")?,
             "--support-scale" => a.aug[2] = val.parse().map_err(|_| "--support-scale: not a number")?,
             "--support-choice" => a.support_choice = Some(parse_choice(&val)?),
+            "--train-boxes" => {
+                a.position_only = match val.as_str() {
+                    "yes" => false,
+                    "no" => true,
+                    _ => return Err(format!("--train-boxes {val:?}: expected yes or no").into()),
+                }
+            }
             "--labeller" => {
                 a.f0_labels = match val.as_str() {
                     "f0" => true,
@@ -211,6 +222,9 @@ fn main() -> Res<()> {
     let run = run_dir()?;
     let (db, mut p) = open(&run)?;
     let a = args(&p)?;
+    if a.position_only {
+        p.pseudo.train_boxes = false;
+    }
     if let Some(c) = a.support_choice {
         c.validate(p.shots)?;
         p.support_choice = c;
@@ -322,7 +336,7 @@ fn main() -> Res<()> {
     // the round: f_0 fine-tuned on UDO (these labels) ⊕ MOA, then L steps on MOA at η
     let t0 = std::time::Instant::now();
     let with_udo = a.labels != "none";
-    let mut set = training_set(&gors, &labels, with_udo, true, false);
+    let mut set = training_set(&gors, &labels, with_udo, true, false, !p.pseudo.train_boxes);
     if let Some(f) = a.ignore_below {
         // labels scoring below f × the cutoff: ignored regions, neither positive nor negative
         let thr = f * cutoff;
@@ -364,7 +378,7 @@ fn main() -> Res<()> {
     };
     let r = fine_tune_fsod(&model, &tc, &set, Some(&pool), &mut |s, _| s + 1 < a.steps)?;
     if p.moa_steps > 0 {
-        let moa = training_set(&gors, &[], false, true, false);
+        let moa = training_set(&gors, &[], false, true, false, false);
         let tm = TrainConfig {
             model: p.detector.clone(),
             steps: p.moa_steps,

@@ -49,6 +49,11 @@ pub struct RunArgs {
     /// of the UDO image ignored for its category).
     #[arg(long)]
     pub pick_boxes: Option<odip_agent::selftrain::PickBoxes>,
+    /// Override the preset's `pseudo.train_boxes`: whether the UDO images' pseudo-labels
+    /// train the box offset and size (`true`, Algorithm 1 as published) or only where
+    /// objects are (`false`).
+    #[arg(long)]
+    pub train_boxes: Option<bool>,
     /// Worker threads: training lanes (one job each: the ODIP chain, the ablation
     /// chains and the baselines side by side) and dataset generation.
     #[arg(long, default_value_t = 2)]
@@ -123,6 +128,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     if let Some(b) = a.pick_boxes {
         preset.pseudo.pick_boxes = b;
+    }
+    if let Some(b) = a.train_boxes {
+        preset.pseudo.train_boxes = b;
     }
     if let Some(p) = &a.pretrained {
         // A checkpoint with the prototype-match logit brings it into every model of the run.

@@ -40,6 +40,9 @@ pub struct TargetBox {
     pub bbox: [f32; 4],
     pub class: usize,
     pub ignore: bool,
+    /// Whether the box trains the offset and size at its centre too (`false`: a
+    /// position-only pseudo-label, [`CocoAnnotation::position_only`](crate::eval::CocoAnnotation)).
+    pub regress: bool,
 }
 
 /// Dense targets for one batch: heat `(B, classes, H, W)`, heat weight (0 inside ignored
@@ -59,6 +62,8 @@ pub(crate) fn build_targets(batch: &[Vec<TargetBox>], classes: usize, h: usize, 
     let mut weight = vec![1f32; b * classes * hw];
     let mut reg = vec![0f32; b * 4 * hw];
     let mut mask = vec![0f32; b * hw];
+    // centres counted in `num_pos` (one a cell, as the mask was before position-only boxes)
+    let mut counted = vec![false; b * hw];
     let mut num_pos = 0f32;
     let s = stride as f32;
     for (bi, boxes) in batch.iter().enumerate() {
@@ -96,13 +101,16 @@ pub(crate) fn build_targets(batch: &[Vec<TargetBox>], classes: usize, h: usize, 
             }
             let c = iy * w + ix;
             heat[(bi * classes + t.class) * hw + c] = 1.0;
-            if mask[bi * hw + c] == 0.0 {
+            if !counted[bi * hw + c] {
+                counted[bi * hw + c] = true;
                 num_pos += 1.0;
             }
-            mask[bi * hw + c] = 1.0;
-            let r = [cx - ix as f32, cy - iy as f32, (bw / s).ln(), (bh / s).ln()];
-            for (k, v) in r.into_iter().enumerate() {
-                reg[(bi * 4 + k) * hw + c] = v;
+            if t.regress {
+                mask[bi * hw + c] = 1.0;
+                let r = [cx - ix as f32, cy - iy as f32, (bw / s).ln(), (bh / s).ln()];
+                for (k, v) in r.into_iter().enumerate() {
+                    reg[(bi * 4 + k) * hw + c] = v;
+                }
             }
         }
     }
@@ -213,4 +221,24 @@ pub(crate) fn decode(out: &Tensor, category_ids: &[u32], stride: usize, threshol
         }
     }
     Ok(dets)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_position_only_box_trains_the_heat_map_not_the_box() {
+        // two boxes on an 8×8 grid of stride 4: one exact, one position-only
+        let b = |x: f32, regress: bool| TargetBox { bbox: [x, 4.0, x + 8.0, 12.0], class: 0, ignore: false, regress };
+        let t = build_targets(&[vec![b(0.0, true), b(16.0, false)]], 1, 8, 8, 4).unwrap();
+        let heat: Vec<f32> = t.heat.flatten_all().unwrap().to_vec1().unwrap();
+        let mask: Vec<f32> = t.reg_mask.flatten_all().unwrap().to_vec1().unwrap();
+        // centres at cells (1, 2) and (5, 2): both peaks in the heat map, both counted
+        assert_eq!((heat[2 * 8 + 1], heat[2 * 8 + 5]), (1.0, 1.0));
+        assert_eq!(t.num_pos, 2.0);
+        // only the exact box's centre trains offset and size
+        assert_eq!((mask[2 * 8 + 1], mask[2 * 8 + 5]), (1.0, 0.0));
+        assert_eq!(mask.iter().sum::<f32>(), 1.0);
+    }
 }

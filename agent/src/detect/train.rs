@@ -312,8 +312,8 @@ impl TrainState {
 /// A query image after augmentation, with its boxes (xyxy, query-input pixels).
 struct Query {
     image: RgbImage,
-    /// `(category_id, bbox, ignored)`.
-    boxes: Vec<(u32, [f32; 4], bool)>,
+    /// `(category_id, bbox, ignored, position only)`.
+    boxes: Vec<(u32, [f32; 4], bool, bool)>,
 }
 
 fn augment_query(set: &ImageSet, i: usize, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> Query {
@@ -332,7 +332,7 @@ fn augment_query(set: &ImageSet, i: usize, cfg: &TrainConfig, rng: &mut ChaCha8R
         .map(|a| {
             let [x, y, w, h] = a.bbox.map(|v| v as f32);
             let (x0, x1) = if flip { (img.width as f32 - x - w, img.width as f32 - x) } else { (x, x + w) };
-            (a.category_id, [x0 * sx, y * sy, x1 * sx, (y + h) * sy], a.is_ignored())
+            (a.category_id, [x0 * sx, y * sy, x1 * sx, (y + h) * sy], a.is_ignored(), a.position_only)
         })
         .collect();
     Query { image, boxes }
@@ -387,7 +387,7 @@ fn sample_supports(set: &ImageSet, pool: &[Source], query: &[usize], cfg: &Train
 }
 
 fn targets_for(q: &Query, category: u32) -> Vec<TargetBox> {
-    q.boxes.iter().filter(|b| b.0 == category).map(|b| TargetBox { bbox: b.1, class: 0, ignore: b.2 }).collect()
+    q.boxes.iter().filter(|b| b.0 == category).map(|b| TargetBox { bbox: b.1, class: 0, ignore: b.2, regress: !b.3 }).collect()
 }
 
 /// Smallest share of a box's width that keeps it a target when a half-mix cuts it.
@@ -405,14 +405,14 @@ fn mix_halves(left: &Query, right: &Query, query_size: usize) -> Query {
         image.data[row + half * 3..row + w * 3].copy_from_slice(&right.image.data[row + half * 3..row + w * 3]);
     }
     let seam = (half as f32) * query_size as f32 / w as f32;
-    let clip = |b: (u32, [f32; 4], bool), keep_left: bool| -> Option<(u32, [f32; 4], bool)> {
+    let clip = |b: (u32, [f32; 4], bool, bool), keep_left: bool| -> Option<(u32, [f32; 4], bool, bool)> {
         let [x0, y0, x1, y1] = b.1;
         let (c0, c1) = if keep_left { (x0, x1.min(seam)) } else { (x0.max(seam), x1) };
         if c1 <= c0 {
             return None;
         }
         let kept = (c1 - c0) / (x1 - x0).max(1e-6);
-        Some((b.0, [c0, y0, c1, y1], b.2 || kept < MIX_KEEP))
+        Some((b.0, [c0, y0, c1, y1], b.2 || kept < MIX_KEEP, b.3))
     };
     let mut boxes: Vec<_> = left.boxes.iter().filter_map(|&b| clip(b, true)).collect();
     boxes.extend(right.boxes.iter().filter_map(|&b| clip(b, false)));
@@ -705,7 +705,12 @@ pub fn fine_tune_conventional(model: &ConventionalModel, cfg: &TrainConfig, set:
         let (_, _, h, w) = out.dims4()?;
         let targets: Vec<Vec<TargetBox>> = qs
             .iter()
-            .map(|q| q.boxes.iter().filter_map(|b| cats.iter().position(|&c| c == b.0).map(|class| TargetBox { bbox: b.1, class, ignore: b.2 })).collect())
+            .map(|q| {
+                q.boxes
+                    .iter()
+                    .filter_map(|b| cats.iter().position(|&c| c == b.0).map(|class| TargetBox { bbox: b.1, class, ignore: b.2, regress: !b.3 }))
+                    .collect()
+            })
             .collect();
         let t = build_targets(&targets, cats.len(), h, w, DetectorConfig::STRIDE)?;
         let (loss, parts) = center_loss(&out, &t, cats.len())?;
@@ -729,8 +734,14 @@ pub fn train_conventional(cfg: &TrainConfig, data_dir: impl AsRef<Path>) -> Resu
 mod tests {
     use super::*;
 
+    /// Boxes `(category, xyxy, ignored)`; the second category's are position-only.
     fn query(colour: u8, boxes: Vec<(u32, [f32; 4], bool)>) -> Query {
-        Query { image: RgbImage::filled(8, 4, [colour; 3]), boxes }
+        Query { image: RgbImage::filled(8, 4, [colour; 3]), boxes: boxes.into_iter().map(|b| (b.0, b.1, b.2, b.0 == 2)).collect() }
+    }
+
+    fn marks(q: &Query) -> Vec<(u32, [f32; 4], bool)> {
+        assert!(q.boxes.iter().all(|b| b.3 == (b.0 == 2)), "a box's position-only mark survives the mix");
+        q.boxes.iter().map(|b| (b.0, b.1, b.2)).collect()
     }
 
     #[test]
@@ -748,7 +759,7 @@ mod tests {
             }
         }
         assert_eq!(
-            m.boxes,
+            marks(&m),
             vec![
                 (1, [0.0, 0.0, 6.0, 4.0], false), // wholly left: kept
                 (1, [4.0, 0.0, 8.0, 4.0], true),  // half its width left: ignored
@@ -760,6 +771,6 @@ mod tests {
             ]
         );
         let keep = mix_halves(&query(0, vec![(1, [1.0, 0.0, 9.0, 4.0], false)]), &query(0, vec![]), 16);
-        assert_eq!(keep.boxes, vec![(1, [1.0, 0.0, 8.0, 4.0], false)], "7 of 8 px kept: still a target");
+        assert_eq!(marks(&keep), vec![(1, [1.0, 0.0, 8.0, 4.0], false)], "7 of 8 px kept: still a target");
     }
 }

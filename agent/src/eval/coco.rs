@@ -444,7 +444,7 @@ mod tests {
     use crate::eval::format::{CocoCategory, CocoImage};
 
     fn gt_ann(id: u64, bbox: [f64; 4], iscrowd: u8) -> CocoAnnotation {
-        CocoAnnotation { id, image_id: 1, category_id: 1, bbox, area: None, iscrowd, ignore: 0, visibility: None, amodal_bbox: None }
+        CocoAnnotation { id, image_id: 1, category_id: 1, bbox, area: None, iscrowd, ignore: 0, visibility: None, amodal_bbox: None, position_only: false }
     }
     fn det(bbox: [f64; 4], score: f64) -> CocoDetection {
         CocoDetection { image_id: 1, category_id: 1, bbox, score }

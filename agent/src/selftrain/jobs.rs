@@ -174,7 +174,7 @@ pub(super) fn compute_round(
     // D_All = D_Pseudo ⊕ D_MOA (by variant); D_Support for the episodes
     let with_udo = variant != Variant::MoaOnly;
     let with_moa = variant != Variant::UdoOnly;
-    let set = training_set(gors, &pseudo, with_udo, with_moa, p.pseudo.pick_boxes == PickBoxes::Positive);
+    let set = training_set(gors, &pseudo, with_udo, with_moa, p.pseudo.pick_boxes == PickBoxes::Positive, !p.pseudo.train_boxes);
     let support_pool = SupportSet {
         by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
     };
@@ -222,7 +222,7 @@ pub(super) fn compute_round(
         train.first_loss = r.losses.first().copied().unwrap_or(f32::NAN);
         train.last_window_loss = last_window;
         if with_moa && p.moa_steps > 0 {
-            let moa = training_set(gors, &[], false, true, false);
+            let moa = training_set(gors, &[], false, true, false, false);
             let tm = TrainConfig {
                 model: p.detector.clone(),
                 steps: p.moa_steps,
@@ -320,8 +320,17 @@ pub fn det_rows(d: &[Detection]) -> Vec<[f32; 5]> {
 /// (MOA). UDO images without a pseudo-label carry no annotation (and are not sampled).
 /// With `ignore_rest_of_udo`, a UDO image with labels also carries an ignored box of its
 /// category over the whole image: its labels are positives, and nothing else in it is a
-/// negative of its category ([`PickBoxes::Positive`]).
-pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_udo: bool, with_moa: bool, ignore_rest_of_udo: bool) -> ImageSet {
+/// negative of its category ([`PickBoxes::Positive`]). With `udo_position_only`, the UDO
+/// images' labels train where objects are, not their boxes' offset and size
+/// ([`PseudoLabelConfig::train_boxes`](super::PseudoLabelConfig::train_boxes)).
+pub fn training_set(
+    gors: &[GorEntry],
+    pseudo: &[(i64, Vec<Detection>)],
+    with_udo: bool,
+    with_moa: bool,
+    ignore_rest_of_udo: bool,
+    udo_position_only: bool,
+) -> ImageSet {
     let by_id: BTreeMap<i64, &Vec<Detection>> = pseudo.iter().map(|(i, d)| (*i, d)).collect();
     let mut coco = CocoDataset::default();
     let mut images = Vec::new();
@@ -329,7 +338,7 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
     cats.sort();
     cats.dedup();
     coco.categories = cats.iter().map(|c| CocoCategory { id: c.coco_id(), name: c.name().into(), supercategory: "novel".into() }).collect();
-    let ann = |coco: &mut CocoDataset, image_id: u64, category_id: u32, b: [f32; 4], ignore: u8| {
+    let ann = |coco: &mut CocoDataset, image_id: u64, category_id: u32, b: [f32; 4], ignore: u8, position_only: bool| {
         let id = coco.annotations.len() as u64 + 1;
         let bbox = [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64];
         coco.annotations.push(CocoAnnotation {
@@ -342,6 +351,7 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
             ignore,
             visibility: None,
             amodal_bbox: None,
+            position_only,
         });
     };
     for g in gors {
@@ -351,17 +361,17 @@ pub fn training_set(gors: &[GorEntry], pseudo: &[(i64, Vec<Detection>)], with_ud
             images.push(g.udo.clone());
             let labels = by_id.get(&g.id).map(|v| v.as_slice()).unwrap_or(&[]);
             if ignore_rest_of_udo && !labels.is_empty() {
-                ann(&mut coco, id, g.category.coco_id(), [0.0, 0.0, g.udo.width as f32, g.udo.height as f32], 1);
+                ann(&mut coco, id, g.category.coco_id(), [0.0, 0.0, g.udo.width as f32, g.udo.height as f32], 1, false);
             }
             for d in labels {
-                ann(&mut coco, id, g.category.coco_id(), d.bbox, 0);
+                ann(&mut coco, id, g.category.coco_id(), d.bbox, 0, udo_position_only);
             }
         }
         if with_moa {
             let id = 2 * g.id as u64 + 1;
             coco.images.push(CocoImage { id, file_name: format!("moa/{}.png", g.id), width: g.moa.width, height: g.moa.height });
             images.push(g.moa.clone());
-            ann(&mut coco, id, g.category.coco_id(), g.one_shot.to_xyxy(), 0);
+            ann(&mut coco, id, g.category.coco_id(), g.one_shot.to_xyxy(), 0, false);
         }
     }
     ImageSet::from_parts(coco, images)
@@ -384,13 +394,17 @@ mod tests {
         let d = |b: [f32; 4], c: u32| Detection { bbox: b, score: 1.0, category_id: c };
         // GOR 1 has a label, GOR 2 none: its UDO image gets no ignored box either
         let pseudo = vec![(1, vec![d([1.0, 2.0, 11.0, 12.0], 1)]), (2, vec![])];
-        let plain = training_set(&gors, &pseudo, true, true, false);
+        let plain = training_set(&gors, &pseudo, true, true, false, false);
         let anns = |s: &ImageSet, image: u64| s.coco.annotations.iter().filter(|a| a.image_id == image).map(|a| (a.bbox, a.ignore)).collect::<Vec<_>>();
         assert_eq!(anns(&plain, 2), vec![([1.0, 2.0, 10.0, 10.0], 0)]);
-        let ignoring = training_set(&gors, &pseudo, true, true, true);
+        let ignoring = training_set(&gors, &pseudo, true, true, true, false);
         assert_eq!(anns(&ignoring, 2), vec![([0.0, 0.0, 40.0, 30.0], 1), ([1.0, 2.0, 10.0, 10.0], 0)]);
         assert!(anns(&ignoring, 4).is_empty());
         // MOA images keep their one-shot box alone
         assert_eq!(anns(&ignoring, 3), vec![([1.0, 2.0, 10.0, 10.0], 0)]);
+        // position-only: the UDO labels train where objects are; the one-shot boxes all of it
+        let marks = |s: &ImageSet| s.coco.annotations.iter().map(|a| (a.image_id, a.position_only)).collect::<Vec<_>>();
+        assert!(marks(&plain).iter().all(|m| !m.1));
+        assert_eq!(marks(&training_set(&gors, &pseudo, true, true, false, true)), vec![(2, true), (3, false), (5, false)]);
     }
 }

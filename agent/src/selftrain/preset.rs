@@ -101,6 +101,22 @@ pub struct PseudoLabelConfig {
     /// Absent in runs stored before they existed: off.
     #[serde(default)]
     pub pick_boxes: PickBoxes,
+    /// Whether the UDO images' labels train the detector's box offset and size as well
+    /// as where objects are (`true`: Algorithm 1 as published). With `false` they train
+    /// the heat map only, and box extents are learnt from the one-shot boxes and kept
+    /// from `f_0` (pseudo-labels filter by score, which says little of a box's fit; as
+    /// Unbiased Teacher, Liu et al. 2021, applies pseudo-labels to classification only).
+    /// Left out of a stored preset when `true`, as runs stored before it existed trained.
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub train_boxes: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// The use of the pick boxes: one box a GOR, of the grasped object in its UDO image,
@@ -321,6 +337,9 @@ impl Preset {
                 cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 },
                 max_per_image: 30,
                 pick_boxes: PickBoxes::Off,
+                // position-only pseudo-labels: chosen on the validation sets
+                // (docs/selftraining.md, "Position-only pseudo-labels")
+                train_boxes: true,
             },
             detector: DetectorConfig::default(),
             pretrained: Pretrained::Shipped,
@@ -385,6 +404,7 @@ impl Preset {
             sheet_images: 2,
             eval_draws: 2,
             support_choice: SupportChoice::Random,
+            pseudo: PseudoLabelConfig { train_boxes: true, ..Self::paper().pseudo },
             ..Self::paper()
         }
     }

@@ -54,6 +54,7 @@ pub fn squares(n: usize, size: u32, max_objects: usize, seed: u64, with_crowd: b
                 ignore: 0,
                 visibility: Some(1.0),
                 amodal_bbox: Some(b),
+                position_only: false,
             });
         }
         coco.images.push(CocoImage { id: i as u64 + 1, file_name: format!("images/{i:06}.png"), width: size, height: size });

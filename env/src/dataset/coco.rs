@@ -45,6 +45,10 @@ pub struct CocoAnnotation {
     /// Box of the projected 3D hull, occlusion ignored.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub amodal_bbox: Option<[f64; 4]>,
+    /// odip's training only: the box says where an object is, not its exact extent (a
+    /// pseudo-label). It trains a detector's heat map, not its box offset and size.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub position_only: bool,
 }
 
 impl CocoAnnotation {

@@ -259,6 +259,7 @@ pub fn generate(kind: DatasetKind, n: usize, seed: u64, image_size: u32, threads
                 ignore: crowd,
                 visibility: Some(inst.visibility as f64),
                 amodal_bbox: Some(inst.amodal_box.to_xywh().map(f64::from)),
+                position_only: false,
             });
         }
     }
