@@ -337,9 +337,9 @@ impl Preset {
                 cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 },
                 max_per_image: 30,
                 pick_boxes: PickBoxes::Off,
-                // position-only pseudo-labels: chosen on the validation sets
+                // position-only pseudo-labels, chosen on the validation sets
                 // (docs/selftraining.md, "Position-only pseudo-labels")
-                train_boxes: true,
+                train_boxes: false,
             },
             detector: DetectorConfig::default(),
             pretrained: Pretrained::Shipped,
