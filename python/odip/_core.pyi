@@ -27,6 +27,7 @@ def run(
     mix_halves: float | None = None,
     eval_draws: int | None = None,
     pick_boxes: str | None = None,
+    train_boxes: bool | None = None,
     report_only: bool = False,
     executor: Callable[[str, str, list[tuple[str, bytes | None]]], bytes] | None = None,
 ) -> str: ...

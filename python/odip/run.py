@@ -49,6 +49,7 @@ def run(
     mix_halves: float | None = None,
     eval_draws: int | None = None,
     pick_boxes: str | None = None,
+    train_boxes: bool | None = None,
     report_only: bool = False,
     executor: str | Callable[[str, str, list[tuple[str, bytes | None]]], bytes] | None = None,
 ) -> dict[str, Any]:
@@ -92,6 +93,9 @@ def run(
         pick_boxes: Overrides the preset's use of the robot's pick box among a UDO
             image's labels: ``"off"`` (Algorithm 1 as published), ``"add"``, ``"only"``
             or ``"positive"`` (``odip run --pick-boxes``).
+        train_boxes: Overrides whether the UDO images' pseudo-labels train the box
+            offset and size (``True``, Algorithm 1 as published) or only where objects
+            are (``False``, the ``quick`` and ``paper`` presets; ``odip run --train-boxes``).
         report_only: Only (re)write the report from the folder's database, collecting
             and training nothing (``odip run --report-only``).
         executor: Where the work runs: ``None`` or ``"local"`` (this process: its cell
@@ -121,7 +125,7 @@ def run(
     """
     model = None if grasp_model is None else os.fspath(grasp_model)
     f0 = None if pretrained is None else os.fspath(pretrained)
-    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws, pick_boxes, report_only, _executor(executor))
+    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws, pick_boxes, train_boxes, report_only, _executor(executor))
     return json.loads(text)
 
 

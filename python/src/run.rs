@@ -46,7 +46,7 @@ enum Failure {
 /// `learned` or `c2f` with the C2F checkpoint `grasp_model`), or a callable `policy(obs)` returning
 /// one action or a sequence / 2-D array of actions, best first.
 #[pyfunction]
-#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None, pick_boxes=None, report_only=false, executor=None))]
+#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None, pick_boxes=None, train_boxes=None, report_only=false, executor=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     py: Python<'_>,
@@ -62,6 +62,7 @@ pub fn run(
     mix_halves: Option<f32>,
     eval_draws: Option<usize>,
     pick_boxes: Option<String>,
+    train_boxes: Option<bool>,
     report_only: bool,
     executor: Option<Bound<'_, PyAny>>,
 ) -> PyResult<String> {
@@ -83,6 +84,9 @@ pub fn run(
     }
     if let Some(b) = pick_boxes {
         p.pseudo.pick_boxes = b.parse().map_err(|e: odip_agent::AgentError| BindError::Argument("pick_boxes", e.to_string()))?;
+    }
+    if let Some(b) = train_boxes {
+        p.pseudo.train_boxes = b;
     }
     if let Some(path) = &pretrained {
         // as `odip run --pretrained`: a checkpoint with the prototype-match logit brings it into every model

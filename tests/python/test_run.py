@@ -215,7 +215,8 @@ def test_builtin_learned_needs_no_checkout(tmp_path: Path, monkeypatch: pytest.M
 
 
 def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path) -> None:
-    """``odip.run(pretrained=, mix_halves=, eval_draws=)`` is ``odip run --pretrained --mix-halves --eval-draws``:
+    """``odip.run(pretrained=, mix_halves=, eval_draws=, pick_boxes=, train_boxes=)`` is ``odip run --pretrained
+    --mix-halves --eval-draws --pick-boxes --train-boxes``:
     the same results (timings aside); bad values are refused by name before anything runs."""
     import json
     import subprocess
@@ -228,8 +229,8 @@ def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path
     run = lambda *a: subprocess.run([str(binary), *map(str, a)], check=True, capture_output=True, timeout=600)  # noqa: E731
     run("dataset", "base", "--n", "4", "--seed", "1", "--out", tmp_path / "base")
     run("train-detector", "fsod", "--tiny", "--size", "128", "--steps", "2", "--data", tmp_path / "base", "--out", tmp_path / "f0")
-    ours = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, pick_boxes="add", progress=False)
-    run("run", "--preset", "smoke", "--pretrained", tmp_path / "f0", "--mix-halves", "0.5", "--eval-draws", "3", "--pick-boxes", "add", "--quiet", "--out", tmp_path / "cli")
+    ours = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, pick_boxes="add", train_boxes=False, progress=False)
+    run("run", "--preset", "smoke", "--pretrained", tmp_path / "f0", "--mix-halves", "0.5", "--eval-draws", "3", "--pick-boxes", "add", "--train-boxes", "false", "--quiet", "--out", tmp_path / "cli")
     theirs = json.loads((tmp_path / "cli" / "results.json").read_text())
 
     def strip(x: Any) -> Any:
@@ -239,10 +240,10 @@ def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path
 
     assert strip(ours) == strip(theirs) and ours["preset"]["mix_halves"] == 0.5
     assert ours["preset"]["eval_draws"] == 3 and all(len(r["dense"]["draw_ap"]) == 3 for r in ours["odip"])
-    assert ours["preset"]["pseudo"]["pick_boxes"] == "add"
+    assert ours["preset"]["pseudo"]["pick_boxes"] == "add" and ours["preset"]["pseudo"]["train_boxes"] is False
     # the report alone, from the database: the same results, nothing collected or trained
     (tmp_path / "py" / "results.json").unlink()
-    again = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, pick_boxes="add", report_only=True, progress=False)
+    again = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, pick_boxes="add", train_boxes=False, report_only=True, progress=False)
     assert strip(again) == strip(ours) and (tmp_path / "py" / "results.json").is_file()
     with pytest.raises(odip.InvalidConfigError, match="no run database") as info:
         odip.run("smoke", tmp_path / "empty", report_only=True, progress=False)
