@@ -43,7 +43,7 @@ use odip_agent::detect::{fine_tune_fsod, iou, Detection, FewShotModel, SupportSe
 use odip_agent::selftrain::seeds::salt;
 use odip_agent::selftrain::testsets::{dataset, score};
 use odip_agent::selftrain::{
-    choose_supports, mix, one_shot_score, pseudo_label, relative_cutoff, round_supports, training_set, Cutoff, Database, GorEntry, Preset, SupportChoice,
+    mix, one_shot_score, pseudo_label, relative_cutoff, round_supports, training_set, Cutoff, Database, GorEntry, Preset, SupportChoice, SupportChooser,
 };
 use odip_env::cell::InstanceTruth;
 use odip_env::dataset::DatasetKind;
@@ -120,7 +120,7 @@ fn args(p: &Preset) -> Res<Args> {
             "--hue" => a.aug[0] = val.parse().map_err(|_| "--hue: not a number")?,
             "--grey" => a.aug[1] = val.parse().map_err(|_| "--grey: not a number")?,
             "--support-scale" => a.aug[2] = val.parse().map_err(|_| "--support-scale: not a number")?,
-            "--support-choice" => a.support_choice = Some(parse_choice(&val)?),
+            "--support-choice" => a.support_choice = Some(val.parse().map_err(|e| format!("--support-choice: {e}"))?),
             "--train-boxes" => {
                 a.position_only = match val.as_str() {
                     "yes" => false,
@@ -150,18 +150,6 @@ fn args(p: &Preset) -> Res<Args> {
         return Err(format!("--labels {:?}: expected one of {}", a.labels, LABELS.join(", ")).into());
     }
     Ok(a)
-}
-
-/// `random` or `validated:CANDIDATES:REFERENCES` (`validated`: the presets' 40 and 8).
-fn parse_choice(v: &str) -> Res<SupportChoice> {
-    let parts: Vec<&str> = v.split(':').collect();
-    let num = |s: &str| s.parse::<usize>().map_err(|_| format!("--support-choice {v:?}: {s:?} is not a whole number"));
-    Ok(match parts.as_slice() {
-        ["random"] => SupportChoice::Random,
-        ["validated"] => odip_agent::selftrain::preset::VALIDATED_SUPPORTS,
-        ["validated", c, r] => SupportChoice::Validated { candidates: num(c)?, references: num(r)? },
-        _ => return Err(format!("--support-choice {v:?}: expected random, validated or validated:CANDIDATES:REFERENCES").into()),
-    })
 }
 
 /// `--run DIR` (read first: the other defaults come from the run's preset).
@@ -399,10 +387,10 @@ fn main() -> Res<()> {
     let vy = dataset(&val.join("ycb2d"), DatasetKind::Ycb2d, 48, 555_000, 2, &quiet)?;
     let vd = dataset(&val.join("dense-ycb2d"), DatasetKind::DenseYcb2d, 48, 556_000, 2, &quiet)?;
     let mut aps = Vec::new();
+    let mut chooser = SupportChooser::new(&model, &gors);
     for draw in 0..a.draws.max(1) {
         let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::EVAL, 1000 + draw]));
-        let by_category =
-            known.iter().map(|&c| Ok((c.coco_id(), choose_supports(&model, &gors, c, p.shots, p.support_choice, &mut erng)?))).collect::<Res<_>>()?;
+        let by_category = known.iter().map(|&c| Ok((c.coco_id(), chooser.choose(c, p.shots, p.support_choice, &mut erng)?))).collect::<Res<_>>()?;
         let sup = SupportSet { by_category };
         let y = score(&model, &vy, &known, Some(&sup), 0)?.summary.ap * 100.0;
         let d = score(&model, &vd, &known, Some(&sup), 0)?.summary.ap * 100.0;

@@ -22,7 +22,7 @@
 use odip_agent::detect::{FewShotModel, SupportSet};
 use odip_agent::selftrain::seeds::salt;
 use odip_agent::selftrain::testsets::{dataset, score};
-use odip_agent::selftrain::{choose_supports, mix, Database, Preset, SupportChoice};
+use odip_agent::selftrain::{mix, Database, Preset, SupportChoice, SupportChooser};
 use odip_env::dataset::DatasetKind;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -53,15 +53,7 @@ fn args() -> Res<Args> {
             "--models" => a.models = val.split(',').map(String::from).collect(),
             "--shots" => a.shots = Some(num(&val)?).filter(|&k| k > 0),
             "--draws" => a.draws = num(&val)? as u64,
-            _ => {
-                let parts: Vec<&str> = val.split(':').collect();
-                a.choice = match parts.as_slice() {
-                    ["random"] => SupportChoice::Random,
-                    ["validated"] => odip_agent::selftrain::preset::VALIDATED_SUPPORTS,
-                    ["validated", c, r] => SupportChoice::Validated { candidates: num(c)?, references: num(r)? },
-                    _ => return Err(format!("--choice {val:?}: expected random, validated or validated:C:R").into()),
-                };
-            }
+            _ => a.choice = val.parse().map_err(|e| format!("--choice: {e}"))?,
         }
     }
     if a.models.is_empty() || a.draws == 0 {
@@ -116,9 +108,10 @@ fn main() -> Res<()> {
         let gors = db.gors(stage, &known)?;
         let t0 = std::time::Instant::now();
         let mut aps = Vec::new();
+        let mut chooser = SupportChooser::new(&model, &gors);
         for draw in 0..a.draws {
             let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::EVAL, 1000 + draw]));
-            let by_category = known.iter().map(|&c| Ok((c.coco_id(), choose_supports(&model, &gors, c, k, a.choice, &mut erng)?))).collect::<Res<_>>()?;
+            let by_category = known.iter().map(|&c| Ok((c.coco_id(), chooser.choose(c, k, a.choice, &mut erng)?))).collect::<Res<_>>()?;
             let sup = SupportSet { by_category };
             let y = score(&model, &vy, &known, Some(&sup), 0)?.summary.ap * 100.0;
             let d = score(&model, &vd, &known, Some(&sup), 0)?.summary.ap * 100.0;

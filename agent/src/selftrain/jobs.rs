@@ -17,7 +17,7 @@ use super::preset::{PickBoxes, Preset, Round, PICK_BOX_OVERLAP};
 use super::pseudo::{one_shot_score, pseudo_label, relative_cutoff, with_pick_box};
 use super::results::{BaselineResult, TrainSummary, Variant};
 use super::seeds::{mix, salt};
-use super::supports::{choose_crops, choose_supports};
+use super::supports::{choose_crops, choose_supports, SupportChooser};
 use super::testsets::{score_draws, TestScore};
 use crate::detect::{
     continue_fsod_with, fine_tune_conventional, fine_tune_fsod, ConventionalModel, Detection, FewShotModel, ImageSet, SupportSet, TrainConfig,
@@ -243,10 +243,11 @@ pub(super) fn compute_round(
     // draws one after another from a stream of the round alone: every variant of a round
     // is scored with the same supports (when they hold the same GORs)
     let mut erng = ChaCha8Rng::seed_from_u64(mix(&[p.seed, salt::EVAL, round.stage as u64, round.known as u64]));
+    // one chooser for all draws: a pair of close-up and one-shot box is scored once
+    let mut chooser = SupportChooser::new(&model, gors);
     let mut draws: Vec<SupportSet> = Vec::with_capacity(p.eval_draws);
     for _ in 0..p.eval_draws {
-        let by_category =
-            known.iter().map(|&c| Ok((c.coco_id(), choose_supports(&model, gors, c, p.shots, p.support_choice, &mut erng)?))).collect::<Result<_>>()?;
+        let by_category = known.iter().map(|&c| Ok((c.coco_id(), chooser.choose(c, p.shots, p.support_choice, &mut erng)?))).collect::<Result<_>>()?;
         draws.push(SupportSet { by_category });
     }
     obs.begin(&format!("evaluate {name}"), 1);
@@ -255,7 +256,6 @@ pub(super) fn compute_round(
     Ok(Computed { pseudo, cutoff, model, train, ycb2d, dense, no_data })
 }
 
-/// `k` supports of `category` drawn from the robot's close-ups in `gors`.
 /// The `k` supports each GOR's images are labelled with, by the preset's
 /// [`SupportChoice`](super::SupportChoice) judged by the labeller `model`: a random
 /// choice draws anew for every GOR (in order, from `rng`); a validated one is made once

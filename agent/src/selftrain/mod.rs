@@ -53,7 +53,7 @@ pub use pseudo::{candidates, one_shot_score, pseudo_label, relative_cutoff, with
 pub use remote::{run_job, Executor, GorWorker};
 pub use results::{BaselineResult, RoundResult, TrainSummary, Variant};
 pub use seeds::mix;
-pub use supports::{choose_crops, choose_supports, SupportChoice};
+pub use supports::{choose_crops, choose_supports, SupportChoice, SupportChooser};
 pub use trainer::{SelfTrainer, DB_FILE};
 
 /// Makes candle's CPU kernels single-threaded unless `RAYON_NUM_THREADS` is already set.

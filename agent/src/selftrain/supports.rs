@@ -15,6 +15,7 @@ use odip_env::Category;
 use rand::seq::IndexedRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 
 use super::db::GorEntry;
 use crate::detect::data::{crop_support, images_to_tensor};
@@ -51,6 +52,22 @@ impl SupportChoice {
     }
 }
 
+impl std::str::FromStr for SupportChoice {
+    type Err = AgentError;
+    /// `random`, `validated` (the presets' [`VALIDATED_SUPPORTS`](super::preset::VALIDATED_SUPPORTS))
+    /// or `validated:CANDIDATES:REFERENCES`.
+    fn from_str(v: &str) -> Result<SupportChoice> {
+        let bad = || AgentError::Data(format!("support choice {v:?}: expected random, validated or validated:CANDIDATES:REFERENCES"));
+        let num = |s: &str| s.parse::<usize>().map_err(|_| bad());
+        match v.split(':').collect::<Vec<_>>().as_slice() {
+            ["random"] => Ok(SupportChoice::Random),
+            ["validated"] => Ok(super::preset::VALIDATED_SUPPORTS),
+            ["validated", c, r] => Ok(SupportChoice::Validated { candidates: num(c)?, references: num(r)? }),
+            _ => Err(bad()),
+        }
+    }
+}
+
 /// A support candidate or a reference box, with the index of the GOR (or image) it came
 /// from: a candidate is never scored on a reference of its own source.
 struct Sourced<'a, T> {
@@ -59,7 +76,8 @@ struct Sourced<'a, T> {
 }
 
 /// `k` supports of `category` from the GORs' close-ups, by `choice`, judged by `model`
-/// (the labeller when pseudo-labelling, the round's model when it is scored).
+/// (the labeller when pseudo-labelling, the round's model when it is scored). One
+/// choice; [`SupportChooser`] makes several with the same model and GORs.
 pub fn choose_supports(
     model: &FewShotModel,
     gors: &[GorEntry],
@@ -68,13 +86,41 @@ pub fn choose_supports(
     choice: SupportChoice,
     rng: &mut ChaCha8Rng,
 ) -> Result<Vec<RgbImage>> {
-    let mine: Vec<(usize, &GorEntry)> = gors.iter().enumerate().filter(|(_, g)| g.category == category).collect();
-    let views: Vec<Sourced<RgbImage>> = mine.iter().flat_map(|(i, g)| g.supports.iter().map(move |s| Sourced { source: *i, item: s })).collect();
-    let SupportChoice::Validated { candidates, references } = choice else {
-        return Ok(views.choose_multiple(rng, k.min(views.len())).map(|v| v.item.clone()).collect());
-    };
-    let refs: Vec<(usize, &RgbImage, [f32; 4])> = mine.iter().map(|(i, g)| (*i, &g.moa, g.one_shot.to_xyxy())).collect();
-    validated(model, &views, &refs, category.coco_id(), k, candidates, references, rng)
+    SupportChooser::new(model, gors).choose(category, k, choice, rng)
+}
+
+/// Several [`choose_supports`] with one model and one set of GORs (a round's scoring
+/// draws): the model's score of a candidate on a reference is computed once and kept,
+/// so a draw that meets a pair again (every draw, while a category's close-ups and GORs
+/// fit within the limits) does not run the detector for it. The choices are those of
+/// [`choose_supports`], to the bit.
+pub struct SupportChooser<'a> {
+    model: &'a FewShotModel,
+    gors: &'a [GorEntry],
+    /// `(category, candidate, reference)` → the candidate's score of that one-shot box;
+    /// candidates and references by their place in the category's lists.
+    scores: PairScores,
+}
+
+/// Kept pair scores of [`validated`], by `(category id, candidate, reference)`.
+type PairScores = HashMap<(u32, usize, usize), f32>;
+
+impl<'a> SupportChooser<'a> {
+    pub fn new(model: &'a FewShotModel, gors: &'a [GorEntry]) -> Self {
+        SupportChooser { model, gors, scores: HashMap::new() }
+    }
+
+    /// `k` supports of `category` by `choice` (see [`choose_supports`]).
+    pub fn choose(&mut self, category: Category, k: usize, choice: SupportChoice, rng: &mut ChaCha8Rng) -> Result<Vec<RgbImage>> {
+        let mine: Vec<(usize, &GorEntry)> = self.gors.iter().enumerate().filter(|(_, g)| g.category == category).collect();
+        let views: Vec<Sourced<RgbImage>> = mine.iter().flat_map(|(i, g)| g.supports.iter().map(move |s| Sourced { source: *i, item: s })).collect();
+        let SupportChoice::Validated { candidates, references } = choice else {
+            return Ok(views.choose_multiple(rng, k.min(views.len())).map(|v| v.item.clone()).collect());
+        };
+        let refs: Vec<(usize, &RgbImage, [f32; 4])> = mine.iter().map(|(i, g)| (*i, &g.moa, g.one_shot.to_xyxy())).collect();
+        let limits = Limits { k, candidates, references };
+        validated(self.model, &views, &refs, category.coco_id(), limits, rng, &mut self.scores)
+    }
 }
 
 /// `k` support crops of category `category_id` from the annotated boxes of `set` (short
@@ -110,46 +156,67 @@ pub fn choose_crops(
     };
     let refs: Vec<(usize, &RgbImage, [f32; 4])> =
         boxes.iter().map(|(i, b)| (*i, &set.images[*i], [b[0] as f32, b[1] as f32, (b[0] + b[2]) as f32, (b[1] + b[3]) as f32])).collect();
-    validated(model, &views, &refs, category_id, k, candidates, references, rng).map(Some)
+    validated(model, &views, &refs, category_id, Limits { k, candidates, references }, rng, &mut PairScores::new()).map(Some)
+}
+
+/// How many supports a validated choice keeps, of how many candidates, judged on how
+/// many references.
+struct Limits {
+    k: usize,
+    candidates: usize,
+    references: usize,
 }
 
 /// The `k` best of up to `candidates` views drawn from `views`, each scored by its mean
 /// best score (IoU ≥ 0.5) on up to `references` boxes of `refs` drawn at random, a view
-/// scored only on references of other sources. Ties keep the draw's order.
-#[allow(clippy::too_many_arguments)]
+/// scored only on references of other sources. Ties keep the draw's order. A pair
+/// already in `scores` (the same `views` and `refs`) is not computed again.
 fn validated(
     model: &FewShotModel,
     views: &[Sourced<RgbImage>],
     refs: &[(usize, &RgbImage, [f32; 4])],
     category_id: u32,
-    k: usize,
-    candidates: usize,
-    references: usize,
+    lim: Limits,
     rng: &mut ChaCha8Rng,
+    scores: &mut PairScores,
 ) -> Result<Vec<RgbImage>> {
-    let cands: Vec<&Sourced<RgbImage>> = views.choose_multiple(rng, candidates.min(views.len())).collect();
-    let picked: Vec<&(usize, &RgbImage, [f32; 4])> = refs.choose_multiple(rng, references.min(refs.len())).collect();
+    // by index: a slice's draw depends on its length alone, so these are the draws of
+    // the views and references themselves
+    let cands: Vec<usize> = (0..views.len()).collect::<Vec<_>>().choose_multiple(rng, lim.candidates.min(views.len())).copied().collect();
+    let picked: Vec<usize> = (0..refs.len()).collect::<Vec<_>>().choose_multiple(rng, lim.references.min(refs.len())).copied().collect();
     let cfg = model.net.config();
-    let qfs = picked.iter().map(|r| model.net.query_features(&images_to_tensor(&[r.1], cfg.query_size)?)).collect::<Result<Vec<_>>>()?;
+    // query features of a reference, computed when a pair first needs them
+    let mut qfs: HashMap<usize, candle_core::Tensor> = HashMap::new();
     let mut scored: Vec<(f32, &RgbImage)> = Vec::with_capacity(cands.len());
-    for c in &cands {
-        let sf = model.net.support_features(&images_to_tensor(&[c.item], cfg.support_size)?)?;
-        let (mut sum, mut n) = (0f32, 0usize);
-        for (r, qf) in picked.iter().zip(&qfs) {
-            if r.0 == c.source {
-                continue;
+    for &c in &cands {
+        let view = &views[c];
+        // the pairs of this candidate not scored yet: one support pass, their heads
+        let todo: Vec<usize> = picked.iter().copied().filter(|&r| refs[r].0 != view.source && !scores.contains_key(&(category_id, c, r))).collect();
+        if !todo.is_empty() {
+            let sf = model.net.support_features(&images_to_tensor(&[view.item], cfg.support_size)?)?;
+            for r in todo {
+                let (_, image, one_shot) = refs[r];
+                let qf = match qfs.entry(r) {
+                    std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                    std::collections::hash_map::Entry::Vacant(e) => e.insert(model.net.query_features(&images_to_tensor(&[image], cfg.query_size)?)?),
+                };
+                let dets = model.net.detect_features(qf, &sf, 1, category_id, image.width, image.height)?;
+                scores.insert((category_id, c, r), dets.iter().filter(|d| iou(&d.bbox, &one_shot) >= 0.5).map(|d| d.score).fold(0.0, f32::max));
             }
-            let dets = model.net.detect_features(qf, &sf, 1, category_id, r.1.width, r.1.height)?;
-            sum += dets.iter().filter(|d| iou(&d.bbox, &r.2) >= 0.5).map(|d| d.score).fold(0.0, f32::max);
+        }
+        // the mean over the references in the draw's order (the same sum every time)
+        let (mut sum, mut n) = (0f32, 0usize);
+        for &r in picked.iter().filter(|&&r| refs[r].0 != view.source) {
+            sum += scores[&(category_id, c, r)];
             n += 1;
         }
         // a view with no reference of another source (one GOR so far) scores 0: the
         // draw's order decides among such views
-        scored.push((if n > 0 { sum / n as f32 } else { 0.0 }, c.item));
+        scored.push((if n > 0 { sum / n as f32 } else { 0.0 }, view.item));
     }
     // stable: equal scores keep the draw's order
     scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-    Ok(scored.into_iter().take(k).map(|s| s.1.clone()).collect())
+    Ok(scored.into_iter().take(lim.k).map(|s| s.1.clone()).collect())
 }
 
 #[cfg(test)]
@@ -218,5 +285,9 @@ mod tests {
         let e = SupportChoice::Validated { candidates: 2, references: 8 }.validate(3).unwrap_err().to_string();
         assert!(e.contains("candidates = 2") && e.contains("k = 3"), "{e}");
         assert!(SupportChoice::Validated { candidates: 40, references: 0 }.validate(3).is_err());
+        assert_eq!("random".parse::<SupportChoice>().unwrap(), SupportChoice::Random);
+        assert_eq!("validated".parse::<SupportChoice>().unwrap(), crate::selftrain::preset::VALIDATED_SUPPORTS);
+        assert_eq!("validated:4:2".parse::<SupportChoice>().unwrap(), SupportChoice::Validated { candidates: 4, references: 2 });
+        assert!("validated:4".parse::<SupportChoice>().unwrap_err().to_string().contains("\"validated:4\""));
     }
 }
