@@ -51,7 +51,7 @@ impl Remote {
         Remote { exec, held: Mutex::new(BTreeSet::new()) }
     }
 
-    /// Runs one job remotely, shipping the inputs the executor does not hold yet.
+    /// Collects GORs remotely, one a header, checking that each came back.
     pub(super) fn collect(&self, headers: &[String]) -> Result<Vec<Vec<u8>>> {
         let out = self.exec.collect(headers)?;
         if out.len() != headers.len() {
@@ -60,6 +60,7 @@ impl Remote {
         Ok(out)
     }
 
+    /// Runs one job remotely, shipping the inputs the executor does not hold yet.
     pub(super) fn call(&self, name: &str, header: &str, inputs: &[(String, Arc<Vec<u8>>)]) -> Result<Vec<u8>> {
         let held = self.held.lock().map(|h| h.clone()).unwrap_or_default();
         let list: Vec<(String, Option<Arc<Vec<u8>>>)> = inputs.iter().map(|(k, v)| (k.clone(), (!held.contains(k)).then(|| v.clone()))).collect();
@@ -253,9 +254,14 @@ impl GorWorker {
         }
         let key = |k: &str| j[k].as_u64().map(|v| v as usize).ok_or_else(|| bad(format!("header: no {k}")));
         let g = super::gor::collect_keyed(&mut self.cell, self.policy.as_mut(), &p, key("stage")?, key("category")?, key("idx")?)?;
-        let truth = serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?;
+        let truth = truth_json(&g)?;
         Ok(encode_gor(&g, &truth))
     }
+}
+
+/// A GOR's UDO truth as the database's evaluation-only table stores it.
+fn truth_json(g: &super::gor::CollectedGor) -> Result<String> {
+    serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))
 }
 
 fn encode_gor(g: &super::gor::CollectedGor, truth_json: &str) -> Vec<u8> {
@@ -299,7 +305,7 @@ pub(super) struct GorRow {
 impl GorRow {
     /// The row of a GOR the run's cell collected; the truth kept when `record_truth`.
     pub(super) fn new(g: super::gor::CollectedGor, record_truth: bool) -> Result<Self> {
-        let truth_json = if record_truth { Some(serde_json::to_string(&g.udo_truth.instances).map_err(|e| AgentError::Data(e.to_string()))?) } else { None };
+        let truth_json = if record_truth { Some(truth_json(&g)?) } else { None };
         let r = g.record;
         Ok(GorRow {
             udo: r.udo_rgb,

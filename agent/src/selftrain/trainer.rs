@@ -272,7 +272,7 @@ impl<'a> SelfTrainer<'a> {
                     if !self.record_truth {
                         row.truth_json = None;
                     }
-                    self.store_gor(round.stage, category, idx, &row, done as u64 + 1)?;
+                    self.store_gor(round.stage, category, idx, row, done as u64 + 1)?;
                 }
             }
             None => {
@@ -283,7 +283,7 @@ impl<'a> SelfTrainer<'a> {
                     let cell = self.cell.as_mut().expect("opened above");
                     let g = collect_keyed(cell, self.policy.as_mut(), &self.preset, round.stage, ci, idx)?;
                     let row = remote::GorRow::new(g, self.record_truth)?;
-                    self.store_gor(round.stage, category, idx, &row, done as u64 + 1)?;
+                    self.store_gor(round.stage, category, idx, row, done as u64 + 1)?;
                 }
             }
         }
@@ -292,7 +292,7 @@ impl<'a> SelfTrainer<'a> {
     }
 
     /// Stores one GOR (one transaction) and logs it; `done` GORs of the phase so far.
-    fn store_gor(&mut self, stage: usize, category: Category, idx: usize, row: &remote::GorRow, done: u64) -> Result<()> {
+    fn store_gor(&mut self, stage: usize, category: Category, idx: usize, row: remote::GorRow, done: u64) -> Result<()> {
         let g = NewGor {
             stage,
             category,
@@ -305,7 +305,7 @@ impl<'a> SelfTrainer<'a> {
             one_shot: row.one_shot,
             pick: row.pick,
             supports: &row.supports,
-            truth_json: row.truth_json.clone(),
+            truth_json: row.truth_json,
             one_shot_iou: row.one_shot_iou,
             pick_iou: row.pick_iou,
         };
