@@ -70,19 +70,19 @@ pub struct GorEntry {
     pub supports: Vec<RgbImage>,
 }
 
-/// A new GOR to store (what the cell returned, with its bookkeeping).
-pub struct NewGor<'a> {
-    pub stage: usize,
-    pub category: Category,
-    pub idx: usize,
+/// A collected GOR as the run stores it (what the cell returned, with its
+/// bookkeeping), from the run's own cell or from an executor's; stored under its key
+/// `(stage, category, idx)` by [`Database::insert_gor`].
+pub struct GorRow {
+    pub udo: RgbImage,
+    pub moa: RgbImage,
+    pub supports: Vec<RgbImage>,
+    pub one_shot: PixelBox,
+    pub pick: Option<PixelBox>,
+    /// Seed of the pile reset that gave it, and how many grasps and resets it took.
     pub seed: u64,
     pub attempts: usize,
     pub resets: usize,
-    pub udo: &'a RgbImage,
-    pub moa: &'a RgbImage,
-    pub one_shot: PixelBox,
-    pub pick: Option<PixelBox>,
-    pub supports: &'a [RgbImage],
     /// Evaluation only: the UDO image's ground truth (JSON) and the one-shot and pick
     /// boxes' IoUs.
     pub truth_json: Option<String>,
@@ -229,7 +229,7 @@ impl Database {
 
     /// Stores one GOR (images, box, supports, evaluation truth) in one transaction;
     /// returns its id. A GOR already stored for `(stage, category, idx)` is an error.
-    pub fn insert_gor(&mut self, g: &NewGor<'_>) -> Result<i64> {
+    pub fn insert_gor(&mut self, stage: usize, category: Category, idx: usize, g: &GorRow) -> Result<i64> {
         let udo = g.udo.to_png()?;
         let moa = g.moa.to_png()?;
         let supports = g.supports.iter().map(|s| s.to_png()).collect::<odip_env::Result<Vec<_>>>()?;
@@ -243,9 +243,9 @@ impl Database {
                               pick_x0, pick_y0, pick_x1, pick_y1)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
             params![
-                g.stage as i64,
-                g.category.name(),
-                g.idx as i64,
+                stage as i64,
+                category.name(),
+                idx as i64,
                 g.seed as i64,
                 g.attempts as i64,
                 g.resets as i64,
@@ -482,19 +482,16 @@ impl Database {
 mod tests {
     use super::*;
 
-    fn new_gor<'a>(img: &'a RgbImage, sup: &'a [RgbImage], idx: usize) -> NewGor<'a> {
-        NewGor {
-            stage: 1,
-            category: Category::Cube,
-            idx,
+    fn new_gor(img: &RgbImage, sup: &[RgbImage], idx: usize) -> GorRow {
+        GorRow {
             seed: 9,
             attempts: 1,
             resets: 0,
-            udo: img,
-            moa: img,
+            udo: img.clone(),
+            moa: img.clone(),
             one_shot: PixelBox { x0: 1.0, y0: 2.0, x1: 5.0, y1: 6.0 },
             pick: (idx == 0).then_some(PixelBox { x0: 0.0, y0: 1.0, x1: 3.0, y1: 4.0 }),
-            supports: sup,
+            supports: sup.to_vec(),
             truth_json: Some("[]".into()),
             one_shot_iou: Some(0.9),
             pick_iou: Some(0.8),
@@ -511,9 +508,9 @@ mod tests {
         let sup = vec![RgbImage::filled(4, 4, [1, 2, 3]); 2];
         {
             let mut db = Database::open(&p, "{\"name\":\"a\"}").unwrap();
-            db.insert_gor(&new_gor(&img, &sup, 0)).unwrap();
+            db.insert_gor(1, Category::Cube, 0, &new_gor(&img, &sup, 0)).unwrap();
             // the same (stage, category, idx) twice is refused, and nothing half-written stays
-            assert!(db.insert_gor(&new_gor(&img, &sup, 0)).is_err());
+            assert!(db.insert_gor(1, Category::Cube, 0, &new_gor(&img, &sup, 0)).is_err());
             assert_eq!(db.row_counts().unwrap()[..3], [1, 2, 1]);
         }
         let db = Database::open(&p, "{\"name\":\"a\"}").unwrap();
@@ -559,7 +556,7 @@ mod tests {
         db.pin_gor_meta("retry_radius", "0.04").unwrap();
         db.pin_gor_meta("retry_radius", "0.04").unwrap();
         assert!(db.pin_gor_meta("retry_radius", "0").is_err());
-        db.insert_gor(&new_gor(&img, &sup, 0)).unwrap();
+        db.insert_gor(1, Category::Cube, 0, &new_gor(&img, &sup, 0)).unwrap();
         db.pin_gor_meta("retry_radius", "0.04").unwrap();
         let e = db.pin_gor_meta("other_rule", "x").unwrap_err().to_string();
         assert!(e.contains("other_rule") && e.contains("empty.db") && e.contains("another --out"), "{e}");

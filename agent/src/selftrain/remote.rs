@@ -12,6 +12,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::{Arc, Mutex};
 
+use super::db::GorRow;
 use super::jobs::{compute_baseline, compute_round, Baseline, Computed};
 use super::observer::Quiet;
 use super::preset::{Preset, Round};
@@ -285,23 +286,7 @@ fn encode_gor(g: &super::gor::CollectedGor, truth_json: &str) -> Vec<u8> {
     w.buf
 }
 
-/// A collected GOR as the run stores it, from the run's own cell ([`Self::new`]) or
-/// from an executor's ([`decode_gor`]).
-pub(super) struct GorRow {
-    pub udo: odip_env::image::RgbImage,
-    pub moa: odip_env::image::RgbImage,
-    pub supports: Vec<odip_env::image::RgbImage>,
-    pub one_shot: odip_env::image::PixelBox,
-    pub pick: Option<odip_env::image::PixelBox>,
-    pub seed: u64,
-    pub attempts: usize,
-    pub resets: usize,
-    /// The UDO image's truth (evaluation only), when the run stores it.
-    pub truth_json: Option<String>,
-    pub one_shot_iou: Option<f32>,
-    pub pick_iou: Option<f32>,
-}
-
+// The constructor lives beside `truth_json`, which the worker's bytes share.
 impl GorRow {
     /// The row of a GOR the run's cell collected; the truth kept when `record_truth`.
     pub(super) fn new(g: super::gor::CollectedGor, record_truth: bool) -> Result<Self> {
@@ -323,6 +308,7 @@ impl GorRow {
     }
 }
 
+/// A GOR row from an executor's bytes (the worker's [`encode_gor`]).
 pub(super) fn decode_gor(bytes: &[u8]) -> Result<GorRow> {
     let mut r = Reader::new(bytes, "GOR output");
     if r.u8()? != 3 {

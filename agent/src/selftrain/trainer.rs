@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use super::db::{Database, GorEntry, NewGor};
+use super::db::{Database, GorEntry, GorRow};
 use super::gor::collect_keyed;
 use super::jobs::{compute_baseline, compute_round, det_rows, Baseline, Computed};
 use super::observer::Observer;
@@ -282,7 +282,7 @@ impl<'a> SelfTrainer<'a> {
                 for (done, &(ci, category, idx)) in keys.iter().enumerate() {
                     let cell = self.cell.as_mut().expect("opened above");
                     let g = collect_keyed(cell, self.policy.as_mut(), &self.preset, round.stage, ci, idx)?;
-                    let row = remote::GorRow::new(g, self.record_truth)?;
+                    let row = GorRow::new(g, self.record_truth)?;
                     self.store_gor(round.stage, category, idx, row, done as u64 + 1)?;
                 }
             }
@@ -292,27 +292,11 @@ impl<'a> SelfTrainer<'a> {
     }
 
     /// Stores one GOR (one transaction) and logs it; `done` GORs of the phase so far.
-    fn store_gor(&mut self, stage: usize, category: Category, idx: usize, row: remote::GorRow, done: u64) -> Result<()> {
-        let g = NewGor {
-            stage,
-            category,
-            idx,
-            seed: row.seed,
-            attempts: row.attempts,
-            resets: row.resets,
-            udo: &row.udo,
-            moa: &row.moa,
-            one_shot: row.one_shot,
-            pick: row.pick,
-            supports: &row.supports,
-            truth_json: row.truth_json,
-            one_shot_iou: row.one_shot_iou,
-            pick_iou: row.pick_iou,
-        };
-        let id = self.db.insert_gor(&g)?;
-        self.observer.advance(done, g.category.name());
-        let rec = serde_json::json!({"event": "gor", "id": id, "stage": g.stage, "category": g.category.name(), "idx": g.idx,
-            "seed": g.seed, "attempts": g.attempts, "resets": g.resets, "policy": self.policy.name(), "one_shot_iou": g.one_shot_iou, "pick_iou": g.pick_iou});
+    fn store_gor(&mut self, stage: usize, category: Category, idx: usize, row: GorRow, done: u64) -> Result<()> {
+        let id = self.db.insert_gor(stage, category, idx, &row)?;
+        self.observer.advance(done, category.name());
+        let rec = serde_json::json!({"event": "gor", "id": id, "stage": stage, "category": category.name(), "idx": idx,
+            "seed": row.seed, "attempts": row.attempts, "resets": row.resets, "policy": self.policy.name(), "one_shot_iou": row.one_shot_iou, "pick_iou": row.pick_iou});
         self.log(rec);
         Ok(())
     }
