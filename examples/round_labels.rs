@@ -27,7 +27,10 @@
 //! repeats the run's own round exactly, so compare rows of this tool with each other,
 //! over several seeds.
 //!
-//! `--train-boxes no` trains the UDO labels as position-only (`PseudoLabelConfig::train_boxes`).
+//! `--train-boxes yes|no` trains the UDO labels with their boxes or position-only
+//! (`PseudoLabelConfig::train_boxes`; default: the run's preset). `--f0 PATH` starts
+//! the round from another pretrained checkpoint, which is also the labeller at stage 1
+//! (the round a candidate `f_0` would make on the same GORs).
 //! `--labeller f0` labels the round's UDO images with `f_0` instead of the previous
 //! round's model (the stages without their chain). `--support-choice random|validated|validated:C:R` overrides the preset's
 //! [`SupportChoice`] (the labeller's supports and the scoring draws');
@@ -67,7 +70,10 @@ struct Args {
     aug: [f32; 3],
     support_choice: Option<SupportChoice>,
     f0_labels: bool,
-    position_only: bool,
+    /// `--train-boxes yes|no`: overrides the preset's `pseudo.train_boxes`
+    train_boxes: Option<bool>,
+    /// `--f0 PATH`: another pretrained checkpoint as `f_0` (the round's start and, at stage 1, its labeller)
+    f0: Option<PathBuf>,
 }
 
 fn args(p: &Preset) -> Res<Args> {
@@ -83,11 +89,12 @@ fn args(p: &Preset) -> Res<Args> {
         aug: [0.0; 3],
         support_choice: None,
         f0_labels: false,
-        position_only: false,
+        train_boxes: None,
+        f0: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
-        const FLAGS: [&str; 15] = [
+        const FLAGS: [&str; 16] = [
             "--run",
             "--stage",
             "--labels",
@@ -103,6 +110,7 @@ fn args(p: &Preset) -> Res<Args> {
             "--support-choice",
             "--labeller",
             "--train-boxes",
+            "--f0",
         ];
         if !FLAGS.contains(&flag.as_str()) {
             return Err(format!("unknown argument {flag:?} (expected {})", FLAGS.join(", ")).into());
@@ -122,9 +130,9 @@ fn args(p: &Preset) -> Res<Args> {
             "--support-scale" => a.aug[2] = val.parse().map_err(|_| "--support-scale: not a number")?,
             "--support-choice" => a.support_choice = Some(val.parse().map_err(|e| format!("--support-choice: {e}"))?),
             "--train-boxes" => {
-                a.position_only = match val.as_str() {
-                    "yes" => false,
-                    "no" => true,
+                a.train_boxes = match val.as_str() {
+                    "yes" => Some(true),
+                    "no" => Some(false),
                     _ => return Err(format!("--train-boxes {val:?}: expected yes or no").into()),
                 }
             }
@@ -135,6 +143,7 @@ fn args(p: &Preset) -> Res<Args> {
                     _ => return Err(format!("--labeller {val:?}: expected f0 or previous").into()),
                 }
             }
+            "--f0" => a.f0 = Some(val.into()),
             "--ignore-below" => a.ignore_below = Some(val.parse().map_err(|_| format!("--ignore-below {val:?}: not a number"))?),
             _ => a.draws = num(&val)?,
         }
@@ -210,8 +219,8 @@ fn main() -> Res<()> {
     let run = run_dir()?;
     let (db, mut p) = open(&run)?;
     let a = args(&p)?;
-    if a.position_only {
-        p.pseudo.train_boxes = false;
+    if let Some(t) = a.train_boxes {
+        p.pseudo.train_boxes = t;
     }
     if let Some(c) = a.support_choice {
         c.validate(p.shots)?;
@@ -226,9 +235,16 @@ fn main() -> Res<()> {
     let i = rounds.iter().rposition(|r| r.stage == stage).ok_or_else(|| format!("stage {stage}: no round"))?;
     let known = p.categories[..rounds[i].known].to_vec();
     // the run's own f_0 (stored by the run; the shipped one for `quick` and `paper`)
-    let f0 = match db.model("f0")? {
-        Some(b) => FewShotModel::from_safetensors(&p.detector, &b)?,
-        None => FewShotModel::shipped_base()?,
+    let f0 = match (&a.f0, db.model("f0")?) {
+        (Some(path), _) => {
+            let m = FewShotModel::load(path).map_err(|e| format!("--f0 {}: {e}", path.display()))?;
+            if m.net.config() != &p.detector {
+                return Err(format!("--f0 {}: its detector config {:?} is not the run's {:?}", path.display(), m.net.config(), p.detector).into());
+            }
+            m
+        }
+        (None, Some(b)) => FewShotModel::from_safetensors(&p.detector, &b)?,
+        (None, None) => FewShotModel::shipped_base()?,
     };
     // `--labeller f0`: f_0 labels every round (no chain of stages)
     let (labeller_name, labeller) = match i.checked_sub(1).filter(|_| !a.f0_labels) {
