@@ -19,11 +19,12 @@
 //! `BASELINE_LR` was chosen on) are generated into `RUN/val/` on first use, disjoint
 //! from the test sets. Scores average `--draws` draws of 3 robot supports a category.
 //!
-//! Training runs a fixed `--steps` at peak rate `--lr` (defaults: the preset's
-//! `convergence.max_steps` and `lr`), without the round's early stop, then the preset's
+//! Training runs a fixed `--steps` at peak rate `--lr` (defaults: the round's step
+//! budget, `Convergence::budget` of its training images, and the preset's `lr`),
+//! without the round's early stop, then the preset's
 //! `L` MOA steps at `η`. `--horizon H` stretches the cosine over `H` steps while training
 //! still stops after `--steps`, as a round stopped early by its convergence rule (whose
-//! cosine runs over `max_steps`) does. `--seed` varies the training draws; no seed
+//! cosine runs over its budget) does. `--seed` varies the training draws; no seed
 //! repeats the run's own round exactly, so compare rows of this tool with each other,
 //! over several seeds.
 //!
@@ -61,7 +62,8 @@ type Res<T> = Result<T, Box<dyn std::error::Error>>;
 struct Args {
     stage: Option<usize>,
     labels: String,
-    steps: usize,
+    /// `None`: the round's budget
+    steps: Option<usize>,
     lr: f64,
     draws: u64,
     seed: u64,
@@ -80,7 +82,7 @@ fn args(p: &Preset) -> Res<Args> {
     let mut a = Args {
         stage: None,
         labels: "pseudo".into(),
-        steps: p.convergence.max_steps,
+        steps: None,
         lr: p.convergence.lr,
         draws: 4,
         seed: 0,
@@ -121,7 +123,7 @@ fn args(p: &Preset) -> Res<Args> {
             "--run" => {} // read first, by run_dir
             "--stage" => a.stage = Some(num(&val)? as usize),
             "--labels" => a.labels = val,
-            "--steps" => a.steps = num(&val)? as usize,
+            "--steps" => a.steps = Some(num(&val)? as usize),
             "--lr" => a.lr = val.parse().ok().filter(|l: &f64| *l > 0.0 && l.is_finite()).ok_or_else(|| format!("--lr {val:?}: not a positive number"))?,
             "--seed" => a.seed = num(&val)?,
             "--horizon" => a.horizon = Some(num(&val)? as usize),
@@ -148,11 +150,13 @@ fn args(p: &Preset) -> Res<Args> {
             _ => a.draws = num(&val)?,
         }
     }
-    if let Some(h) = a.horizon.filter(|&h| h < a.steps) {
-        return Err(format!("--horizon {h}: less than --steps {}", a.steps).into());
+    if let (Some(h), Some(s)) = (a.horizon, a.steps) {
+        if h < s {
+            return Err(format!("--horizon {h}: less than --steps {s}").into());
+        }
     }
-    if a.steps == 0 || a.draws == 0 {
-        return Err(format!("--steps {} / --draws {}: need at least 1", a.steps, a.draws).into());
+    if a.steps == Some(0) || a.draws == 0 {
+        return Err(format!("--steps {:?} / --draws {}: need at least 1", a.steps, a.draws).into());
     }
     const LABELS: [&str; 6] = ["pseudo", "pseudo-true", "pseudo-true-exact", "truth-subset", "truth", "none"];
     if !LABELS.contains(&a.labels.as_str()) {
@@ -360,6 +364,10 @@ fn main() -> Res<()> {
     let pool = SupportSet {
         by_category: known.iter().map(|c| (c.coco_id(), gors.iter().filter(|g| g.category == *c).flat_map(|g| g.supports.clone()).collect())).collect(),
     };
+    let steps = a.steps.unwrap_or_else(|| p.convergence.budget(set.coco.images.len()));
+    if let Some(h) = a.horizon.filter(|&h| h < steps) {
+        return Err(format!("--horizon {h}: less than the round's {steps} steps").into());
+    }
     let model = f0.try_clone()?;
     // the training draws (queries, supports, augmentation); `--seed` varies them alone
     let seed = mix(&[p.seed, salt::TRAIN, stage as u64, a.seed]);
@@ -367,7 +375,7 @@ fn main() -> Res<()> {
     // stops after `--steps`, as a round stopped early by its convergence rule does
     let tc = TrainConfig {
         model: p.detector.clone(),
-        steps: a.horizon.unwrap_or(a.steps),
+        steps: a.horizon.unwrap_or(steps),
         lr: a.lr,
         warmup: p.convergence.warmup,
         shots: p.shots,
@@ -380,7 +388,7 @@ fn main() -> Res<()> {
         support_scale: a.aug[2],
         ..Default::default()
     };
-    let r = fine_tune_fsod(&model, &tc, &set, Some(&pool), &mut |s, _| s + 1 < a.steps)?;
+    let r = fine_tune_fsod(&model, &tc, &set, Some(&pool), &mut |s, _| s + 1 < steps)?;
     if p.moa_steps > 0 {
         let moa = training_set(&gors, &[], false, true, false, false);
         let tm = TrainConfig {
@@ -422,7 +430,7 @@ fn main() -> Res<()> {
         a.seed,
         udo_boxes,
         gors.len(),
-        a.steps,
+        steps,
         a.lr,
         a.horizon.map_or(String::new(), |h| format!(" (cosine over {h})")),
         mean(|x| x.0),

@@ -50,6 +50,9 @@ def run(
     eval_draws: int | None = None,
     pick_boxes: str | None = None,
     train_boxes: bool | None = None,
+    steps_per_image: float | None = None,
+    max_steps: int | None = None,
+    early_stop: bool | None = None,
     report_only: bool = False,
     executor: str | Callable[[str, str, list[tuple[str, bytes | None]]], bytes] | None = None,
 ) -> dict[str, Any]:
@@ -96,6 +99,14 @@ def run(
         train_boxes: Overrides whether the UDO images' pseudo-labels train the box
             offset and size (``True``, Algorithm 1 as published) or only where objects
             are (``False``, the ``quick`` and ``paper`` presets; ``odip run --train-boxes``).
+        steps_per_image: Overrides the preset's step budget a training image: a round
+            trains at most ``ceil(steps_per_image * images)`` steps within the preset's
+            min and max steps, so later stages with more images train longer; ``0``
+            gives every round the max (``odip run --steps-per-image``).
+        max_steps: Overrides the most steps a round trains (``odip run --max-steps``).
+        early_stop: Overrides whether a round may stop before its budget when its loss
+            levels off (``False``: every round trains its whole budget;
+            ``odip run --early-stop``).
         report_only: Only (re)write the report from the folder's database, collecting
             and training nothing (``odip run --report-only``).
         executor: Where the work runs: ``None`` or ``"local"`` (this process: its cell
@@ -125,7 +136,7 @@ def run(
     """
     model = None if grasp_model is None else os.fspath(grasp_model)
     f0 = None if pretrained is None else os.fspath(pretrained)
-    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws, pick_boxes, train_boxes, report_only, _executor(executor))
+    text = _core.run(preset, os.fspath(out), grasp_policy, seed, threads, progress, record_truth, model, f0, mix_halves, eval_draws, pick_boxes, train_boxes, steps_per_image, max_steps, early_stop, report_only, _executor(executor))
     return json.loads(text)
 
 

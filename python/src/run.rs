@@ -46,7 +46,7 @@ enum Failure {
 /// `learned` or `c2f` with the C2F checkpoint `grasp_model`), or a callable `policy(obs)` returning
 /// one action or a sequence / 2-D array of actions, best first.
 #[pyfunction]
-#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None, pick_boxes=None, train_boxes=None, report_only=false, executor=None))]
+#[pyo3(signature = (preset, out, grasp_policy=None, seed=None, threads=2, progress=false, record_truth=true, grasp_model=None, pretrained=None, mix_halves=None, eval_draws=None, pick_boxes=None, train_boxes=None, steps_per_image=None, max_steps=None, early_stop=None, report_only=false, executor=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     py: Python<'_>,
@@ -63,6 +63,9 @@ pub fn run(
     eval_draws: Option<usize>,
     pick_boxes: Option<String>,
     train_boxes: Option<bool>,
+    steps_per_image: Option<f64>,
+    max_steps: Option<usize>,
+    early_stop: Option<bool>,
     report_only: bool,
     executor: Option<Bound<'_, PyAny>>,
 ) -> PyResult<String> {
@@ -87,6 +90,21 @@ pub fn run(
     }
     if let Some(b) = train_boxes {
         p.pseudo.train_boxes = b;
+    }
+    if let Some(f) = steps_per_image {
+        if !(f >= 0.0 && f.is_finite()) {
+            return Err(BindError::Argument("steps_per_image", format!("steps_per_image = {f}: must be 0 or more")).into());
+        }
+        p.convergence.steps_per_image = f;
+    }
+    if let Some(n) = max_steps {
+        if n < p.convergence.min_steps {
+            return Err(BindError::Argument("max_steps", format!("max_steps = {n}: below the preset's min_steps {}", p.convergence.min_steps)).into());
+        }
+        p.convergence.max_steps = n;
+    }
+    if let Some(e) = early_stop {
+        p.convergence.early_stop = e;
     }
     if let Some(path) = &pretrained {
         // as `odip run --pretrained`: a checkpoint with the prototype-match logit brings it into every model

@@ -54,6 +54,18 @@ pub struct RunArgs {
     /// objects are (`false`).
     #[arg(long)]
     pub train_boxes: Option<bool>,
+    /// Override the preset's `convergence.steps_per_image`: a round's step budget grows
+    /// with its training images (`ceil(F · images)` within the preset's min and max
+    /// steps); 0 gives every round the max.
+    #[arg(long, value_name = "F")]
+    pub steps_per_image: Option<f64>,
+    /// Override the preset's `convergence.max_steps`, the most steps a round trains.
+    #[arg(long, value_name = "N")]
+    pub max_steps: Option<usize>,
+    /// Override the preset's `convergence.early_stop`: `false` trains every round its
+    /// whole step budget instead of stopping when the loss levels off.
+    #[arg(long)]
+    pub early_stop: Option<bool>,
     /// Worker threads: training lanes (one job each: the ODIP chain, the ablation
     /// chains and the baselines side by side) and dataset generation.
     #[arg(long, default_value_t = 2)]
@@ -131,6 +143,15 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     if let Some(b) = a.train_boxes {
         preset.pseudo.train_boxes = b;
+    }
+    if let Some(f) = a.steps_per_image {
+        preset.convergence.steps_per_image = f;
+    }
+    if let Some(n) = a.max_steps {
+        preset.convergence.max_steps = n;
+    }
+    if let Some(e) = a.early_stop {
+        preset.convergence.early_stop = e;
     }
     if let Some(p) = &a.pretrained {
         // A checkpoint with the prototype-match logit brings it into every model of the run.

@@ -215,8 +215,8 @@ def test_builtin_learned_needs_no_checkout(tmp_path: Path, monkeypatch: pytest.M
 
 
 def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path) -> None:
-    """``odip.run(pretrained=, mix_halves=, eval_draws=, pick_boxes=, train_boxes=)`` is ``odip run --pretrained
-    --mix-halves --eval-draws --pick-boxes --train-boxes``:
+    """``odip.run(pretrained=, mix_halves=, eval_draws=, pick_boxes=, train_boxes=, steps_per_image=, max_steps=)`` is
+    ``odip run --pretrained --mix-halves --eval-draws --pick-boxes --train-boxes --steps-per-image --max-steps``:
     the same results (timings aside); bad values are refused by name before anything runs."""
     import json
     import subprocess
@@ -229,8 +229,10 @@ def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path
     run = lambda *a: subprocess.run([str(binary), *map(str, a)], check=True, capture_output=True, timeout=600)  # noqa: E731
     run("dataset", "base", "--n", "4", "--seed", "1", "--out", tmp_path / "base")
     run("train-detector", "fsod", "--tiny", "--size", "128", "--steps", "2", "--data", tmp_path / "base", "--out", tmp_path / "f0")
-    ours = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, pick_boxes="add", train_boxes=False, progress=False)
-    run("run", "--preset", "smoke", "--pretrained", tmp_path / "f0", "--mix-halves", "0.5", "--eval-draws", "3", "--pick-boxes", "add", "--train-boxes", "false", "--quiet", "--out", tmp_path / "cli")
+    budget = {"steps_per_image": 1.5, "max_steps": 7, "early_stop": False}
+    ours = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, pick_boxes="add", train_boxes=False, progress=False, **budget)
+    run("run", "--preset", "smoke", "--pretrained", tmp_path / "f0", "--mix-halves", "0.5", "--eval-draws", "3", "--pick-boxes", "add", "--train-boxes", "false",
+        "--steps-per-image", "1.5", "--max-steps", "7", "--early-stop", "false", "--quiet", "--out", tmp_path / "cli")
     theirs = json.loads((tmp_path / "cli" / "results.json").read_text())
 
     def strip(x: Any) -> Any:
@@ -241,9 +243,14 @@ def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path
     assert strip(ours) == strip(theirs) and ours["preset"]["mix_halves"] == 0.5
     assert ours["preset"]["eval_draws"] == 3 and all(len(r["dense"]["draw_ap"]) == 3 for r in ours["odip"])
     assert ours["preset"]["pseudo"]["pick_boxes"] == "add" and ours["preset"]["pseudo"]["train_boxes"] is False
+    # the step budget grows with a round's images, each trained whole: 1.1 and 1.2 train
+    # 2 and 4 images (3 steps, raised to the smoke preset's 4, and 6), stage 2 trains 8
+    # (12, capped at 7)
+    assert ours["preset"]["convergence"]["steps_per_image"] == 1.5 and ours["preset"]["convergence"]["max_steps"] == 7
+    assert [r["train"]["steps"] for r in ours["odip"]] == [4, 6, 7]
     # the report alone, from the database: the same results, nothing collected or trained
     (tmp_path / "py" / "results.json").unlink()
-    again = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, pick_boxes="add", train_boxes=False, report_only=True, progress=False)
+    again = odip.run("smoke", tmp_path / "py", pretrained=tmp_path / "f0", mix_halves=0.5, eval_draws=3, pick_boxes="add", train_boxes=False, report_only=True, progress=False, **budget)
     assert strip(again) == strip(ours) and (tmp_path / "py" / "results.json").is_file()
     with pytest.raises(odip.InvalidConfigError, match="no run database") as info:
         odip.run("smoke", tmp_path / "empty", report_only=True, progress=False)
@@ -258,6 +265,12 @@ def test_pretrained_and_mix_halves_as_the_command_line_takes_them(tmp_path: Path
     with pytest.raises(odip.InvalidConfigError, match="eval_draws = 0") as info:
         odip.run("smoke", tmp_path / "bad", eval_draws=0, progress=False)
     assert info.value.field == "eval_draws"
+    with pytest.raises(odip.InvalidConfigError, match="steps_per_image = -1") as info:
+        odip.run("smoke", tmp_path / "bad", steps_per_image=-1.0, progress=False)
+    assert info.value.field == "steps_per_image"
+    with pytest.raises(odip.InvalidConfigError, match="max_steps = 2") as info:
+        odip.run("smoke", tmp_path / "bad", max_steps=2, progress=False)
+    assert info.value.field == "max_steps"
     with pytest.raises(odip.InvalidConfigError, match="no_such_f0") as info:
         odip.run("smoke", tmp_path / "bad", pretrained=tmp_path / "no_such_f0", progress=False)
     assert info.value.field == "pretrained" and not (tmp_path / "bad" / "odip.db").exists()

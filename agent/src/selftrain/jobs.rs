@@ -183,10 +183,11 @@ pub(super) fn compute_round(
     let mut train = TrainSummary::default();
     let t_train = Instant::now();
     let no_data = set.coco.annotations.is_empty();
+    let budget = c.budget(set.coco.images.len());
     if !no_data {
         let tc = TrainConfig {
             model: p.detector.clone(),
-            steps: c.max_steps,
+            steps: budget,
             lr: c.lr,
             warmup: c.warmup,
             shots: p.shots,
@@ -197,7 +198,7 @@ pub(super) fn compute_round(
         };
         let (mut sum, mut n, mut prev_mean) = (0f64, 0usize, f64::INFINITY);
         let mut converged = false;
-        obs.begin_training(&format!("train {name}"), c.max_steps as u64);
+        obs.begin_training(&format!("train {name}"), budget as u64);
         let mut last_window = f32::NAN;
         let r = fine_tune_fsod(&model, &tc, &set, Some(&support_pool), &mut |s, l| {
             obs.advance(s as u64 + 1, &format!("loss {l:.3}"));
@@ -206,7 +207,7 @@ pub(super) fn compute_round(
             if n == c.window {
                 let mean = sum / n as f64;
                 last_window = mean as f32;
-                let stop = s + 1 >= c.min_steps && mean > prev_mean * (1.0 - c.min_rel_drop);
+                let stop = c.early_stop && s + 1 >= c.min_steps && mean > prev_mean * (1.0 - c.min_rel_drop);
                 prev_mean = mean;
                 (sum, n) = (0.0, 0);
                 if stop {

@@ -73,10 +73,12 @@ pub const ROUND_LR: f64 = 5e-4;
 
 /// When the joint fine-tuning on pseudo-UDO ⊕ MOA counts as converged.
 ///
-/// The loss is averaged over consecutive windows of `window` steps; training stops at
-/// the first window (after `min_steps`) whose mean is less than `min_rel_drop` below
-/// the previous window's mean, or at `max_steps`. The learning rate follows a warm-up
-/// and a cosine over `max_steps`, so an early stop ends at a higher rate.
+/// The loss is averaged over consecutive windows of `window` steps; with `early_stop`,
+/// training stops at the first window (after `min_steps`) whose mean is less than `min_rel_drop` below
+/// the previous window's mean, or at the round's step budget ([`Self::budget`]:
+/// `max_steps`, or with `steps_per_image` a number that grows with the round's
+/// training images). The learning rate follows a warm-up and a cosine over the
+/// budget, so an early stop ends at a higher rate.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Convergence {
     pub lr: f64,
@@ -85,6 +87,31 @@ pub struct Convergence {
     pub max_steps: usize,
     pub window: usize,
     pub min_rel_drop: f64,
+    /// Steps a training image (UDO and MOA images together); 0: every round's budget
+    /// is `max_steps`. Absent in runs stored before it existed: 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub steps_per_image: f64,
+    /// Whether the window rule may end a round before its budget; `false` trains every
+    /// round its whole budget. Absent in runs stored before it existed: `true`.
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub early_stop: bool,
+}
+
+impl Convergence {
+    /// The step budget of a round that trains on `images` images: `max_steps`, or with
+    /// `steps_per_image` > 0, `ceil(steps_per_image · images)` within `[min_steps,
+    /// max_steps]`, so that a later stage with more images gets more steps.
+    pub fn budget(&self, images: usize) -> usize {
+        if self.steps_per_image > 0.0 {
+            ((self.steps_per_image * images as f64).ceil() as usize).clamp(self.min_steps, self.max_steps)
+        } else {
+            self.max_steps
+        }
+    }
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// The filter of pseudo-labels (the original: one detection pass per support shot,
@@ -331,7 +358,16 @@ impl Preset {
             moa_lr: 1e-4,
             categories: Category::NOVEL.to_vec(),
             sequential_first_stage: true,
-            convergence: Convergence { lr: ROUND_LR, warmup: 20, min_steps: 300, max_steps: 1500, window: 100, min_rel_drop: 0.02 },
+            convergence: Convergence {
+                lr: ROUND_LR,
+                warmup: 20,
+                min_steps: 300,
+                max_steps: 1500,
+                window: 100,
+                min_rel_drop: 0.02,
+                steps_per_image: 0.0,
+                early_stop: true,
+            },
             pseudo: PseudoLabelConfig {
                 nms_iou: 0.3,
                 cutoff: Cutoff::OneShotRelative { fraction: 0.5, floor: 0.05 },
@@ -375,7 +411,16 @@ impl Preset {
             stages: 4,
             gors_per_category: 4,
             sequential_first_stage: false,
-            convergence: Convergence { lr: ROUND_LR, warmup: 10, min_steps: 80, max_steps: 200, window: 40, min_rel_drop: 0.02 },
+            convergence: Convergence {
+                lr: ROUND_LR,
+                warmup: 10,
+                min_steps: 80,
+                max_steps: 200,
+                window: 40,
+                min_rel_drop: 0.02,
+                steps_per_image: 0.0,
+                early_stop: true,
+            },
             test: TestSets { ycb2d: 24, dense_ycb2d: 24, seed: 900_000 },
             baselines: Baselines { conventional: vec![256], fsod: vec![40], epochs: 1.0, min_steps: 100, max_steps: 200, lr: BASELINE_LR, seed: 800_000 },
             ablation_stages: 2,
@@ -395,7 +440,7 @@ impl Preset {
             moa_steps: 2,
             categories: vec![Category::Cube, Category::Can],
             sequential_first_stage: true,
-            convergence: Convergence { lr: 1e-3, warmup: 1, min_steps: 4, max_steps: 8, window: 2, min_rel_drop: 0.02 },
+            convergence: Convergence { lr: 1e-3, warmup: 1, min_steps: 4, max_steps: 8, window: 2, min_rel_drop: 0.02, steps_per_image: 0.0, early_stop: true },
             detector: DetectorConfig { query_size: 128, ..DetectorConfig::tiny() },
             pretrained: Pretrained::Train { images: 6, steps: 6, seed: 700_000 },
             test: TestSets { ycb2d: 3, dense_ycb2d: 3, seed: 900_000 },
@@ -438,7 +483,7 @@ impl Preset {
             return bad("learning rate", format!("{} / {}", self.moa_lr, self.convergence.lr));
         }
         let c = &self.convergence;
-        if c.window == 0 || c.min_steps > c.max_steps || c.max_steps == 0 {
+        if c.window == 0 || c.min_steps > c.max_steps || c.max_steps == 0 || !(c.steps_per_image >= 0.0 && c.steps_per_image.is_finite()) {
             return bad("convergence", format!("{c:?}"));
         }
         if self.ablation_stages > self.stages {
@@ -543,6 +588,24 @@ mod tests {
         let old: Preset = serde_json::from_value(v).unwrap();
         let q = Preset::quick();
         assert_eq!(old, Preset { positive_episodes: 1, eval_draws: 1, pseudo: PseudoLabelConfig { pick_boxes: PickBoxes::Off, ..q.pseudo.clone() }, ..q });
+    }
+
+    #[test]
+    fn a_rounds_step_budget_grows_with_its_images_within_the_bounds() {
+        let c = Convergence { lr: 5e-4, warmup: 10, min_steps: 80, max_steps: 800, window: 40, min_rel_drop: 0.02, steps_per_image: 5.0, early_stop: false };
+        assert_eq!([4, 32, 64, 128, 1000].map(|n| c.budget(n)), [80, 160, 320, 640, 800]);
+        let fixed = Convergence { steps_per_image: 0.0, ..c.clone() };
+        assert_eq!(fixed.budget(32), 800);
+        // stored runs without the field read as fixed budgets, and the field is left out when 0
+        let mut v = serde_json::to_value(&fixed).unwrap();
+        assert!(v.get("steps_per_image").is_none(), "{v}");
+        assert_eq!(v["early_stop"], false);
+        v.as_object_mut().unwrap().remove("early_stop");
+        assert_eq!(serde_json::from_value::<Convergence>(v).unwrap(), Convergence { early_stop: true, ..fixed });
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let p = Preset { convergence: Convergence { steps_per_image: bad, ..Preset::smoke().convergence }, ..Preset::smoke() };
+            assert!(p.validate().unwrap_err().to_string().contains("convergence"), "{bad}");
+        }
     }
 
     #[test]

@@ -530,7 +530,11 @@ impl<'a> SelfTrainer<'a> {
                 continue;
             }
             let after = self.previous_round(round).map(|pr| self.round_name(variant, &pr)).filter(|_| variant != Variant::MoaOnly);
-            queue.push(Queued { job: Job::Round(variant, round.clone()), name, after, total: self.preset.convergence.max_steps as u64 });
+            // the round's training images: its GORs' UDO and/or MOA images (for the progress total)
+            let parts = if variant == Variant::Joint { 2 } else { 1 };
+            let images = self.preset.gors_per_category * round.known * round.stage * parts;
+            let total = self.preset.convergence.budget(images) as u64;
+            queue.push(Queued { job: Job::Round(variant, round.clone()), name, after, total });
         }
         Ok(())
     }
