@@ -63,7 +63,7 @@ def run(
             (the paper's protocol; hours on a CPU).
         out: The run folder: ``odip.db`` (the resumable database; one run at a time holds
             it, through ``odip.db.lock``, and a second raises ``OdipError``), ``data/``, and the
-            report ``results.md``, ``results.json``, ``plot.png``, ``sheets/``, ``log.jsonl``.
+            report ``results.md``, ``results.json``, ``plot.png`` / ``plot.svg``, ``sheets/``, ``log.jsonl``.
             Run the same call again to resume; everything the database holds is skipped.
         grasp_policy: ``None`` (the built-in top-down policy), a built-in name (see
             :data:`BUILTIN_POLICIES`), or a callable ``policy(obs)``. ``obs`` is the

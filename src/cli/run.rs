@@ -16,7 +16,7 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = PresetName::Quick)]
     pub preset: PresetName,
     /// Run folder: odip.db (the resumable database), data/ (test and fine-tune sets),
-    /// results.md, results.json, plot.png, sheets/, log.jsonl.
+    /// results.md, results.json, plot.png and plot.svg, sheets/, log.jsonl.
     #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
     /// Grasp policy of the GORs: top-down, antipodal, learned (C2F's grasps and antipodal

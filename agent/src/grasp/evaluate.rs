@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::{action_pose, builtin, GraspCandidate, RetryRule};
 use crate::error::{AgentError, Result};
 use crate::eval::{bootstrap_difference, bootstrap_mean_rate, PileCounts};
-use crate::plot::chart::thick_line;
+use crate::plot::line::thick_line;
 
 /// The cell of grasp data and evaluation: default piles and cameras; one small support
 /// view and no base objects, because only the grasp matters here.

@@ -1,5 +1,8 @@
 //! Line charts for reports: metric curves of the self-training run (AP per stage or per
-//! iteration, losses, success rates) against dashed reference lines such as a baseline's AP.
+//! iteration, losses, success rates) against dashed reference lines such as a baseline's
+//! AP. Drawn with [`plotters`], text in DejaVu Sans (an ASCII subset embedded in the crate,
+//! `agent/assets/fonts`), to pixels ([`LineChart::render`]) or to SVG
+//! ([`LineChart::render_svg`]).
 //!
 //! ```
 //! use odip_agent::plot::{LineChart, RefLine, Series, palette};
@@ -10,14 +13,23 @@
 //! chart.refs.push(RefLine::new("baseline", 0.30, [120, 120, 120]));
 //! let img = chart.render();
 //! assert_eq!((img.width, img.height), (720, 480));
+//! assert!(chart.render_svg().contains("AP50 per stage"));
 //! ```
 
+use std::ops::Range;
+use std::path::Path;
+use std::sync::OnceLock;
+
 use odip_env::image::RgbImage;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::FontStyle;
 
-use super::font::{draw_text, draw_text_up, text_height, text_width, truncate_to_width};
+use crate::{AgentError, Result};
 
-/// One curve: `points` are `(x, y)` pairs drawn in order; non-finite ones are skipped
-/// (the line joins their neighbours).
+/// One curve: `points` are `(x, y)` pairs drawn in order; non-finite ones (and values
+/// beyond ±1e100, which no metric reaches) are skipped: the line joins their neighbours.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Series {
     pub name: String,
@@ -45,7 +57,7 @@ impl RefLine {
     }
 }
 
-/// A line chart rendered to an [`RgbImage`] by [`LineChart::render`].
+/// A line chart, drawn by [`LineChart::render`] (pixels) or [`LineChart::render_svg`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct LineChart {
     /// Drawn centred on top; may be empty.
@@ -78,27 +90,43 @@ pub fn palette(i: usize) -> [u8; 3] {
 }
 
 const BACKGROUND: [u8; 3] = [255, 255, 255];
-const TEXT: [u8; 3] = [30, 30, 30];
-const AXIS: [u8; 3] = [60, 60, 60];
-const GRID: [u8; 3] = [228, 228, 228];
-const LEGEND_BORDER: [u8; 3] = [190, 190, 190];
-/// Dash pattern of reference lines: pixels on, pixels off (for a 2 px line; scaled with the width).
-const DASH: (i64, i64) = (7, 5);
-/// Length of a legend swatch in pixels (before scaling).
-const SWATCH: i64 = 22;
+const TEXT: RGBColor = RGBColor(30, 30, 30);
+const AXIS: RGBColor = RGBColor(60, 60, 60);
+const GRID: RGBColor = RGBColor(228, 228, 228);
+const LEGEND_BORDER: RGBColor = RGBColor(190, 190, 190);
+/// The family name the embedded font is registered under.
+const FONT: &str = "sans-serif";
+/// DejaVu Sans, subset to printable ASCII and a few symbols (° ± ² · × – — − ≤ ≥ → …) with
+/// fontTools' `pyftsubset`; licence in `agent/assets/fonts/LICENSE`.
+const FONT_BYTES: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans-subset.ttf");
+/// Font sizes in pixels at text scale 1.
+const TITLE_PX: u32 = 21;
+const LABEL_PX: u32 = 16;
+/// Length of a legend swatch in pixels at scale 1.
+const SWATCH: i32 = 24;
+/// Smallest image that gets a plot (below it: the background, and the title if it fits).
+const MIN_PLOT: (u32, u32) = (160, 100);
+/// Values beyond this are treated as missing (no metric reaches them; plotting them would
+/// overflow the coordinate arithmetic).
+const HUGE: f64 = 1e100;
 
-/// Where things go: the plot area in pixels (inclusive bounds) and the axis ranges.
+/// Registers the embedded font with plotters once per process; false if it would not load.
+fn font_ready() -> bool {
+    static READY: OnceLock<bool> = OnceLock::new();
+    *READY.get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok())
+}
+
+/// Where [`LineChart::draw`] put the plot area and the legend, in pixels: what the tests
+/// check the drawn pixels against (nothing else reads it).
 #[derive(Clone, Debug)]
-struct Frame {
-    left: i64,
-    top: i64,
-    right: i64,
-    bottom: i64,
-    x: Axis,
-    y: Axis,
-    /// Text scale for labels and legend (the title uses one more); also scales line widths.
-    scale: u32,
-    legend: Option<(i64, i64)>,
+#[cfg_attr(not(test), allow(dead_code))]
+struct Placed {
+    /// Plot area columns and rows (half-open).
+    x: Range<i32>,
+    y: Range<i32>,
+    /// The legend's left edge, when there is one.
+    legend_x: Option<i32>,
+    y_axis: Axis,
 }
 
 /// An axis range with its tick positions.
@@ -108,20 +136,6 @@ struct Axis {
     hi: f64,
     ticks: Vec<f64>,
     step: f64,
-}
-
-impl Frame {
-    /// Pixel column of data `x` (may lie outside the plot).
-    fn px(&self, x: f64) -> f64 {
-        self.left as f64 + (x - self.x.lo) / (self.x.hi - self.x.lo) * (self.right - self.left) as f64
-    }
-    /// Pixel row of data `y` (may lie outside the plot).
-    fn py(&self, y: f64) -> f64 {
-        self.bottom as f64 - (y - self.y.lo) / (self.y.hi - self.y.lo) * (self.bottom - self.top) as f64
-    }
-    fn contains(&self, x: i64, y: i64) -> bool {
-        (self.left..=self.right).contains(&x) && (self.top..=self.bottom).contains(&y)
-    }
 }
 
 impl LineChart {
@@ -152,49 +166,48 @@ impl LineChart {
         self
     }
 
-    /// Draws the chart: white background, grid, ticks and labels, reference lines, series
-    /// (2 px lines with square markers) and a legend to the right of the plot. Text, lines
-    /// and markers are twice as big in images of at least 1400×900.
+    /// The chart as pixels: white background, grid, ticks and labels, reference lines,
+    /// series (2 px lines with round markers) and a legend to the right of the plot. Text,
+    /// lines and markers are twice as big in images of at least 1400×900.
     pub fn render(&self) -> RgbImage {
+        self.render_placed().0
+    }
+
+    /// The chart as an SVG document (text as `<text>` in the `sans-serif` family).
+    pub fn render_svg(&self) -> String {
+        let mut svg = String::new();
+        if self.width > 0 && self.height > 0 {
+            let root = SVGBackend::with_string(&mut svg, (self.width, self.height)).into_drawing_area();
+            // Only the backend can fail here, and writing into a String does not.
+            let _ = self.draw(&root);
+            let _ = root.present();
+        }
+        svg
+    }
+
+    /// Writes [`render_svg`](Self::render_svg) to `path`.
+    pub fn save_svg(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        std::fs::write(path, self.render_svg()).map_err(|e| AgentError::Io(format!("{}: {e}", path.display())))
+    }
+
+    fn render_placed(&self) -> (RgbImage, Option<Placed>) {
         let mut img = RgbImage::filled(self.width, self.height, BACKGROUND);
-        let scale = self.text_scale();
-        let title_scale = scale + 1;
-        let pad = 8 * i64::from(scale);
-        if !self.title.is_empty() {
-            let title = truncate_to_width(&self.title, self.width.saturating_sub(2 * pad as u32), title_scale);
-            let x = (i64::from(self.width) - i64::from(text_width(&title, title_scale))) / 2;
-            draw_text(&mut img, x, pad, &title, TEXT, title_scale);
+        if self.width == 0 || self.height == 0 {
+            return (img, None);
         }
-        let Some(frame) = self.layout() else { return img };
-        let lw = 2 * i64::from(scale);
-        self.draw_axes(&mut img, &frame);
-        for r in self.refs.iter().filter(|r| r.y.is_finite()) {
-            let y = frame.py(r.y).round() as i64;
-            if y >= frame.top && y <= frame.bottom {
-                dashed_hline(&mut img, frame.left, frame.right, y, r.color, lw, |x, y| frame.contains(x, y));
-            }
-        }
-        let clip = (frame.left as f64, frame.top as f64, frame.right as f64, frame.bottom as f64);
-        for s in &self.series {
-            let pts: Vec<(f64, f64)> = finite_points(&s.points).map(|(x, y)| (frame.px(x), frame.py(y))).collect();
-            for w in pts.windows(2) {
-                if let Some((a, b)) = clip_segment(w[0], w[1], clip) {
-                    thick_line(&mut img, a, b, s.color, lw, |x, y| frame.contains(x, y));
-                }
-            }
-            for &(x, y) in &pts {
-                if x >= clip.0 && x <= clip.2 && y >= clip.1 && y <= clip.3 {
-                    marker(&mut img, x.round() as i64, y.round() as i64, s.color, lw, |x, y| frame.contains(x, y));
-                }
-            }
-        }
-        frame_box(&mut img, &frame);
-        self.draw_legend(&mut img, &frame);
-        img
+        let placed = {
+            let root = BitMapBackend::with_buffer(&mut img.data, (self.width, self.height)).into_drawing_area();
+            // The bitmap backend fails only on a buffer of the wrong size, which this is not.
+            let placed = self.draw(&root).ok().flatten();
+            let _ = root.present();
+            placed
+        };
+        (img, placed)
     }
 
     /// Text scale: 1, or 2 for big images.
-    fn text_scale(&self) -> u32 {
+    fn scale(&self) -> u32 {
         if self.width >= 1400 && self.height >= 900 {
             2
         } else {
@@ -208,144 +221,175 @@ impl LineChart {
         series.chain(self.refs.iter().map(|r| (r.name.as_str(), r.color, true))).collect()
     }
 
-    /// Plot area, axes and legend placement; `None` when the image is too small for a plot.
-    fn layout(&self) -> Option<Frame> {
-        let scale = self.text_scale();
-        let s = i64::from(scale);
-        let (w, h) = (i64::from(self.width), i64::from(self.height));
-        let pad = 8 * s;
-        let th = i64::from(text_height(scale));
-        let tick = 4 * s;
-        let title_h = if self.title.is_empty() { 0 } else { i64::from(text_height(scale + 1)) + pad };
-        let x_label_h = if self.x_label.is_empty() { 0 } else { th + pad / 2 };
-        let y_label_w = if self.y_label.is_empty() { 0 } else { th + pad };
-        let top = pad + title_h + th / 2;
-        let bottom = h - 1 - (pad + x_label_h + th + 2 * s + tick);
-        if bottom - top < 20 {
-            return None;
-        }
-
-        let xs = self.series.iter().flat_map(|s| finite_points(&s.points).map(|p| p.0));
-        let ys = self.series.iter().flat_map(|s| finite_points(&s.points).map(|p| p.1));
-        let ys = ys.chain(self.refs.iter().map(|r| r.y).filter(|y| y.is_finite()));
+    /// The axes: x over the data, y fixed or fitted to data and reference lines.
+    fn axes(&self, x_target: usize, y_target: usize) -> (Axis, Axis) {
+        let xs = self.series.iter().flat_map(|s| drawable(&s.points).map(|p| p.0));
+        let ys = self.series.iter().flat_map(|s| drawable(&s.points).map(|p| p.1));
+        let ys = ys.chain(self.refs.iter().map(|r| r.y).filter(|y| y.is_finite() && y.abs() <= HUGE));
         let (x_lo, x_hi) = min_max(xs).unwrap_or((0.0, 1.0));
         // An unusable fixed range (reversed, empty, not finite) falls back to fitting the data.
-        let fixed_y = self.y_range.filter(|&(lo, hi)| lo.is_finite() && hi.is_finite() && lo < hi);
+        let fixed_y = self.y_range.filter(|&(lo, hi)| lo.is_finite() && hi.is_finite() && lo < hi && hi - lo <= HUGE);
         let (y_lo, y_hi) = fixed_y.or_else(|| min_max(ys)).unwrap_or((0.0, 1.0));
-        let y = axis(y_lo, y_hi, ((bottom - top) / (40 * s)).clamp(2, 10) as usize, fixed_y.is_none());
-        let y_tick_w = y.ticks.iter().map(|&v| text_width(&tick_label(v, y.step), scale)).max().unwrap_or(0);
-        let left = pad + y_label_w + i64::from(y_tick_w) + 3 * s + tick;
+        let mut x = axis(x_lo, x_hi, x_target, true);
+        // Whole-number x (stages, iterations) gets whole-number ticks.
+        let whole = self.series.iter().flat_map(|s| drawable(&s.points)).all(|p| p.0.fract() == 0.0);
+        if whole && x.step < 1.0 {
+            let (lo, hi) = (x.lo.floor(), x.hi.ceil());
+            let ticks = (0..=(hi - lo) as usize).map(|k| lo + k as f64).collect();
+            x = Axis { lo, hi, ticks, step: 1.0 };
+        }
+        (x, axis(y_lo, y_hi, y_target, fixed_y.is_none()))
+    }
 
+    /// Draws the chart on `root`; the plot's placement, or `None` if the area is too small
+    /// for a plot.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> std::result::Result<Option<Placed>, DrawingAreaErrorKind<DB::ErrorType>> {
+        let fonts = font_ready();
+        let [r, g, b] = BACKGROUND;
+        root.fill(&RGBColor(r, g, b))?;
+        let (w, h) = root.dim_in_pixel();
+        let s = self.scale();
+        let si = s as i32;
+        let label_font = (FONT, LABEL_PX * s).into_font().color(&TEXT);
+        let title_font = (FONT, TITLE_PX * s).into_font().color(&TEXT);
+        if w < MIN_PLOT.0 || h < MIN_PLOT.1 || !fonts {
+            if fonts && !self.title.is_empty() && h >= 2 * TITLE_PX * s {
+                let title = fit_text(root, &self.title, &title_font, w.saturating_sub(8));
+                root.draw(&Text::new(title, (4, 4), title_font))?;
+            }
+            return Ok(None);
+        }
+
+        // Legend to the right, at most two fifths of the width.
         let entries = self.legend_entries();
+        let pad = 8 * si;
         let legend_w = if entries.is_empty() {
             0
         } else {
-            let names = entries.iter().map(|e| text_width(e.0, scale)).max().unwrap_or(0);
-            (i64::from(names) + (SWATCH + 6 + 12) * s).min(w / 3)
+            let names = entries.iter().map(|e| text_w(root, e.0, &label_font)).max().unwrap_or(0);
+            // border inset, swatch, gaps, names, gap, border, margin (as drawn below)
+            (4 * si + (SWATCH + 12) * si + names + 2 + 6 * si + pad).min(w as i32 * 2 / 5)
         };
-        // Leave room for half of the last x tick label past the plot's right edge.
-        let provisional = axis(x_lo, x_hi, 6, true);
-        let half_label = provisional.ticks.last().map_or(0, |&v| i64::from(text_width(&tick_label(v, provisional.step), scale)) / 2);
-        let gap = pad.max(half_label + 3 * s);
-        let right = w - 1 - if legend_w > 0 { gap + legend_w + pad } else { gap };
-        if right - left < 20 {
-            return None;
-        }
-        let x = axis(x_lo, x_hi, ((right - left) / (70 * s)).clamp(2, 10) as usize, true);
-        let legend = (legend_w > 0).then_some((right + gap, top));
-        Some(Frame { left, top, right, bottom, x, y, scale, legend })
-    }
+        let (chart_area, legend_area) = root.split_horizontally(w as i32 - legend_w);
+        let plot_w = w as i32 - legend_w;
+        let x_label_h = if self.x_label.is_empty() { 0 } else { (LABEL_PX * s) as i32 + pad };
+        let y_label_w = if self.y_label.is_empty() { 0 } else { (LABEL_PX * s) as i32 + pad };
+        let title_h = if self.title.is_empty() { 0 } else { (TITLE_PX * s) as i32 + pad };
+        let plot_h = h as i32 - title_h - x_label_h - 2 * pad;
+        let (x_axis, y_axis) = self.axes(((plot_w / (70 * si)) as usize).clamp(2, 10), ((plot_h / (40 * si)) as usize).clamp(2, 10));
+        let y_tick_w = y_axis.ticks.iter().map(|&v| text_w(root, &tick_label(v, y_axis.step), &label_font)).max().unwrap_or(0);
 
-    fn draw_axes(&self, img: &mut RgbImage, f: &Frame) {
-        let s = i64::from(f.scale);
-        let th = i64::from(text_height(f.scale));
-        let tick = 4 * s;
-        for &v in &f.y.ticks {
-            let y = f.py(v).round() as i64;
-            for x in f.left..=f.right {
-                img.put(x, y, GRID);
-            }
-            for x in f.left - tick..f.left {
-                img.put(x, y, AXIS);
-            }
-            let label = tick_label(v, f.y.step);
-            let lw = i64::from(text_width(&label, f.scale));
-            draw_text(img, f.left - tick - 3 * s - lw, y - th / 2, &label, TEXT, f.scale);
+        let mut builder = ChartBuilder::on(&chart_area);
+        builder
+            .margin(pad as u32)
+            .margin_right((pad + text_w(root, "0000", &label_font) / 2) as u32)
+            .x_label_area_size(((LABEL_PX * s) as i32 + 6 * si + x_label_h) as u32)
+            .y_label_area_size((y_tick_w + 8 * si + y_label_w) as u32);
+        if !self.title.is_empty() {
+            let title = fit_text(root, &self.title, &title_font, w.saturating_sub(2 * pad as u32));
+            builder.caption(title, title_font.clone());
         }
-        for &v in &f.x.ticks {
-            let x = f.px(v).round() as i64;
-            for y in f.top..=f.bottom {
-                img.put(x, y, GRID);
-            }
-            for y in f.bottom + 1..=f.bottom + tick {
-                img.put(x, y, AXIS);
-            }
-            let label = tick_label(v, f.x.step);
-            let lw = i64::from(text_width(&label, f.scale));
-            draw_text(img, x - lw / 2, f.bottom + tick + 2 * s, &label, TEXT, f.scale);
-        }
-        if !self.x_label.is_empty() {
-            let label = truncate_to_width(&self.x_label, (f.right - f.left + 1) as u32, f.scale);
-            let lw = i64::from(text_width(&label, f.scale));
-            let y = f.bottom + tick + 2 * s + th + 4 * s;
-            draw_text(img, (f.left + f.right - lw) / 2, y, &label, TEXT, f.scale);
-        }
-        if !self.y_label.is_empty() {
-            let label = truncate_to_width(&self.y_label, (f.bottom - f.top + 1) as u32, f.scale);
-            let lw = i64::from(text_width(&label, f.scale));
-            draw_text_up(img, 8 * s, (f.top + f.bottom - lw) / 2, &label, TEXT, f.scale);
-        }
-    }
+        let mut chart = builder.build_cartesian_2d(x_axis.lo..x_axis.hi, y_axis.lo..y_axis.hi)?;
+        let (x_step, y_step) = (x_axis.step, y_axis.step);
+        // plotters places the ticks (about as many as the axis asks for, at 1-2-5 steps);
+        // labels get the decimals of the axis' step, less trailing zeros
+        let x_fmt = move |v: &f64| trim_zeros(tick_label(*v, x_step));
+        let y_fmt = move |v: &f64| trim_zeros(tick_label(*v, y_step));
+        chart
+            .configure_mesh()
+            .x_labels(x_axis.ticks.len())
+            .y_labels(y_axis.ticks.len())
+            .bold_line_style(GRID.stroke_width(1))
+            .light_line_style(TRANSPARENT)
+            .axis_style(AXIS.stroke_width(si as u32))
+            .x_label_formatter(&x_fmt)
+            .y_label_formatter(&y_fmt)
+            .x_desc(self.x_label.as_str())
+            .y_desc(self.y_label.as_str())
+            .label_style(label_font.clone())
+            .axis_desc_style(label_font.clone())
+            .draw()?;
 
-    fn draw_legend(&self, img: &mut RgbImage, f: &Frame) {
-        let Some((x0, y0)) = f.legend else { return };
-        let s = i64::from(f.scale);
-        let th = i64::from(text_height(f.scale));
-        let row = th + 6 * s;
-        let x1 = i64::from(self.width) - 1 - 8 * s;
-        let entries = self.legend_entries();
-        let total = entries.len();
-        let fit = ((f.bottom - y0 - 6 * s) / row).max(0) as usize;
-        let shown = total.min(fit);
-        if shown == 0 {
-            return;
+        let lw = 2 * s;
+        let (xr, yr) = (x_axis.lo..=x_axis.hi, y_axis.lo..=y_axis.hi);
+        for rl in self.refs.iter().filter(|rl| yr.contains(&rl.y)) {
+            let style = rgb(rl.color).stroke_width(lw);
+            chart.draw_series(DashedLineSeries::new(vec![(x_axis.lo, rl.y), (x_axis.hi, rl.y)], 8 * si, 5 * si, style))?;
         }
-        let y1 = y0 + shown as i64 * row + 6 * s;
-        for x in x0..=x1 {
-            img.put(x, y0, LEGEND_BORDER);
-            img.put(x, y1, LEGEND_BORDER);
+        let clip = (x_axis.lo, y_axis.lo, x_axis.hi, y_axis.hi);
+        for sr in &self.series {
+            let pts: Vec<(f64, f64)> = drawable(&sr.points).collect();
+            let style = rgb(sr.color).stroke_width(lw);
+            let segments = pts.windows(2).filter_map(|p| clip_segment(p[0], p[1], clip));
+            chart.draw_series(segments.map(|(a, b)| PathElement::new(vec![a, b], style)))?;
+            let inside = pts.iter().filter(|(x, y)| xr.contains(x) && yr.contains(y));
+            chart.draw_series(inside.map(|&p| Circle::new(p, 3 * si, rgb(sr.color).filled())))?;
         }
-        for y in y0..=y1 {
-            img.put(x0, y, LEGEND_BORDER);
-            img.put(x1, y, LEGEND_BORDER);
-        }
-        let name_x = x0 + (6 + SWATCH + 6) * s;
-        let name_w = (x1 - 6 * s - name_x).max(0) as u32;
-        let inside = |x: i64, y: i64| x > x0 && x < x1 && y > y0 && y < y1;
-        // When not all entries fit, the last row says how many are missing.
-        let listed = if shown < total { shown - 1 } else { shown };
-        for (i, (name, color, dashed)) in entries.into_iter().take(listed).enumerate() {
-            let ty = y0 + 6 * s + i as i64 * row;
-            let cy = ty + th / 2;
-            let (sx0, sx1) = (x0 + 6 * s, x0 + (6 + SWATCH) * s);
-            if dashed {
-                dashed_hline(img, sx0, sx1, cy, color, 2 * s, inside);
-            } else {
-                thick_line(img, (sx0 as f64, cy as f64), (sx1 as f64, cy as f64), color, 2 * s, inside);
-                marker(img, (sx0 + sx1) / 2, cy, color, 2 * s, inside);
+        let (px, py) = chart.plotting_area().get_pixel_range();
+
+        // The legend, from the plot's top down; when not all entries fit, the last row says
+        // how many are missing.
+        let mut legend_x = None;
+        if legend_w > 0 {
+            let row = (LABEL_PX * s) as i32 + 7 * si;
+            let (x0, y0) = (4 * si, py.start);
+            let x1 = legend_w - pad;
+            let fit = ((py.end - y0 - 6 * si) / row).max(0) as usize;
+            let shown = entries.len().min(fit);
+            if shown > 0 && x1 > x0 + (SWATCH + 12) * si {
+                legend_x = Some(plot_w + x0);
+                let y1 = y0 + shown as i32 * row + 6 * si;
+                legend_area.draw(&Rectangle::new([(x0, y0), (x1, y1)], LEGEND_BORDER.stroke_width(1)))?;
+                let listed = if shown < entries.len() { shown - 1 } else { shown };
+                let name_x = x0 + (SWATCH + 12) * si;
+                let name_w = (x1 - 6 * si - name_x).max(0) as u32;
+                for (i, &(name, color, dashed)) in entries.iter().take(listed).enumerate() {
+                    let cy = y0 + 6 * si + i as i32 * row + row / 2 - 3 * si;
+                    let (sx0, sx1) = (x0 + 6 * si, x0 + (6 + SWATCH) * si);
+                    let style = rgb(color).stroke_width(lw);
+                    if dashed {
+                        let dash = SWATCH * si / 3;
+                        legend_area.draw(&PathElement::new(vec![(sx0, cy), (sx0 + dash, cy)], style))?;
+                        legend_area.draw(&PathElement::new(vec![(sx1 - dash, cy), (sx1, cy)], style))?;
+                    } else {
+                        legend_area.draw(&PathElement::new(vec![(sx0, cy), (sx1, cy)], style))?;
+                        legend_area.draw(&Circle::new(((sx0 + sx1) / 2, cy), 3 * si, rgb(color).filled()))?;
+                    }
+                    let text = fit_text(root, name, &label_font, name_w);
+                    legend_area.draw(&Text::new(text, (name_x, cy), label_font.pos(Pos::new(HPos::Left, VPos::Center))))?;
+                }
+                if listed < entries.len() {
+                    let more = format!("+{} more", entries.len() - listed);
+                    let cy = y0 + 6 * si + listed as i32 * row + row / 2 - 3 * si;
+                    legend_area.draw(&Text::new(more, (x0 + 6 * si, cy), label_font.pos(Pos::new(HPos::Left, VPos::Center))))?;
+                }
             }
-            draw_text(img, name_x, ty, &truncate_to_width(name, name_w, f.scale), TEXT, f.scale);
         }
-        if listed < total {
-            let more = truncate_to_width(&format!("+{} more", total - listed), (x1 - x0 - 12 * s).max(0) as u32, f.scale);
-            draw_text(img, x0 + 6 * s, y0 + 6 * s + listed as i64 * row, &more, TEXT, f.scale);
-        }
+        Ok(Some(Placed { x: px, y: py, legend_x, y_axis }))
     }
 }
 
-/// The finite points of a series.
-fn finite_points(points: &[(f64, f64)]) -> impl Iterator<Item = (f64, f64)> + '_ {
-    points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite())
+fn rgb([r, g, b]: [u8; 3]) -> RGBColor {
+    RGBColor(r, g, b)
+}
+
+/// Width of `text` in pixels in `font` (0 if it cannot be laid out).
+fn text_w<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, text: &str, font: &TextStyle) -> i32 {
+    root.estimate_text_size(text, font).map_or(0, |(w, _)| w as i32)
+}
+
+/// `text`, cut and ended with "…" where it is wider than `max_w` pixels.
+fn fit_text<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, text: &str, font: &TextStyle, max_w: u32) -> String {
+    if text_w(root, text, font) <= max_w as i32 {
+        return text.to_string();
+    }
+    let chars: Vec<char> = text.chars().collect();
+    (0..chars.len()).rev().map(|n| chars[..n].iter().collect::<String>() + "…").find(|t| text_w(root, t, font) <= max_w as i32).unwrap_or_default()
+}
+
+/// The points of a series that can be drawn (finite and not absurdly large).
+fn drawable(points: &[(f64, f64)]) -> impl Iterator<Item = (f64, f64)> + '_ {
+    points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite() && x.abs() <= HUGE && y.abs() <= HUGE)
 }
 
 fn min_max(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
@@ -378,10 +422,6 @@ fn nice_step(span: f64, target: usize) -> f64 {
 /// range to whole steps. A degenerate range is widened around its value.
 fn axis(lo: f64, hi: f64, target: usize, round_ends: bool) -> Axis {
     let (mut lo, mut hi) = (lo, hi);
-    if !(hi - lo).is_finite() {
-        // Only for absurd data (spans beyond f64); fall back to something drawable.
-        (lo, hi) = (lo.max(-f64::MAX / 4.0), hi.min(f64::MAX / 4.0));
-    }
     if hi - lo <= f64::EPSILON * lo.abs().max(hi.abs()) * 16.0 {
         let d = if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
         (lo, hi) = (lo - d, hi + d);
@@ -411,6 +451,14 @@ fn tick_label(v: f64, step: f64) -> String {
     }
 }
 
+/// `label` without trailing zeros after a decimal point ("0.50" -> "0.5", "2.0" -> "2").
+fn trim_zeros(label: String) -> String {
+    if !label.contains('.') || label.contains('e') {
+        return label;
+    }
+    label.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
 /// Liang–Barsky: the part of segment `a`–`b` inside `(x0, y0, x1, y1)`.
 fn clip_segment(a: (f64, f64), b: (f64, f64), (x0, y0, x1, y1): (f64, f64, f64, f64)) -> Option<((f64, f64), (f64, f64))> {
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
@@ -436,72 +484,6 @@ fn clip_segment(a: (f64, f64), b: (f64, f64), (x0, y0, x1, y1): (f64, f64, f64, 
     [p.0, p.1, q.0, q.1].iter().all(|v| v.is_finite()).then_some((p, q))
 }
 
-/// A `w` px wide line (Bresenham with a `w`×`w` brush) from `a` to `b`, putting only pixels `keep` accepts.
-pub(crate) fn thick_line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), rgb: [u8; 3], w: i64, keep: impl Fn(i64, i64) -> bool) {
-    let (mut x, mut y) = (a.0.round() as i64, a.1.round() as i64);
-    let (x1, y1) = (b.0.round() as i64, b.1.round() as i64);
-    let (dx, dy) = ((x1 - x).abs(), -(y1 - y).abs());
-    let (sx, sy) = (if x < x1 { 1 } else { -1 }, if y < y1 { 1 } else { -1 });
-    let mut err = dx + dy;
-    loop {
-        for (ox, oy) in (0..w).flat_map(|oy| (0..w).map(move |ox| (ox, oy))) {
-            if keep(x + ox, y + oy) {
-                img.put(x + ox, y + oy, rgb);
-            }
-        }
-        if x == x1 && y == y1 {
-            break;
-        }
-        let e2 = 2 * err;
-        if e2 >= dy {
-            err += dy;
-            x += sx;
-        }
-        if e2 <= dx {
-            err += dx;
-            y += sy;
-        }
-    }
-}
-
-/// A `w` px thick dashed horizontal line on rows `y..y + w`.
-fn dashed_hline(img: &mut RgbImage, x0: i64, x1: i64, y: i64, rgb: [u8; 3], w: i64, keep: impl Fn(i64, i64) -> bool) {
-    let (on, off) = (DASH.0 * w / 2, DASH.1 * w / 2);
-    for x in x0..=x1 {
-        if (x - x0) % (on + off) < on {
-            for yy in y..y + w {
-                if keep(x, yy) {
-                    img.put(x, yy, rgb);
-                }
-            }
-        }
-    }
-}
-
-/// A filled square marker centred on `(x, y)` for a `w` px line (5×5 for `w` = 2).
-fn marker(img: &mut RgbImage, x: i64, y: i64, rgb: [u8; 3], w: i64, keep: impl Fn(i64, i64) -> bool) {
-    let r = w;
-    for yy in y - r..=y + r {
-        for xx in x - r..=x + r {
-            if keep(xx, yy) {
-                img.put(xx, yy, rgb);
-            }
-        }
-    }
-}
-
-/// The axes: a box around the plot area.
-fn frame_box(img: &mut RgbImage, f: &Frame) {
-    for x in f.left..=f.right {
-        img.put(x, f.top, AXIS);
-        img.put(x, f.bottom, AXIS);
-    }
-    for y in f.top..=f.bottom {
-        img.put(f.left, y, AXIS);
-        img.put(f.right, y, AXIS);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -509,17 +491,21 @@ mod tests {
     const RED: [u8; 3] = [220, 20, 20];
     const REF: [u8; 3] = [10, 200, 90];
 
-    /// Pixels of colour `rgb` strictly inside the plot area.
-    fn pixels_of(img: &RgbImage, f: &Frame, rgb: [u8; 3]) -> Vec<(i64, i64)> {
+    /// Pixels of colour `rgb` inside the plot area.
+    fn pixels_of(img: &RgbImage, f: &Placed, rgb: [u8; 3]) -> Vec<(i32, i32)> {
         let mut out = Vec::new();
-        for y in f.top + 1..f.bottom {
-            for x in f.left + 1..f.right {
+        for y in f.y.clone() {
+            for x in f.x.clone() {
                 if img.get(x as u32, y as u32) == rgb {
                     out.push((x, y));
                 }
             }
         }
         out
+    }
+
+    fn count(img: &RgbImage, rgb: [u8; 3]) -> usize {
+        (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count()
     }
 
     fn chart_with(series: Vec<Series>, refs: Vec<RefLine>) -> LineChart {
@@ -531,32 +517,44 @@ mod tests {
         c
     }
 
+    /// Pixel row of data `y` in the plot area.
+    fn row_of(f: &Placed, y: f64) -> f64 {
+        f.y.end as f64 - 1.0 - (y - f.y_axis.lo) / (f.y_axis.hi - f.y_axis.lo) * (f.y.end - f.y.start - 1) as f64
+    }
+
+    #[test]
+    fn the_font_loads_and_text_is_drawn() {
+        assert!(font_ready(), "the embedded font did not load");
+        // Title text: dark pixels above the plot area, where nothing else is drawn.
+        let chart = chart_with(vec![Series::new("s", vec![(0.0, 0.1), (1.0, 0.2)], RED)], vec![]);
+        let (img, f) = chart.render_placed();
+        let f = f.expect("a 720x480 chart has a plot");
+        let dark = (0..f.y.start as u32).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y)[0] < 120).count();
+        assert!(dark > 40, "no title text drawn ({dark} dark pixels)");
+    }
+
     #[test]
     fn rising_series_is_higher_on_the_right() {
         let pts = (0..=10).map(|i| (f64::from(i), f64::from(i) * 0.05 + 0.1)).collect();
         let chart = chart_with(vec![Series::new("rising", pts, RED)], vec![]);
-        let img = chart.render();
+        let (img, f) = chart.render_placed();
         assert_eq!((img.width, img.height), (720, 480));
-        let f = chart.layout().unwrap();
+        let f = f.unwrap();
         let px = pixels_of(&img, &f, RED);
         assert!(px.len() > 300, "line barely drawn: {} px", px.len());
         let (xmin, xmax) = (px.iter().map(|p| p.0).min().unwrap(), px.iter().map(|p| p.0).max().unwrap());
         let span = xmax - xmin;
-        assert!(span > (f.right - f.left) / 2, "line should span most of the plot");
-        let mean_y = |sel: &dyn Fn(i64) -> bool| {
-            let ys: Vec<f64> = px.iter().filter(|p| sel(p.0)).map(|p| p.1 as f64).collect();
+        assert!(span > (f.x.end - f.x.start) / 2, "line should span most of the plot");
+        let mean_y = |sel: &dyn Fn(i32) -> bool| {
+            let ys: Vec<f64> = px.iter().filter(|p| sel(p.0)).map(|p| f64::from(p.1)).collect();
             ys.iter().sum::<f64>() / ys.len() as f64
         };
         let left = mean_y(&|x| x < xmin + span / 4);
         let right = mean_y(&|x| x > xmax - span / 4);
         assert!(right + 100.0 < left, "rising line: mean row left {left}, right {right}");
-        // The first and last points sit where the axes say they should.
-        let (x0, y0) = (f.px(0.0).round() as i64, f.py(0.1).round() as i64);
-        let (x1, y1) = (f.px(10.0).round() as i64, f.py(0.6).round() as i64);
-        assert_eq!(img.get(x0 as u32 + 1, y0 as u32 - 1), RED);
-        assert_eq!(img.get(x1 as u32 - 1, y1 as u32 + 1), RED);
-        // Line pixels stay between the endpoints' rows.
-        assert!(px.iter().all(|p| p.1 >= y1 - 2 && p.1 <= y0 + 2));
+        // The line's rows stay between its end points' rows, as the axis maps them.
+        let (y0, y1) = (row_of(&f, 0.1), row_of(&f, 0.6));
+        assert!(px.iter().all(|p| f64::from(p.1) >= y1 - 5.0 && f64::from(p.1) <= y0 + 5.0), "rows {y1}..{y0}");
     }
 
     #[test]
@@ -564,32 +562,32 @@ mod tests {
         let pts = vec![(0.0, 0.2), (5.0, 0.8)];
         let mut chart = chart_with(vec![Series::new("s", pts, RED)], vec![RefLine::new("baseline", 0.25, REF)]);
         chart.y_range = Some((0.0, 1.0));
-        let img = chart.render();
-        let f = chart.layout().unwrap();
-        assert_eq!((f.y.lo, f.y.hi), (0.0, 1.0), "a fixed range is kept");
-        // The axes really are where the layout says: the bottom axis is a full dark row.
-        assert!((f.left..=f.right).all(|x| img.get(x as u32, f.bottom as u32) == AXIS));
-        let row = f.py(0.25).round() as i64;
-        let expected = f.bottom as f64 - 0.25 * (f.bottom - f.top) as f64;
-        assert!((row as f64 - expected).abs() <= 1.0);
+        let (img, f) = chart.render_placed();
+        let f = f.unwrap();
+        assert_eq!((f.y_axis.lo, f.y_axis.hi), (0.0, 1.0), "a fixed range is kept");
         let px = pixels_of(&img, &f, REF);
-        let on_row = px.iter().filter(|p| p.1 == row).count() as i64;
-        assert!(on_row > (f.right - f.left) * 4 / 10, "dashed line too sparse: {on_row}");
-        assert!(on_row < f.right - f.left, "line should be dashed");
-        assert!(px.iter().all(|p| p.1 == row || p.1 == row + 1), "ref colour off its row");
+        let rows: Vec<i32> = px.iter().map(|p| p.1).collect();
+        let (lo, hi) = (*rows.iter().min().unwrap(), *rows.iter().max().unwrap());
+        let expected = row_of(&f, 0.25);
+        assert!(hi - lo <= 3 && (f64::from(lo) - expected).abs() <= 3.0, "ref rows {lo}..{hi}, expected about {expected}");
+        let on_row = px.iter().filter(|p| p.1 == lo).count() as i32;
+        let width = f.x.end - f.x.start;
+        assert!(on_row > width * 4 / 10, "dashed line too sparse: {on_row}");
+        assert!(on_row < width - 10, "line should be dashed");
         // The legend lists it, outside the plot area.
-        let (lx, _) = f.legend.unwrap();
-        let in_legend = (0..img.height).any(|y| (lx as u32..img.width).any(|x| img.get(x, y) == REF));
+        let lx = f.legend_x.unwrap() as u32;
+        assert!(lx >= f.x.end as u32);
+        let in_legend = (0..img.height).any(|y| (lx..img.width).any(|x| img.get(x, y) == REF));
         assert!(in_legend);
     }
 
     #[test]
     fn automatic_range_covers_data_and_refs_with_round_ticks() {
         let chart = chart_with(vec![Series::new("s", vec![(1.0, 0.13), (4.0, 0.58)], RED)], vec![RefLine::new("r", 0.71, REF)]);
-        let f = chart.layout().unwrap();
-        assert!(f.y.lo <= 0.13 && f.y.hi >= 0.71, "{:?}", f.y);
-        assert!(f.x.lo <= 1.0 && f.x.hi >= 4.0, "{:?}", f.x);
-        for a in [&f.x, &f.y] {
+        let (x, y) = chart.axes(6, 8);
+        assert!(y.lo <= 0.13 && y.hi >= 0.71, "{y:?}");
+        assert!(x.lo <= 1.0 && x.hi >= 4.0, "{x:?}");
+        for a in [&x, &y] {
             assert!(a.ticks.len() >= 3, "{a:?}");
             let mantissa = a.step / 10f64.powf(a.step.log10().floor());
             assert!([1.0, 2.0, 2.5, 5.0].iter().any(|m| (m - mantissa).abs() < 1e-9), "step {}", a.step);
@@ -597,11 +595,18 @@ mod tests {
                 assert!((t / a.step - (t / a.step).round()).abs() < 1e-6, "tick {t} not a step multiple");
             }
         }
+        let stages = chart_with(vec![Series::new("s", vec![(1.0, 0.2), (2.0, 0.3)], RED)], vec![]);
+        let (x, _) = stages.axes(8, 8);
+        assert_eq!((x.step, x.ticks.clone()), (1.0, vec![1.0, 2.0]), "whole-number x gets whole ticks");
         assert_eq!(tick_label(0.2, 0.1), "0.2");
         assert_eq!(tick_label(0.25, 0.05), "0.25");
         assert_eq!(tick_label(1.25, 0.25), "1.25");
         assert_eq!(tick_label(3.0, 1.0), "3");
         assert_eq!(tick_label(2000.0, 500.0), "2000");
+        assert_eq!(trim_zeros(tick_label(0.5, 0.25)), "0.5");
+        assert_eq!(trim_zeros(tick_label(5.0, 2.5)), "5");
+        assert_eq!(trim_zeros(tick_label(20.0, 10.0)), "20");
+        assert_eq!(trim_zeros(tick_label(1.5e9, 5e8)), "1.500e9");
     }
 
     #[test]
@@ -621,21 +626,27 @@ mod tests {
         for series in cases {
             let name = series.first().map(|s| s.name.clone()).unwrap_or_default();
             let chart = chart_with(series, vec![RefLine::new("nan ref", nan, REF)]);
-            let img = chart.render();
+            let (img, f) = chart.render_placed();
             assert_eq!((img.width, img.height), (720, 480), "{name}");
-            if ["single", "flat", "nan"].contains(&name.as_str()) {
-                let f = chart.layout().unwrap();
+            let f = f.unwrap_or_else(|| panic!("{name}: no plot drawn"));
+            if ["single", "flat", "nan", "tiny"].contains(&name.as_str()) {
                 assert!(!pixels_of(&img, &f, RED).is_empty(), "{name}: nothing drawn");
             }
+            assert!(chart.render_svg().starts_with("<svg"), "{name}");
         }
         // Points outside a fixed range are clipped to the plot area.
         let mut chart = chart_with(vec![Series::new("out", vec![(0.0, -5.0), (1.0, 5.0), (2.0, 0.5)], RED)], vec![]);
         chart.y_range = Some((0.0, 1.0));
-        let img = chart.render();
-        let f = chart.layout().unwrap();
-        for y in 0..img.height as i64 {
-            for x in 0..f.left {
-                assert_ne!(img.get(x as u32, y as u32), RED, "drawn outside the plot at ({x}, {y})");
+        let (img, f) = chart.render_placed();
+        let f = f.unwrap();
+        let legend_x = f.legend_x.expect("a legend");
+        for y in 0..img.height as i32 {
+            for x in 0..legend_x {
+                // markers on the plot's edge reach out by their radius
+                let inside = (f.x.start - 4..f.x.end + 4).contains(&x) && (f.y.start - 4..f.y.end + 4).contains(&y);
+                if !inside {
+                    assert_ne!(img.get(x as u32, y as u32), RED, "drawn outside the plot at ({x}, {y})");
+                }
             }
         }
         // More legend entries than fit: the legend ends in "+N more" above the plot's bottom.
@@ -644,16 +655,16 @@ mod tests {
         for i in 0..30 {
             crowded.add_series(format!("series {i}"), vec![(0.0, f64::from(i)), (1.0, 0.0)]);
         }
-        let img = crowded.render();
-        let f = crowded.layout().unwrap();
-        let (lx, _) = f.legend.unwrap();
-        for y in f.bottom + 1..i64::from(img.height) {
-            for x in lx..i64::from(img.width) {
-                assert_eq!(img.get(x as u32, y as u32), BACKGROUND, "legend overflows at ({x}, {y})");
+        let (img, f) = crowded.render_placed();
+        let f = f.unwrap();
+        let lx = f.legend_x.expect("a legend") as u32;
+        for y in f.y.end as u32 + 1..img.height {
+            for x in lx..img.width {
+                assert_eq!(img.get(x, y), BACKGROUND, "legend overflows at ({x}, {y})");
             }
         }
         // Tiny and empty images.
-        for (w, h) in [(0, 0), (1, 1), (30, 20), (100, 60), (2000, 30)] {
+        for (w, h) in [(0, 0), (1, 1), (30, 20), (100, 60), (2000, 30), (160, 100)] {
             let mut c = chart_with(vec![Series::new("s", vec![(0.0, 0.0), (1.0, 1.0)], RED)], vec![RefLine::new("r", 0.5, REF)]);
             (c.width, c.height) = (w, h);
             let img = c.render();
@@ -671,6 +682,30 @@ mod tests {
         assert_eq!(palette(8), palette(0));
     }
 
+    #[test]
+    fn svg_holds_the_text_and_a_path_a_series() {
+        let mut chart = LineChart::new("AP by stage");
+        chart.x_label = "stage".into();
+        chart.add_series("ODIP YCB2D", vec![(1.0, 20.0), (2.0, 24.0), (3.0, 26.0)]);
+        chart.add_series("ODIP Dense", vec![(1.0, 18.0), (2.0, 21.0), (3.0, 23.0)]);
+        chart.add_ref("conventional", 20.0, [110, 110, 110]);
+        let svg = chart.render_svg();
+        for text in ["AP by stage", "stage", "ODIP YCB2D", "ODIP Dense", "conventional"] {
+            assert!(svg.contains(&format!("\n{text}\n</text>")), "{text} missing from the SVG");
+        }
+        for c in [palette(0), palette(1)] {
+            let hex = format!("#{:02X}{:02X}{:02X}", c[0], c[1], c[2]);
+            assert!(svg.to_uppercase().contains(&hex), "no element in {hex}");
+        }
+        let dir = std::env::temp_dir().join(format!("odip_chart_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        chart.save_svg(dir.join("c.svg")).unwrap();
+        assert_eq!(std::fs::read_to_string(dir.join("c.svg")).unwrap(), svg);
+        let err = chart.save_svg(dir.join("no/such/dir/c.svg")).unwrap_err().to_string();
+        assert!(err.contains("no/such/dir"), "{err}");
+        std::fs::remove_dir_all(dir).ok();
+    }
+
     /// The example chart draws each series and reference line in its colour;
     /// `ODIP_PLOT_PNG=1 cargo test -p odip-agent --lib plot` also writes it to the temp dir.
     #[test]
@@ -684,14 +719,13 @@ mod tests {
         chart.add_ref("baseline (pretrained)", 0.30, [110, 110, 110]);
         chart.add_ref("oracle", 0.61, [200, 40, 40]);
         let img = chart.render();
-        let count =
-            |img: &RgbImage, rgb: [u8; 3]| (0..img.height).flat_map(|y| (0..img.width).map(move |x| (x, y))).filter(|&(x, y)| img.get(x, y) == rgb).count();
         for i in 0..3 {
             assert!(count(&img, palette(i)) > 20, "series {i} is drawn in its colour");
         }
         assert!(count(&img, [200, 40, 40]) > 100 && count(&img, [110, 110, 110]) > 100, "both reference lines are drawn");
         if std::env::var("ODIP_PLOT_PNG").as_deref() == Ok("1") {
             img.save_png(std::env::temp_dir().join("plot_check_chart.png")).unwrap();
+            chart.save_svg(std::env::temp_dir().join("plot_check_chart.svg")).unwrap();
         }
     }
 }

@@ -1,13 +1,15 @@
-//! Report plots and contact sheets for the self-training run, drawn straight into
-//! [`RgbImage`](odip_env::image::RgbImage)s (save them with `save_png`), with no plotting
-//! or font dependency.
+//! Report plots and contact sheets for the self-training run.
 //!
-//! - [`font`]: an embedded 5×7 bitmap font ([`draw_text`], [`text_width`]);
 //! - [`chart`]: line charts of metrics per stage or iteration, with dashed reference lines
-//!   for baselines ([`LineChart`], [`Series`], [`RefLine`], [`palette`]);
-//! - [`sheet`]: captioned contact-sheet grids of images and title bars ([`grid`], [`titled`]).
+//!   for baselines ([`LineChart`], [`Series`], [`RefLine`], [`palette`]), drawn with
+//!   `plotters` in an embedded DejaVu Sans, to pixels or SVG;
+//! - [`sheet`]: captioned contact-sheet grids of images and title bars ([`grid`], [`titled`]),
+//!   drawn straight into [`RgbImage`](odip_env::image::RgbImage)s;
+//! - [`font`]: the 5×7 bitmap font of the sheets' captions ([`draw_text`], [`text_width`]);
+//! - [`line`]: pixel lines for pictures that are not charts.
 pub mod chart;
 pub mod font;
+pub mod line;
 pub mod sheet;
 
 pub use chart::{palette, LineChart, RefLine, Series};

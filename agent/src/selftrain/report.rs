@@ -1,7 +1,7 @@
 //! The run's report: `results.md` (tables laid out like the paper's), `results.json`,
-//! `plot.png` (AP against stage, baselines as reference lines) and contact sheets of
+//! `plot.png` and `plot.svg` (AP against stage, baselines as reference lines) and contact sheets of
 //! predictions and pseudo-labels per round, all from the run database.
-use odip_env::image::{PixelBox, RgbImage};
+use odip_env::image::PixelBox;
 use odip_env::Category;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -289,7 +289,9 @@ pub fn write(trainer: &mut SelfTrainer<'_>, meta: &RunMeta) -> Result<ReportFile
     let markdown_path = out.join("results.md");
     std::fs::write(&markdown_path, &md).map_err(|e| io(&markdown_path, e))?;
     let plot = out.join("plot.png");
-    chart(&res).save_png(&plot)?;
+    let ap_chart = chart(&res);
+    ap_chart.render().save_png(&plot)?;
+    ap_chart.save_svg(out.join("plot.svg"))?;
     let sheets = contact_sheets(trainer, &res)?;
     let mut summary = String::new();
     for r in res.odip.iter().filter(|r| full_stage(r, &p)) {
@@ -467,7 +469,7 @@ fn markdown(res: &Results) -> String {
     s
 }
 
-fn chart(res: &Results) -> RgbImage {
+fn chart(res: &Results) -> LineChart {
     let p = &res.preset;
     let mut c = LineChart::new(format!("ODIP ({} preset): AP by stage", p.name));
     c.x_label = "stage".into();
@@ -501,7 +503,7 @@ fn chart(res: &Results) -> RgbImage {
     }
     let top = c.refs.iter().map(|r| r.y).filter(|v| v.is_finite()).fold(top, f64::max);
     c.y_range = Some((0.0, ((top / 10.0).ceil() * 10.0).max(10.0)));
-    c.render()
+    c
 }
 
 fn dets_of(s: &TestScore, image_id: u64) -> Vec<Detection> {
