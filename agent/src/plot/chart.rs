@@ -69,6 +69,9 @@ pub struct LineChart {
     /// Fixed y axis `(min, max)`; `None` (or an unusable range) fits the data and reference
     /// lines with round ends. Parts of lines outside the range are clipped.
     pub y_range: Option<(f64, f64)>,
+    /// A log-2 x axis: points are placed by log2(x) (those with x <= 0 are skipped) and
+    /// ticks labelled in x (8, 16, 32, ...), e.g. for counts of categories.
+    pub x_log2: bool,
     /// Image size in pixels.
     pub width: u32,
     pub height: u32,
@@ -148,6 +151,7 @@ impl LineChart {
             series: Vec::new(),
             refs: Vec::new(),
             y_range: None,
+            x_log2: false,
             width: 720,
             height: 480,
         }
@@ -222,9 +226,19 @@ impl LineChart {
     }
 
     /// The axes: x over the data, y fixed or fitted to data and reference lines.
+    /// A series' points as placed on the plot: drawable, x in log2 on a log axis.
+    fn placed_points(&self, s: &Series) -> Vec<(f64, f64)> {
+        if self.x_log2 {
+            drawable(&s.points).filter(|p| p.0 > 0.0).map(|(x, y)| (x.log2(), y)).collect()
+        } else {
+            drawable(&s.points).collect()
+        }
+    }
+
     fn axes(&self, x_target: usize, y_target: usize) -> (Axis, Axis) {
-        let xs = self.series.iter().flat_map(|s| drawable(&s.points).map(|p| p.0));
-        let ys = self.series.iter().flat_map(|s| drawable(&s.points).map(|p| p.1));
+        let placed: Vec<(f64, f64)> = self.series.iter().flat_map(|s| self.placed_points(s)).collect();
+        let xs = placed.iter().map(|p| p.0);
+        let ys = placed.iter().map(|p| p.1);
         let ys = ys.chain(self.refs.iter().map(|r| r.y).filter(|y| y.is_finite() && y.abs() <= HUGE));
         let (x_lo, x_hi) = min_max(xs).unwrap_or((0.0, 1.0));
         // An unusable fixed range (reversed, empty, not finite) falls back to fitting the data.
@@ -232,7 +246,7 @@ impl LineChart {
         let (y_lo, y_hi) = fixed_y.or_else(|| min_max(ys)).unwrap_or((0.0, 1.0));
         let mut x = axis(x_lo, x_hi, x_target, true);
         // Whole-number x (stages, iterations) gets whole-number ticks.
-        let whole = self.series.iter().flat_map(|s| drawable(&s.points)).all(|p| p.0.fract() == 0.0);
+        let whole = placed.iter().all(|p| p.0.fract() == 0.0);
         if whole && x.step < 1.0 {
             let (lo, hi) = (x.lo.floor(), x.hi.ceil());
             let ticks = (0..=(hi - lo) as usize).map(|k| lo + k as f64).collect();
@@ -285,15 +299,24 @@ impl LineChart {
             .margin_right((pad + text_w(root, "0000", &label_font) / 2) as u32)
             .x_label_area_size(((LABEL_PX * s) as i32 + 6 * si + x_label_h) as u32)
             .y_label_area_size((y_tick_w + 8 * si + y_label_w) as u32);
+        // The title is centred over the whole image (plot and legend), above the plot.
         if !self.title.is_empty() {
+            builder.margin_top((pad + title_h) as u32);
             let title = fit_text(root, &self.title, &title_font, w.saturating_sub(2 * pad as u32));
-            builder.caption(title, title_font.clone());
+            root.draw(&Text::new(title, (w as i32 / 2, pad), title_font.pos(Pos::new(HPos::Center, VPos::Top))))?;
         }
         let mut chart = builder.build_cartesian_2d(x_axis.lo..x_axis.hi, y_axis.lo..y_axis.hi)?;
         let (x_step, y_step) = (x_axis.step, y_axis.step);
         // plotters places the ticks (about as many as the axis asks for, at 1-2-5 steps);
         // labels get the decimals of the axis' step, less trailing zeros
-        let x_fmt = move |v: &f64| trim_zeros(tick_label(*v, x_step));
+        let log2 = self.x_log2;
+        let x_fmt = move |v: &f64| {
+            if log2 {
+                trim_zeros(tick_label(v.exp2(), if v.fract() == 0.0 { 1.0 } else { x_step }))
+            } else {
+                trim_zeros(tick_label(*v, x_step))
+            }
+        };
         let y_fmt = move |v: &f64| trim_zeros(tick_label(*v, y_step));
         chart
             .configure_mesh()
@@ -318,7 +341,7 @@ impl LineChart {
         }
         let clip = (x_axis.lo, y_axis.lo, x_axis.hi, y_axis.hi);
         for sr in &self.series {
-            let pts: Vec<(f64, f64)> = drawable(&sr.points).collect();
+            let pts = self.placed_points(sr);
             let style = rgb(sr.color).stroke_width(lw);
             let segments = pts.windows(2).filter_map(|p| clip_segment(p[0], p[1], clip));
             chart.draw_series(segments.map(|(a, b)| PathElement::new(vec![a, b], style)))?;
@@ -670,6 +693,19 @@ mod tests {
             let img = c.render();
             assert_eq!((img.width, img.height), (w, h));
         }
+    }
+
+    #[test]
+    fn a_log2_axis_places_points_by_their_logarithm() {
+        let mut chart = chart_with(vec![Series::new("s", vec![(8.0, 0.1), (64.0, 0.2), (1024.0, 0.4), (0.0, 0.9)], RED)], vec![]);
+        chart.x_log2 = true;
+        let (x, y) = chart.axes(8, 8);
+        assert_eq!((x.lo, x.hi), (3.0, 10.0), "log2 of 8 and 1024");
+        assert!(y.hi < 0.9, "the point at x = 0 is skipped: {y:?}");
+        let (img, f) = chart.render_placed();
+        let px = pixels_of(&img, &f.unwrap(), RED);
+        assert!(px.len() > 100);
+        assert!(chart.render_svg().contains("\n1024\n</text>"), "ticks are labelled in x");
     }
 
     #[test]
