@@ -9,7 +9,9 @@
 #
 # Compare two binaries on one host: the trained checkpoint and the smoke run depend on
 # the CPU type (gemm's kernels), e.g. fsod-tiny-20 6603de2c2078f1e7 on 2026-12-22's AMD
-# host and ddf74bdd53d8b932 on 2026-12-25's (AVX-512); the datasets do not.
+# host and ddf74bdd53d8b932 on 2026-12-25's (AVX-512); the datasets do not. Every hash
+# assumes lavapipe (scripts/system-deps.sh installs it): wgpu's GL fallback renders
+# other pixels, so without it all six differ (universe-16 2d7aaeab8f48a5bd, 2026-12-25).
 set -euo pipefail
 [ $# -eq 2 ] || { sed -n 2,6p "$0"; exit 2; }
 BIN=$(realpath "$1"); OUT=$2
