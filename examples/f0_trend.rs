@@ -12,17 +12,23 @@
 //!
 //! prints a markdown table (means over the draws, range in brackets) and writes
 //! `OUT.png` and `OUT.svg` (AP against categories on a log-2 axis).
+use odip_agent::eval::CocoSummary;
 use odip_agent::plot::{palette, LineChart, Series};
 use std::path::{Path, PathBuf};
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
+/// What `odip eval --json` writes, as far as this tool reads it.
+#[derive(serde::Deserialize)]
+struct EvalFile {
+    summary: CocoSummary,
+}
+
 /// AP (%) of one evaluation file.
 fn ap(path: &Path) -> Res<f64> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let ap = v["summary"]["ap"].as_f64().ok_or_else(|| format!("{}: no summary.ap", path.display()))?;
-    Ok(100.0 * ap)
+    let eval: EvalFile = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(100.0 * eval.summary.ap)
 }
 
 /// Mean, min and max AP (%) of a test set over the support draws 0, 1, 2.
